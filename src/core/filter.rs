@@ -1,0 +1,131 @@
+//! Step 4: trilateral vertex estimation (Eqs. 12–14), and the Laplacian
+//! baseline.
+//!
+//! With `n = n_i*`, `v_i' = v_i + w_i n` (Eq. 12) where
+//! `w_i = Σ_{q ∈ Q_i} g_q <n, v_q - v_i> / Σ g_q` (Eq. 13) and
+//! `g_q = G(|v_i - v_q|; s_d) · G(<n, v_q - v_i>; s_h) · G(|H_i - H_q|; s_H)`
+//! (Eq. 14). Two choices differ from the paper as printed (DESIGN §1): the
+//! offset is `<n, q - v>` (Eq. 13 as printed pushes points away from their
+//! neighbours; this is the bilateral filter's sign, the one that smooths),
+//! and the third factor is a Gaussian of the curvature difference itself, so
+//! a large difference gives a small weight and ridges are kept.
+//!
+//! All points move at once: each reads only the old positions, so the result
+//! does not depend on the order points are visited in.
+
+use super::cluster::InfluenceRegions;
+use super::geom::{self, Vec3};
+use super::neighbors::KnnGraph;
+use super::range::Range;
+use rayon::prelude::*;
+
+/// Kernel widths of Eq. 14. The spatial and offset widths are per point
+/// (multiples of its local spacing); `s_H = ∞` turns the filter into the
+/// bilateral one.
+#[derive(Clone, Copy, Debug)]
+pub struct Trilateral {
+    /// `s_d` per unit of local spacing.
+    pub spatial: f64,
+    /// `s_h` per unit of local spacing.
+    pub offset: f64,
+    /// `s_H`, absolute; `f64::INFINITY` disables the curvature kernel.
+    pub curvature: f64,
+}
+
+/// `exp(-t² / (2 s²))` written with the precomputed `1 / (2 s²)`.
+#[inline]
+fn gauss(t2: f64, inv_two_s2: f64) -> f64 {
+    (-t2 * inv_two_s2).exp()
+}
+
+impl Trilateral {
+    /// `w_i` of Eq. 13 for one point.
+    pub fn offset_of(
+        &self,
+        positions: &[Vec3],
+        ranges: &[Range],
+        i: usize,
+        n: Vec3,
+        nb: &[u32],
+        in_region: &[bool],
+        spacing: f64,
+    ) -> f64 {
+        if spacing <= 0.0 {
+            return 0.0;
+        }
+        let sd = self.spatial * spacing;
+        let sh = self.offset * spacing;
+        let (inv_d, inv_h) = (0.5 / (sd * sd), 0.5 / (sh * sh));
+        let inv_c = if self.curvature.is_finite() {
+            0.5 / (self.curvature * self.curvature)
+        } else {
+            0.0
+        };
+        let vi = positions[i];
+        let hi = ranges[i].h;
+        let (mut num, mut den) = (0.0, 0.0);
+        for (&j, &member) in nb.iter().zip(in_region) {
+            if !member {
+                continue;
+            }
+            let d = geom::sub(positions[j as usize], vi);
+            let t = geom::dot(n, d);
+            let dh = hi - ranges[j as usize].h;
+            // Eq. 14: spatial × offset × curvature kernels.
+            let g = gauss(geom::norm2(d), inv_d) * gauss(t * t, inv_h) * gauss(dh * dh, inv_c);
+            num += g * t;
+            den += g;
+        }
+        if den > 0.0 {
+            num / den
+        } else {
+            0.0
+        }
+    }
+
+    /// New positions for every point (Eq. 12) and the signed displacements
+    /// `w_i` along `normals[i]`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn apply(
+        &self,
+        positions: &[Vec3],
+        ranges: &[Range],
+        normals: &[Vec3],
+        graph: &KnnGraph,
+        regions: &InfluenceRegions,
+        spacing: &[f64],
+    ) -> (Vec<Vec3>, Vec<f64>) {
+        (0..positions.len())
+            .into_par_iter()
+            .map(|i| {
+                let n = normals[i];
+                let w = self.offset_of(
+                    positions,
+                    ranges,
+                    i,
+                    n,
+                    graph.of(i),
+                    regions.of(i),
+                    spacing[i],
+                );
+                (geom::add(positions[i], geom::scale(n, w)), w)
+            })
+            .unzip()
+    }
+}
+
+/// The k-NN Laplacian: each point moves to the centroid of `N_k(i) ∪ {i}`.
+pub fn laplacian(positions: &[Vec3], graph: &KnnGraph) -> Vec<Vec3> {
+    (0..positions.len())
+        .into_par_iter()
+        .map(|i| {
+            let o = positions[i];
+            let nb = graph.of(i);
+            let mut s = [0.0; 3];
+            for &j in nb {
+                s = geom::add(s, geom::sub(positions[j as usize], o));
+            }
+            geom::add(o, geom::scale(s, 1.0 / (nb.len() + 1) as f64))
+        })
+        .collect()
+}

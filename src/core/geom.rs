@@ -1,0 +1,263 @@
+//! Small fixed-size linear algebra: 3-vectors and the symmetric 3×3
+//! eigenproblem behind the PCA of step 1.
+
+/// A point or vector in 3D.
+pub type Vec3 = [f64; 3];
+
+#[inline]
+pub fn sub(a: Vec3, b: Vec3) -> Vec3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+#[inline]
+pub fn add(a: Vec3, b: Vec3) -> Vec3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+#[inline]
+pub fn scale(a: Vec3, s: f64) -> Vec3 {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+#[inline]
+pub fn dot(a: Vec3, b: Vec3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+#[inline]
+pub fn cross(a: Vec3, b: Vec3) -> Vec3 {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+#[inline]
+pub fn norm2(a: Vec3) -> f64 {
+    dot(a, a)
+}
+#[inline]
+pub fn norm(a: Vec3) -> f64 {
+    norm2(a).sqrt()
+}
+#[inline]
+pub fn dist2(a: Vec3, b: Vec3) -> f64 {
+    norm2(sub(a, b))
+}
+/// `a` scaled to unit length, or `None` for a (near-)zero vector.
+#[inline]
+pub fn normalized(a: Vec3) -> Option<Vec3> {
+    let l = norm(a);
+    (l > 1e-300 && l.is_finite()).then(|| scale(a, 1.0 / l))
+}
+/// `n` flipped, if needed, so that it agrees with `reference`
+/// (`n · reference >= 0`): PCA normals have no sign, so every comparison of
+/// two normals goes through this first.
+#[inline]
+pub fn aligned(n: Vec3, reference: Vec3) -> Vec3 {
+    if dot(n, reference) < 0.0 {
+        scale(n, -1.0)
+    } else {
+        n
+    }
+}
+
+/// A symmetric 3×3 matrix stored as its upper triangle
+/// `[a00, a01, a02, a11, a12, a22]`.
+pub type Sym3 = [f64; 6];
+
+/// Eigenvalues in ascending order and the unit eigenvector of the smallest.
+#[derive(Clone, Copy, Debug)]
+pub struct Eigen3 {
+    pub values: [f64; 3],
+    pub smallest_vector: Vec3,
+}
+
+/// Eigen-decomposition of a symmetric positive semi-definite 3×3 matrix.
+///
+/// Closed form (the trigonometric solution of the characteristic cubic) for
+/// the eigenvalues and cross products of the rows of `A - l1 I` for the
+/// eigenvector; where the smallest eigenvalue is (nearly) repeated the cross
+/// products vanish and the Jacobi method takes over. Returns `None` for a
+/// matrix with non-finite entries.
+pub fn sym3_eigen(a: &Sym3) -> Option<Eigen3> {
+    if !a.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let [a00, a01, a02, a11, a12, a22] = *a;
+    let max_abs = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if max_abs == 0.0 {
+        return Some(Eigen3 {
+            values: [0.0; 3],
+            smallest_vector: [0.0, 0.0, 1.0],
+        });
+    }
+    // Work on the scaled matrix so that the cubic is well conditioned.
+    let s = 1.0 / max_abs;
+    let (b00, b01, b02, b11, b12, b22) = (a00 * s, a01 * s, a02 * s, a11 * s, a12 * s, a22 * s);
+    let p1 = b01 * b01 + b02 * b02 + b12 * b12;
+    let q = (b00 + b11 + b22) / 3.0;
+    let p2 = (b00 - q).powi(2) + (b11 - q).powi(2) + (b22 - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    if p < 1e-12 {
+        // A multiple of the identity: every direction is an eigenvector.
+        return Some(jacobi_eigen(a));
+    }
+    let inv_p = 1.0 / p;
+    let (c00, c11, c22) = ((b00 - q) * inv_p, (b11 - q) * inv_p, (b22 - q) * inv_p);
+    let (c01, c02, c12) = (b01 * inv_p, b02 * inv_p, b12 * inv_p);
+    let det_c = c00 * (c11 * c22 - c12 * c12) - c01 * (c01 * c22 - c12 * c02)
+        + c02 * (c01 * c12 - c11 * c02);
+    let r = (det_c / 2.0).clamp(-1.0, 1.0);
+    let phi = r.acos() / 3.0;
+    let l3 = q + 2.0 * p * phi.cos();
+    let l1 = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
+    let l2 = 3.0 * q - l1 - l3;
+
+    // Gap between the two smallest eigenvalues, relative to the spread.
+    if (l2 - l1) < 1e-6 * (l3 - l1).max(1e-300) {
+        return Some(jacobi_eigen(a));
+    }
+    let r0 = [b00 - l1, b01, b02];
+    let r1 = [b01, b11 - l1, b12];
+    let r2 = [b02, b12, b22 - l1];
+    let candidates = [cross(r0, r1), cross(r0, r2), cross(r1, r2)];
+    let (mut best, mut best_n2) = (candidates[0], norm2(candidates[0]));
+    for c in &candidates[1..] {
+        let n2 = norm2(*c);
+        if n2 > best_n2 {
+            best = *c;
+            best_n2 = n2;
+        }
+    }
+    if best_n2 < 1e-20 {
+        return Some(jacobi_eigen(a));
+    }
+    let v = scale(best, 1.0 / best_n2.sqrt());
+    Some(Eigen3 {
+        values: [l1.max(0.0) * max_abs, l2.max(0.0) * max_abs, l3 * max_abs],
+        smallest_vector: v,
+    })
+}
+
+/// Cyclic Jacobi eigen-decomposition: slower than the closed form but exact
+/// for repeated eigenvalues. Ties between equal eigenvalues are resolved by
+/// the fixed sweep order, so the result is deterministic.
+pub fn jacobi_eigen(a: &Sym3) -> Eigen3 {
+    let mut m = [[a[0], a[1], a[2]], [a[1], a[3], a[4]], [a[2], a[4], a[5]]];
+    let mut v = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    for _sweep in 0..50 {
+        let off = m[0][1].abs() + m[0][2].abs() + m[1][2].abs();
+        let diag = m[0][0].abs() + m[1][1].abs() + m[2][2].abs();
+        if off <= 1e-15 * diag || off == 0.0 {
+            break;
+        }
+        for (p, q) in [(0usize, 1usize), (0, 2), (1, 2)] {
+            if m[p][q] == 0.0 {
+                continue;
+            }
+            let theta = (m[q][q] - m[p][p]) / (2.0 * m[p][q]);
+            let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+            let t = if theta == 0.0 { 1.0 } else { t };
+            let c = 1.0 / (t * t + 1.0).sqrt();
+            let s = t * c;
+            for k in 0..3 {
+                let (mkp, mkq) = (m[k][p], m[k][q]);
+                m[k][p] = c * mkp - s * mkq;
+                m[k][q] = s * mkp + c * mkq;
+            }
+            for k in 0..3 {
+                let (mpk, mqk) = (m[p][k], m[q][k]);
+                m[p][k] = c * mpk - s * mqk;
+                m[q][k] = s * mpk + c * mqk;
+            }
+            for row in v.iter_mut() {
+                let (vp, vq) = (row[p], row[q]);
+                row[p] = c * vp - s * vq;
+                row[q] = s * vp + c * vq;
+            }
+        }
+    }
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&i, &j| m[i][i].total_cmp(&m[j][j]));
+    let col = order[0];
+    Eigen3 {
+        values: [
+            m[order[0]][order[0]].max(0.0),
+            m[order[1]][order[1]].max(0.0),
+            m[order[2]][order[2]],
+        ],
+        smallest_vector: [v[0][col], v[1][col], v[2][col]],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mat_vec(a: &Sym3, x: Vec3) -> Vec3 {
+        [
+            a[0] * x[0] + a[1] * x[1] + a[2] * x[2],
+            a[1] * x[0] + a[3] * x[1] + a[4] * x[2],
+            a[2] * x[0] + a[4] * x[1] + a[5] * x[2],
+        ]
+    }
+
+    fn check(a: Sym3) {
+        let e = sym3_eigen(&a).unwrap();
+        let j = jacobi_eigen(&a);
+        let scale_ = a.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+        for k in 0..3 {
+            assert!(
+                (e.values[k] - j.values[k]).abs() <= 1e-9 * scale_,
+                "{a:?}: {:?} vs {:?}",
+                e.values,
+                j.values
+            );
+        }
+        let v = e.smallest_vector;
+        assert!((norm(v) - 1.0).abs() < 1e-9);
+        let av = mat_vec(&a, v);
+        let resid = norm(sub(av, scale(v, e.values[0])));
+        assert!(resid <= 1e-7 * scale_, "{a:?}: residual {resid}");
+    }
+
+    #[test]
+    fn diagonal_and_rotated_matrices() {
+        check([3.0, 0.0, 0.0, 2.0, 0.0, 1.0]);
+        check([1.0, 0.0, 0.0, 1.0, 0.0, 1e-9]);
+        check([2.0, 1.0, 0.0, 2.0, 0.0, 5.0]);
+        check([1.0, 0.5, 0.25, 1.0, 0.5, 1.0]);
+        check([1e6, 3.0, -2.0, 1e6, 1.0, 4e-3]);
+        // Repeated smallest eigenvalue: falls back to Jacobi.
+        check([1.0, 0.0, 0.0, 1.0, 0.0, 5.0]);
+        check([2.0, 0.0, 0.0, 2.0, 0.0, 2.0]);
+    }
+
+    #[test]
+    fn random_matrices_agree_with_jacobi() {
+        let mut x = 12345u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for _ in 0..2000 {
+            // Random PSD matrix B^T B.
+            let b: [[f64; 3]; 3] = [
+                [next(), next(), next()],
+                [next(), next(), next()],
+                [next(), next(), next()],
+            ];
+            let mut a = [0.0; 6];
+            let idx = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+            for (slot, (i, j)) in idx.iter().enumerate() {
+                a[slot] = (0..3).map(|r| b[r][*i] * b[r][*j]).sum();
+            }
+            check(a);
+        }
+    }
+
+    #[test]
+    fn zero_and_non_finite() {
+        assert_eq!(sym3_eigen(&[0.0; 6]).unwrap().values, [0.0; 3]);
+        assert!(sym3_eigen(&[f64::NAN, 0.0, 0.0, 1.0, 0.0, 1.0]).is_none());
+    }
+}

@@ -1,0 +1,212 @@
+//! Step 2: the mean shift in the joint spatial–range domain (Eqs. 2, 3, 10, 11).
+//!
+//! The mean-shift point `M = (x, n, H)` of `p_i` starts at `p_i`. Its
+//! candidates are the fixed spatial window `N_k(i) ∪ {i}`; each step weights
+//! every candidate `q` by `g(rho(M^r, q^r))` — the kernel is evaluated at the
+//! *current* mean-shift point, which is what makes it a mean shift — and
+//! moves `M` to the weighted mean of the candidates (Eq. 2, 3). The weights
+//! depend on the range part alone, so the spatial part of the mode is the
+//! weighted mean of the candidates' positions under the final weights.
+
+use super::geom::{self, Vec3};
+use super::neighbors::KnnGraph;
+use super::params::Kernel;
+use super::range::{Bandwidth, Range};
+use rayon::prelude::*;
+
+/// A local mode `M_conv(p_i) = (x_i*, n_i*, H_i*)` (Eq. 10).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Mode {
+    /// Spatial part `x_i*`.
+    pub x: Vec3,
+    /// Range part: the filtered normal `n_i*` (Eq. 11) and `H_i*`.
+    pub range: Range,
+    /// Mean-shift steps taken.
+    pub steps: u32,
+}
+
+/// Settings of the mean-shift procedure.
+#[derive(Clone, Copy, Debug)]
+pub struct MeanShift {
+    pub kernel: Kernel,
+    pub bandwidth: Bandwidth,
+    pub max_steps: usize,
+    /// Convergence threshold on the range shift, in bandwidth units.
+    pub epsilon: f64,
+}
+
+impl MeanShift {
+    /// The local mode of point `i`.
+    pub fn mode_of(&self, positions: &[Vec3], ranges: &[Range], i: usize, nb: &[u32]) -> Mode {
+        let candidates = || std::iter::once(i).chain(nb.iter().map(|&j| j as usize));
+        let mut m = ranges[i];
+        let mut steps = 0;
+        let eps2 = self.epsilon * self.epsilon;
+        while steps < self.max_steps {
+            // Eq. 2: weights at the current mean-shift point.
+            let (mut sw, mut sn, mut sh) = (0.0, [0.0; 3], 0.0);
+            for q in candidates() {
+                let rq = &ranges[q];
+                let w = self.kernel.weight(self.bandwidth.rho2(&m, rq));
+                sw += w;
+                sn = geom::add(sn, geom::scale(geom::aligned(rq.n, m.n), w));
+                sh += w * rq.h;
+            }
+            if sw <= 0.0 {
+                break; // No candidate in the window: M stays where it is.
+            }
+            // Eq. 3: M := M + M_v, i.e. M := the weighted mean; the normal
+            // is re-normalised and keeps M's sign.
+            let next = Range {
+                n: geom::normalized(sn).map_or(m.n, |n| geom::aligned(n, m.n)),
+                h: sh / sw,
+            };
+            let shift2 = self.bandwidth.rho2(&m, &next);
+            m = next;
+            steps += 1;
+            if shift2 < eps2 {
+                break;
+            }
+        }
+        // The spatial part: the candidates' mean under the final weights.
+        let (mut sw, mut sx) = (0.0, [0.0; 3]);
+        let o = positions[i];
+        for q in candidates() {
+            let w = self.kernel.weight(self.bandwidth.rho2(&m, &ranges[q]));
+            sw += w;
+            sx = geom::add(sx, geom::scale(geom::sub(positions[q], o), w));
+        }
+        let x = if sw > 0.0 {
+            geom::add(o, geom::scale(sx, 1.0 / sw))
+        } else {
+            o
+        };
+        Mode {
+            x,
+            range: m,
+            steps: steps as u32,
+        }
+    }
+
+    /// The local modes of every point of the region.
+    pub fn modes(&self, positions: &[Vec3], ranges: &[Range], graph: &KnnGraph) -> Vec<Mode> {
+        (0..positions.len())
+            .into_par_iter()
+            .map(|i| self.mode_of(positions, ranges, i, graph.of(i)))
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn range(n: Vec3, h: f64) -> Range {
+        Range {
+            n: geom::normalized(n).unwrap(),
+            h,
+        }
+    }
+
+    #[test]
+    fn converges_to_the_dominant_mode_not_the_mean() {
+        // A point whose normal is a blend, among 8 neighbours near +Z and 3
+        // near +X: the mode is near +Z, far from the weighted mean of all.
+        let mut ranges = vec![range([0.5, 0.0, 1.0], 0.05)];
+        for i in 0..8 {
+            ranges.push(range([0.02 * (i as f64 - 4.0), 0.01, 1.0], 0.01));
+        }
+        for i in 0..3 {
+            ranges.push(range([1.0, 0.02 * i as f64, 0.0], 0.01));
+        }
+        let positions: Vec<Vec3> = (0..ranges.len()).map(|i| [i as f64, 0.0, 0.0]).collect();
+        let nb: Vec<u32> = (1..ranges.len() as u32).collect();
+        let ms = MeanShift {
+            kernel: Kernel::Gaussian,
+            bandwidth: Bandwidth {
+                normal: 0.3,
+                curvature: 0.05,
+            },
+            max_steps: 50,
+            epsilon: 1e-6,
+        };
+        let m = ms.mode_of(&positions, &ranges, 0, &nb);
+        assert!(m.range.n[2].abs() > 0.99, "mode normal {:?} after {}", m.range.n, m.steps);
+        assert!(m.steps > 1 && m.steps < 50);
+        // The spatial part is pulled towards the +Z points (indices 1..=8).
+        assert!(m.x[0] > 3.0 && m.x[0] < 6.0, "{:?}", m.x);
+        // Epanechnikov: a flat window; with this bandwidth the +Z points are
+        // inside it and the +X points outside, so the mode ignores +X.
+        let e = MeanShift {
+            kernel: Kernel::Epanechnikov,
+            bandwidth: Bandwidth {
+                normal: 0.6,
+                curvature: 0.2,
+            },
+            ..ms
+        };
+        let m = e.mode_of(&positions, &ranges, 0, &nb);
+        assert!(m.range.n[2].abs() > 0.99, "{:?}", m.range.n);
+        assert!(m.x[0] <= 8.0);
+        // With a window too narrow to reach any neighbour, the point stays.
+        let narrow = MeanShift {
+            kernel: Kernel::Epanechnikov,
+            ..ms
+        };
+        let m = narrow.mode_of(&positions, &ranges, 0, &nb);
+        assert!(geom::dist2(m.range.n, ranges[0].n) < 1e-24 && m.range.h == ranges[0].h);
+        assert_eq!(m.x, positions[0]);
+    }
+
+    #[test]
+    fn a_point_at_its_mode_stays() {
+        let ranges = vec![range([0.0, 0.0, 1.0], 0.0); 5];
+        let positions: Vec<Vec3> = (0..5).map(|i| [i as f64, 0.0, 0.0]).collect();
+        let ms = MeanShift {
+            kernel: Kernel::Gaussian,
+            bandwidth: Bandwidth {
+                normal: 0.3,
+                curvature: 0.05,
+            },
+            max_steps: 20,
+            epsilon: 1e-3,
+        };
+        let m = ms.mode_of(&positions, &ranges, 0, &[1, 2, 3, 4]);
+        assert_eq!(m.steps, 1);
+        assert_eq!(m.range.n, [0.0, 0.0, 1.0]);
+        assert!((m.x[0] - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sign_of_neighbour_normals_does_not_matter() {
+        let mut ranges = vec![range([0.1, 0.0, 1.0], 0.01)];
+        for i in 0..6 {
+            let s = if i % 2 == 0 { 1.0 } else { -1.0 };
+            ranges.push(range([s * 0.01 * i as f64, 0.0, s], 0.01));
+        }
+        let flipped: Vec<Range> = ranges
+            .iter()
+            .map(|r| Range {
+                n: geom::scale(r.n, -1.0),
+                h: r.h,
+            })
+            .collect();
+        let positions: Vec<Vec3> = (0..7).map(|i| [i as f64, 0.0, 0.0]).collect();
+        let nb: Vec<u32> = (1..7).collect();
+        let ms = MeanShift {
+            kernel: Kernel::Gaussian,
+            bandwidth: Bandwidth {
+                normal: 0.3,
+                curvature: 0.05,
+            },
+            max_steps: 20,
+            epsilon: 1e-9,
+        };
+        let a = ms.mode_of(&positions, &ranges, 0, &nb);
+        let mut b_in = ranges.clone();
+        b_in[1..].copy_from_slice(&flipped[1..]);
+        let b = ms.mode_of(&positions, &b_in, 0, &nb);
+        assert_eq!(a.range.n, b.range.n);
+        assert_eq!(a.x, b.x);
+    }
+}

@@ -1,0 +1,512 @@
+//! The algorithm of Hu, Peng and Forrest on one *region*.
+//!
+//! A region is a set of points of which the first `n_interior` are interior
+//! and the rest halo. One pass is the paper's four steps:
+//!
+//! 1. [`neighbors`] and [`range`]: `N_k(i)`, PCA normals and surface
+//!    variation (Eqs. 5–7), the automatic range bandwidths;
+//! 2. [`meanshift`]: local modes and filtered normals (Eqs. 2, 3, 10, 11);
+//! 3. [`cluster`]: mode similarity, influence regions `Q_i`, segments;
+//! 4. [`filter`]: the trilateral filter along the filtered normal (Eqs. 12–14).
+//!
+//! Passes repeat steps 1–4 on the new positions. The neighbour *graph* is
+//! built once, on the input positions, and kept: the paper's iteration "uses
+//! the resulting adaptive neighbors as inputs to estimate range information"
+//! and points move by a fraction of the spacing per pass, so re-querying the
+//! tree would cost a k-NN search per pass for almost no change. Keeping the
+//! graph also makes every dependency a graph hop, which is what lets a tile
+//! know exactly which of its results are complete (see [`Region`]).
+//!
+//! The range bandwidths are global statistics of the whole cloud, recomputed
+//! at every pass from the current range (the paper's rule). They are summed
+//! exactly (fixed point), so their value does not depend on tiling.
+//!
+//! [`denoise`] runs the whole cloud as one region.
+
+pub mod cluster;
+pub mod filter;
+pub mod geom;
+pub mod meanshift;
+pub mod neighbors;
+pub mod noise;
+pub mod params;
+pub mod range;
+
+use cluster::{InfluenceRegions, ModeSimilarity, Segments};
+use filter::Trilateral;
+use geom::Vec3;
+use meanshift::{MeanShift, Mode};
+use neighbors::{KnnGraph, NeighborIndex};
+use noise::NoiseEstimate;
+pub use params::{Clustering, Kernel, Method, Params};
+use range::{Bandwidth, BandwidthSum, Range};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::time::Instant;
+
+/// An axis-aligned box.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Aabb {
+    pub min: Vec3,
+    pub max: Vec3,
+}
+
+impl Aabb {
+    /// The bounds of finite points; `None` when there are none.
+    pub fn of(points: impl IntoIterator<Item = Vec3>) -> Option<Aabb> {
+        let mut b: Option<Aabb> = None;
+        for p in points {
+            if !p.iter().all(|v| v.is_finite()) {
+                continue;
+            }
+            let bb = b.get_or_insert(Aabb { min: p, max: p });
+            for a in 0..3 {
+                bb.min[a] = bb.min[a].min(p[a]);
+                bb.max[a] = bb.max[a].max(p[a]);
+            }
+        }
+        b
+    }
+
+    /// Whether the ball of radius `r` around `p` lies inside the box.
+    pub fn contains_ball(&self, p: Vec3, r: f64) -> bool {
+        (0..3).all(|a| p[a] - r >= self.min[a] && p[a] + r <= self.max[a])
+    }
+}
+
+/// The settings of one run once the automatic choices are made.
+#[derive(Clone, Debug, Serialize)]
+pub struct Settings {
+    pub params: Params,
+    /// The neighbourhood size used.
+    pub k: usize,
+    /// The number of passes used.
+    pub iterations: usize,
+    /// The octree cell size (absolute), for `Clustering::Octree`.
+    pub octree_cell: f64,
+    /// The noise estimate the choices came from, if one was made.
+    pub noise: Option<NoiseEstimate>,
+}
+
+impl Settings {
+    /// Settings from explicit values only (no estimate), e.g. for a tile
+    /// whose global quantities were decided elsewhere.
+    pub fn explicit(params: Params, k: usize, iterations: usize, spacing: f64) -> Settings {
+        Settings {
+            octree_cell: params.mode_radius * spacing,
+            params,
+            k,
+            iterations,
+            noise: None,
+        }
+    }
+
+    /// The bandwidth of a pass: the user's, where given, else the automatic one.
+    pub fn bandwidth(&self, automatic: Bandwidth) -> Bandwidth {
+        Bandwidth {
+            normal: self.params.h_normal.unwrap_or(automatic.normal),
+            curvature: self.params.h_curvature.unwrap_or(automatic.curvature),
+        }
+    }
+}
+
+/// Figures of one pass, for the report.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PassStats {
+    pub bandwidth: Option<Bandwidth>,
+    /// Mean and largest number of mean-shift steps.
+    pub shift_steps_mean: f64,
+    pub shift_steps_max: u32,
+    /// Mean size of the influence regions `Q_i`.
+    pub influence_mean: f64,
+    /// RMS of the displacement along the normal.
+    pub displacement_rms: f64,
+    /// Seconds per step: range, mean shift, clustering, filter.
+    pub seconds: StepSeconds,
+}
+
+/// Seconds spent per step of one pass.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct StepSeconds {
+    pub range: f64,
+    pub mean_shift: f64,
+    pub clustering: f64,
+    pub filter: f64,
+}
+
+/// All `i` where `ok[i]` holds and `ok[j]` holds for every `j ∈ N_k(i)`:
+/// one hop of dependency.
+fn hop(ok: &[bool], graph: &KnnGraph) -> Vec<bool> {
+    (0..ok.len())
+        .into_par_iter()
+        .map(|i| ok[i] && graph.of(i).iter().all(|&j| ok[j as usize]))
+        .collect()
+}
+
+/// A region: the points of one tile with its halo, or the whole cloud.
+///
+/// Besides results, a region knows which of them are *complete*: computed
+/// from exactly the inputs the whole cloud would have given. A point's
+/// neighbourhood is complete when its k-NN ball lies inside the box the
+/// points were loaded from; each later step is complete where the step's
+/// inputs (its own and its neighbours') were. After the last pass,
+/// [`Region::complete`] tells which interior results can be trusted and
+/// which need a larger halo.
+pub struct Region {
+    /// Current positions, in the region's local order.
+    pub positions: Vec<Vec3>,
+    /// Global point index of each local point.
+    pub ids: Vec<u64>,
+    /// Points `0..n_interior` are interior.
+    pub n_interior: usize,
+    graph: KnnGraph,
+    /// Whether each current position is complete.
+    valid: Vec<bool>,
+    ranges: Vec<Range>,
+    range_valid: Vec<bool>,
+    spacing: Vec<f64>,
+    /// Output normals of the last pass (filtered normals, or PCA normals for
+    /// the bilateral and Laplacian methods).
+    pub normals: Vec<Vec3>,
+    /// Segment labels of the last pass (mean-shift method only).
+    pub labels: Option<Vec<u64>>,
+    passes: usize,
+}
+
+impl Region {
+    /// Builds `N_k(i)` for every point. `loaded` is the box every point of
+    /// the cloud inside which is present in the region; `None` means the
+    /// region is the whole cloud.
+    pub fn new(positions: Vec<Vec3>, ids: Vec<u64>, n_interior: usize, loaded: Option<Aabb>, k: usize) -> Region {
+        let graph = NeighborIndex::new(&positions, &ids).graph(k);
+        Region::with_graph(positions, ids, n_interior, loaded, graph)
+    }
+
+    /// A region with a prebuilt graph (its rows in local order).
+    pub fn with_graph(
+        positions: Vec<Vec3>,
+        ids: Vec<u64>,
+        n_interior: usize,
+        loaded: Option<Aabb>,
+        graph: KnnGraph,
+    ) -> Region {
+        let n = positions.len();
+        let valid = match loaded {
+            None => vec![true; n],
+            Some(b) => (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    // Tree distances are of rotated coordinates: allow for
+                    // their rounding with a relative margin.
+                    let r = graph.radius(i) * (1.0 + 1e-9) + 1e-12;
+                    b.contains_ball(positions[i], r)
+                })
+                .collect(),
+        };
+        Region {
+            positions,
+            ids,
+            n_interior,
+            graph,
+            valid,
+            ranges: Vec::new(),
+            range_valid: Vec::new(),
+            spacing: Vec::new(),
+            normals: Vec::new(),
+            labels: None,
+            passes: 0,
+        }
+    }
+
+    /// The neighbour graph.
+    pub fn graph(&self) -> &KnnGraph {
+        &self.graph
+    }
+
+    /// Number of points (interior and halo).
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    /// Whether the region is empty.
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// Whether each point's current position is complete.
+    pub fn complete(&self) -> &[bool] {
+        &self.valid
+    }
+
+    /// Step 1 at the current positions: ranges and local spacing.
+    pub fn estimate_range(&mut self) {
+        self.ranges = range::estimate(&self.positions, &self.graph);
+        self.spacing = range::mean_neighbor_distance(&self.positions, &self.graph);
+        self.range_valid = hop(&self.valid, &self.graph);
+    }
+
+    /// This region's part of the automatic bandwidth: the exact sum of
+    /// `L∞^i` over its interior points (those whose terms are complete).
+    pub fn bandwidth_terms(&self) -> BandwidthSum {
+        let complete = hop(&self.range_valid, &self.graph);
+        let selected: Vec<usize> = (0..self.n_interior).filter(|&i| complete[i]).collect();
+        BandwidthSum::accumulate(&self.ranges, &self.graph, selected.into_par_iter())
+    }
+
+    /// Steps 2–4 of one pass with the given bandwidth; `last` computes the
+    /// segment labels too. Requires [`Region::estimate_range`] first.
+    pub fn filter_pass(&mut self, s: &Settings, bandwidth: Bandwidth, last: bool) -> PassStats {
+        let p = &s.params;
+        let mut stats = PassStats {
+            bandwidth: Some(bandwidth),
+            ..Default::default()
+        };
+        let method = p.method;
+        if method == Method::Laplacian {
+            let t = Instant::now();
+            let next = filter::laplacian(&self.positions, &self.graph);
+            stats.displacement_rms = rms_moved(&self.positions, &next);
+            self.positions = next;
+            self.valid = hop(&self.valid, &self.graph);
+            self.normals = self.ranges.iter().map(|r| r.n).collect();
+            stats.seconds.filter = t.elapsed().as_secs_f64();
+            self.passes += 1;
+            return stats;
+        }
+
+        // Step 2: modes and filtered normals.
+        let t = Instant::now();
+        let (modes, mode_valid): (Option<Vec<Mode>>, Vec<bool>) = if method == Method::Bilateral {
+            (None, self.range_valid.clone())
+        } else {
+            let ms = MeanShift {
+                kernel: p.kernel,
+                bandwidth,
+                max_steps: p.max_shift_steps,
+                epsilon: p.shift_epsilon,
+            };
+            let modes = ms.modes(&self.positions, &self.ranges, &self.graph);
+            let steps: u64 = modes.iter().map(|m| m.steps as u64).sum();
+            stats.shift_steps_mean = steps as f64 / modes.len().max(1) as f64;
+            stats.shift_steps_max = modes.iter().map(|m| m.steps).max().unwrap_or(0);
+            (Some(modes), hop(&self.range_valid, &self.graph))
+        };
+        stats.seconds.mean_shift = t.elapsed().as_secs_f64();
+
+        // Step 3: influence regions.
+        let t = Instant::now();
+        let (regions, filter_valid) = match (&modes, method) {
+            (Some(modes), Method::MeanShift) => {
+                let sim = ModeSimilarity {
+                    clustering: p.clustering,
+                    bandwidth,
+                    radius: match p.clustering {
+                        Clustering::Pairwise => p.mode_radius,
+                        Clustering::Octree => s.octree_cell,
+                    },
+                };
+                let regions = sim.influence_regions(modes, &self.spacing, &self.graph);
+                let q_valid = hop(&mode_valid, &self.graph);
+                if last {
+                    self.labels = Some(Segments::labels(&self.graph, &regions, &self.ids, |i| q_valid[i]));
+                }
+                (regions, q_valid)
+            }
+            _ => (InfluenceRegions::all(&self.graph), mode_valid),
+        };
+        stats.influence_mean = regions.total() as f64 / self.len().max(1) as f64;
+        stats.seconds.clustering = t.elapsed().as_secs_f64();
+
+        // Step 4: move along the filtered normal.
+        let t = Instant::now();
+        let normals: Vec<Vec3> = match &modes {
+            Some(m) => m.iter().map(|m| m.range.n).collect(),
+            None => self.ranges.iter().map(|r| r.n).collect(),
+        };
+        let tri = Trilateral {
+            spatial: p.sigma_spatial,
+            offset: p.sigma_offset,
+            curvature: if method == Method::Bilateral {
+                f64::INFINITY
+            } else {
+                p.sigma_curvature * bandwidth.curvature
+            },
+        };
+        let (next, w) = tri.apply(&self.positions, &self.ranges, &normals, &self.graph, &regions, &self.spacing);
+        stats.displacement_rms = (w.iter().map(|w| w * w).sum::<f64>() / w.len().max(1) as f64).sqrt();
+        self.positions = next;
+        self.valid = filter_valid;
+        self.normals = normals;
+        stats.seconds.filter = t.elapsed().as_secs_f64();
+        self.passes += 1;
+        stats
+    }
+}
+
+fn rms_moved(a: &[Vec3], b: &[Vec3]) -> f64 {
+    let s: f64 = a.iter().zip(b).map(|(p, q)| geom::dist2(*p, *q)).sum();
+    (s / a.len().max(1) as f64).sqrt()
+}
+
+/// Morton (Z-order) code of a point quantised to 21 bits per axis inside
+/// `bounds`: sorting by it makes k-NN queries cache-friendly.
+pub fn morton_code(p: Vec3, bounds: &Aabb) -> u64 {
+    fn spread(mut x: u64) -> u64 {
+        x &= 0x1f_ffff;
+        x = (x | x << 32) & 0x1f00000000ffff;
+        x = (x | x << 16) & 0x1f0000ff0000ff;
+        x = (x | x << 8) & 0x100f00f00f00f00f;
+        x = (x | x << 4) & 0x10c30c30c30c30c3;
+        x = (x | x << 2) & 0x1249249249249249;
+        x
+    }
+    let mut c = 0u64;
+    for a in 0..3 {
+        let ext = (bounds.max[a] - bounds.min[a]).max(1e-300);
+        let q = ((p[a] - bounds.min[a]) / ext * 2_097_151.0).clamp(0.0, 2_097_151.0) as u64;
+        c |= spread(q) << a;
+    }
+    c
+}
+
+/// Result of denoising a cloud.
+#[derive(Clone, Debug)]
+pub struct Denoised {
+    /// New positions, in input order; non-finite inputs are left as they were.
+    pub positions: Vec<Vec3>,
+    /// Output normals (unit, sign arbitrary); zero for non-finite inputs.
+    pub normals: Vec<Vec3>,
+    /// Segment labels (the smallest point index of each segment), for the
+    /// mean-shift method; `u64::MAX` for non-finite inputs.
+    pub labels: Option<Vec<u64>>,
+    /// What was done and how long it took.
+    pub report: Report,
+}
+
+/// Parameters used, counts and per-step times of a run.
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    pub settings: Settings,
+    pub points: usize,
+    /// Points with a non-finite coordinate, left where they were.
+    pub non_finite: usize,
+    pub seconds_noise_estimate: f64,
+    pub seconds_neighbors: f64,
+    pub passes: Vec<PassStats>,
+    pub seconds_total: f64,
+}
+
+/// Observer of a run's progress: one call when each step starts and ends.
+pub trait Progress: Sync {
+    /// A step of `total` points begins.
+    fn begin(&self, _step: &str, _total: u64) {}
+    /// The step ends.
+    fn end(&self, _step: &str) {}
+}
+
+/// Progress that shows nothing.
+pub struct Silent;
+impl Progress for Silent {}
+
+/// Resolves the automatic choices (k and iterations from the noise
+/// estimate) for a cloud whose points are all in `index`.
+pub fn resolve(params: &Params, positions: &[Vec3], ids: &[u64], index: &NeighborIndex, n_total: u64) -> Settings {
+    let needs_estimate = params.k.is_none() || params.iterations.is_none() || params.clustering == Clustering::Octree;
+    let noise = (needs_estimate && positions.len() > 1).then(|| noise::estimate(positions, ids, index, n_total));
+    let (k_auto, it_auto) = noise.as_ref().map_or((12, 1), noise::choose_k_and_iterations);
+    let spacing = noise.as_ref().map_or(1.0, |e| e.spacing);
+    let mut s = Settings::explicit(params.clone(), params.k.unwrap_or(k_auto), params.iterations.unwrap_or(it_auto), spacing);
+    s.noise = noise;
+    s
+}
+
+/// Denoises a whole cloud in memory: the region whose points are all interior.
+pub fn denoise(input: &[Vec3], params: &Params, progress: &dyn Progress) -> crate::Result<Denoised> {
+    params.validate()?;
+    let start = Instant::now();
+    // Non-finite points take no part: they keep their position.
+    let finite: Vec<usize> = (0..input.len()).filter(|&i| input[i].iter().all(|v| v.is_finite())).collect();
+    let bounds = Aabb::of(finite.iter().map(|&i| input[i]));
+    let mut out_pos = input.to_vec();
+    let mut out_n = vec![[0.0; 3]; input.len()];
+    let Some(bounds) = bounds else {
+        return Ok(Denoised {
+            positions: out_pos,
+            normals: out_n,
+            labels: (params.method == Method::MeanShift).then(|| vec![u64::MAX; input.len()]),
+            report: Report {
+                settings: Settings::explicit(params.clone(), params.k.unwrap_or(12), params.iterations.unwrap_or(1), 1.0),
+                points: input.len(),
+                non_finite: input.len(),
+                seconds_noise_estimate: 0.0,
+                seconds_neighbors: 0.0,
+                passes: Vec::new(),
+                seconds_total: start.elapsed().as_secs_f64(),
+            },
+        });
+    };
+    // Local coordinates relative to the cloud's lower corner, points in
+    // Morton order (a locality order for the tree; results do not depend
+    // on it, since neighbourhoods are ordered by global index on ties).
+    let origin = bounds.min;
+    let mut order: Vec<(u64, u64)> = finite.par_iter().map(|&i| (morton_code(input[i], &bounds), i as u64)).collect();
+    order.par_sort_unstable();
+    let ids: Vec<u64> = order.iter().map(|&(_, i)| i).collect();
+    let local: Vec<Vec3> = ids.par_iter().map(|&i| geom::sub(input[i as usize], origin)).collect();
+
+    let t = Instant::now();
+    progress.begin("neighbours", local.len() as u64);
+    let index = NeighborIndex::new(&local, &ids);
+    let settings = resolve(params, &local, &ids, &index, input.len() as u64);
+    let seconds_noise_estimate = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let graph = index.graph(settings.k);
+    drop(index);
+    progress.end("neighbours");
+    let seconds_neighbors = t.elapsed().as_secs_f64();
+
+    let n = local.len();
+    let mut region = Region::with_graph(local, ids, n, None, graph);
+    let mut passes = Vec::new();
+    for pass in 0..settings.iterations {
+        let t = Instant::now();
+        progress.begin("range", n as u64);
+        region.estimate_range();
+        let automatic = region.bandwidth_terms().bandwidth();
+        progress.end("range");
+        let range_seconds = t.elapsed().as_secs_f64();
+        progress.begin("filter", n as u64);
+        let mut st = region.filter_pass(&settings, settings.bandwidth(automatic), pass + 1 == settings.iterations);
+        st.seconds.range = range_seconds;
+        progress.end("filter");
+        passes.push(st);
+    }
+    if settings.iterations == 0 {
+        region.estimate_range();
+        region.normals = region.ranges.iter().map(|r| r.n).collect();
+    }
+
+    let mut labels = region.labels.as_ref().map(|_| vec![u64::MAX; input.len()]);
+    for (local_i, &id) in region.ids.iter().enumerate() {
+        let i = id as usize;
+        out_pos[i] = geom::add(region.positions[local_i], origin);
+        out_n[i] = region.normals[local_i];
+        if let (Some(l), Some(rl)) = (labels.as_mut(), region.labels.as_ref()) {
+            l[i] = rl[local_i];
+        }
+    }
+    Ok(Denoised {
+        positions: out_pos,
+        normals: out_n,
+        labels,
+        report: Report {
+            settings,
+            points: input.len(),
+            non_finite: input.len() - n,
+            seconds_noise_estimate,
+            seconds_neighbors,
+            passes,
+            seconds_total: start.elapsed().as_secs_f64(),
+        },
+    })
+}

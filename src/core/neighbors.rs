@@ -1,0 +1,249 @@
+//! Step 1a: the spatial neighbourhoods `N_k(i)`.
+//!
+//! `N_k(i)` is the k nearest neighbours of `v_i`, the point itself excluded,
+//! ordered by (distance, global point index). Ordering by the global index
+//! breaks ties between equidistant points the same way whichever subset of the
+//! cloud (tile) is loaded and whichever thread asks, so the set and its order
+//! are a property of the cloud alone.
+
+use super::geom::Vec3;
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
+use std::num::NonZeroUsize;
+
+/// A fixed rotation applied to the coordinates the kd-tree sees. kiddo splits
+/// x, y, z in turn and is 2–3× slower on axis-aligned flat terrain; a rotation
+/// restores its speed. It is the same for every region, so distances (and
+/// therefore neighbourhoods and ties) are the same in every tiling.
+const TREE_ROTATION: [[f64; 3]; 3] = {
+    // Rotation by the unit quaternion (0.9, 0.3, 0.2, 0.245)/|q|, rounded; the
+    // exact values do not matter, only that they are fixed.
+    [
+        [0.8397660, -0.2567757, 0.4782197],
+        [0.4679050, 0.7798630, -0.4157980],
+        [-0.2661710, 0.5708030, 0.7767237],
+    ]
+};
+
+#[inline]
+fn tree_coords(p: Vec3) -> Vec3 {
+    let r = &TREE_ROTATION;
+    [
+        r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2],
+        r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2],
+        r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2],
+    ]
+}
+
+/// The k-nearest-neighbour graph of a region: `k` local indices per point.
+#[derive(Clone, Debug)]
+pub struct KnnGraph {
+    /// Neighbours per point (the same for every point of the region).
+    pub k: usize,
+    /// `k` local indices per point, nearest first.
+    pub neighbors: Vec<u32>,
+    /// Squared distance (in tree coordinates) to the k-th neighbour.
+    pub radius2: Vec<f64>,
+}
+
+impl KnnGraph {
+    /// `N_k(i)` as local indices, nearest first.
+    #[inline]
+    pub fn of(&self, i: usize) -> &[u32] {
+        &self.neighbors[i * self.k..(i + 1) * self.k]
+    }
+
+    /// Number of points in the graph.
+    pub fn len(&self) -> usize {
+        self.radius2.len()
+    }
+
+    /// Whether the graph has no points.
+    pub fn is_empty(&self) -> bool {
+        self.radius2.is_empty()
+    }
+
+    /// The k-NN radius of point `i`.
+    #[inline]
+    pub fn radius(&self, i: usize) -> f64 {
+        self.radius2[i].sqrt()
+    }
+
+    /// Builds `N_k(i)` for every point of a region with the given positions
+    /// and global ids, in parallel. Every position must be finite. `k` is
+    /// clamped to `positions.len() - 1`.
+    pub fn build(positions: &[Vec3], ids: &[u64], k: usize) -> KnnGraph {
+        NeighborIndex::new(positions, ids).graph(k)
+    }
+}
+
+/// A kd-tree over a region's points, answering `N_k(i)` queries.
+pub struct NeighborIndex<'a> {
+    ids: &'a [u64],
+    rotated: Vec<Vec3>,
+    tree: Option<ImmutableKdTree<f64, 3>>,
+}
+
+type Scratch = (
+    kiddo::QueryScratch<kiddo::Eytzinger, f64, 3>,
+    Vec<(f64, u64, u32)>,
+);
+
+impl<'a> NeighborIndex<'a> {
+    /// Builds the tree. Every position must be finite.
+    pub fn new(positions: &[Vec3], ids: &'a [u64]) -> NeighborIndex<'a> {
+        assert_eq!(positions.len(), ids.len());
+        let rotated: Vec<Vec3> = positions.par_iter().map(|&p| tree_coords(p)).collect();
+        // Construction fails only for an empty slice.
+        let tree = ImmutableKdTree::new_from_slice(&rotated).ok();
+        NeighborIndex { ids, rotated, tree }
+    }
+
+    fn scratch(&self) -> Scratch {
+        let s = match &self.tree {
+            Some(t) => t.create_scratch::<SquaredEuclidean<f64>>(),
+            None => Default::default(),
+        };
+        (s, Vec::new())
+    }
+
+    /// Writes `N_k(i)` into `out` (length k, k < number of points) and
+    /// returns the squared k-NN radius.
+    fn query(&self, i: usize, out: &mut [u32], scratch: &mut Scratch) -> f64 {
+        let k = out.len();
+        let Some(tree) = &self.tree else { return 0.0 };
+        let n = self.rotated.len();
+        let (scratch, cand) = scratch;
+        let q = &self.rotated[i];
+        let ids = self.ids;
+        // Ask for the point itself, its k neighbours and one more: if the
+        // last two are equidistant there may be more points at that distance
+        // than the query returned, and a radius query collects them all.
+        let ask = NonZeroUsize::new((k + 2).min(n)).unwrap_or(NonZeroUsize::MIN);
+        let found = tree
+            .query(q)
+            .nearest_n::<SquaredEuclidean<f64>>(ask)
+            .with_scratch(scratch)
+            .execute();
+        cand.clear();
+        cand.extend(
+            found
+                .iter()
+                .filter(|r| r.item as usize != i)
+                .map(|r| (r.distance, ids[r.item as usize], r.item)),
+        );
+        let by_distance_then_id =
+            |a: &(f64, u64, u32), b: &(f64, u64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+        cand.sort_unstable_by(by_distance_then_id);
+        if cand.len() > k && cand[k].0 == cand[k - 1].0 {
+            let cutoff = cand[k - 1].0;
+            let all = tree.query(q).within::<SquaredEuclidean<f64>>(cutoff).execute();
+            cand.clear();
+            cand.extend(
+                all.iter()
+                    .filter(|r| r.item as usize != i)
+                    .map(|r| (r.distance, ids[r.item as usize], r.item)),
+            );
+            cand.sort_unstable_by(by_distance_then_id);
+        }
+        for (slot, c) in out.iter_mut().zip(cand.iter()) {
+            *slot = c.2;
+        }
+        cand[k - 1].0
+    }
+
+    /// `N_k(i)` for every point.
+    pub fn graph(&self, k: usize) -> KnnGraph {
+        let queries: Vec<u32> = (0..self.rotated.len() as u32).collect();
+        self.graph_of(&queries, k)
+    }
+
+    /// `N_k(i)` for the points `queries` (local indices), in that order: row
+    /// `r` of the result belongs to point `queries[r]`.
+    pub fn graph_of(&self, queries: &[u32], k: usize) -> KnnGraph {
+        let k = k.min(self.rotated.len().saturating_sub(1));
+        if k == 0 {
+            return KnnGraph {
+                k,
+                neighbors: Vec::new(),
+                radius2: vec![0.0; queries.len()],
+            };
+        }
+        let mut neighbors = vec![0u32; queries.len() * k];
+        let mut radius2 = vec![0.0f64; queries.len()];
+        neighbors
+            .par_chunks_mut(k)
+            .zip(radius2.par_iter_mut())
+            .zip(queries.par_iter())
+            .for_each_init(
+                || self.scratch(),
+                |scratch, ((out, r2), &i)| *r2 = self.query(i as usize, out, scratch),
+            );
+        KnnGraph {
+            k,
+            neighbors,
+            radius2,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn brute(positions: &[Vec3], ids: &[u64], i: usize, k: usize) -> Vec<u32> {
+        let q = tree_coords(positions[i]);
+        let mut all: Vec<(f64, u64, u32)> = (0..positions.len())
+            .filter(|&j| j != i)
+            .map(|j| {
+                let p = tree_coords(positions[j]);
+                let d = (0..3).map(|a| (p[a] - q[a]) * (p[a] - q[a])).sum::<f64>();
+                (d, ids[j], j as u32)
+            })
+            .collect();
+        all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        all.iter().take(k).map(|c| c.2).collect()
+    }
+
+    #[test]
+    fn matches_brute_force_on_a_lattice_with_ties() {
+        // An integer lattice has many equidistant neighbours: ties everywhere.
+        let mut pts = Vec::new();
+        for x in 0..7 {
+            for y in 0..6 {
+                for z in 0..2 {
+                    pts.push([x as f64, y as f64, z as f64]);
+                }
+            }
+        }
+        // Global ids in a scrambled order, so tie-breaking by id is visible.
+        let ids: Vec<u64> = (0..pts.len() as u64).map(|i| (i * 37) % 101).collect();
+        for k in [1, 4, 6, 12] {
+            let g = KnnGraph::build(&pts, &ids, k);
+            for i in 0..pts.len() {
+                assert_eq!(g.of(i), &brute(&pts, &ids, i, k)[..], "k={k} i={i}");
+            }
+        }
+    }
+
+    #[test]
+    fn duplicates_are_neighbours_and_self_is_excluded() {
+        let pts = vec![[0.0; 3], [0.0; 3], [0.0; 3], [1.0, 0.0, 0.0]];
+        let ids = vec![0, 1, 2, 3];
+        let g = KnnGraph::build(&pts, &ids, 2);
+        assert_eq!(g.of(0), &[1, 2]);
+        assert_eq!(g.of(1), &[0, 2]);
+        assert_eq!(g.of(3), &[0, 1]);
+        assert_eq!(g.radius2[0], 0.0);
+    }
+
+    #[test]
+    fn fewer_points_than_k() {
+        let pts = vec![[0.0; 3], [1.0, 0.0, 0.0]];
+        let g = KnnGraph::build(&pts, &[0, 1], 12);
+        assert_eq!(g.k, 1);
+        assert_eq!(g.of(0), &[1]);
+        let single = KnnGraph::build(&[[0.0; 3]], &[0], 12);
+        assert_eq!(single.k, 0);
+    }
+}

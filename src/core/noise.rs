@@ -1,0 +1,196 @@
+//! Beyond the paper: the noise level and point spacing estimated from the
+//! data, and the neighbourhood size and pass count chosen from them.
+//!
+//! When the noise exceeds the point spacing, a small neighbourhood sees a
+//! thick slab instead of a surface and cannot denoise it; the neighbourhood
+//! has to grow with the noise-to-spacing ratio (DESIGN §1, "Scale").
+//!
+//! Estimate: for a fixed, index-defined sample of points, fit a plane (PCA)
+//! to `N_k0(i) ∪ {i}`. The variance along the normal, `l1 / (k0 + 1)`,
+//! estimates the noise variance `σ²`; the largest in-plane distance to a
+//! neighbour, `R`, gives the spacing `s = R √(π / k0)` (k0 points on a disk
+//! of radius R). The medians over the sample are robust to edges and
+//! outliers. The estimate is trusted once the neighbourhood is wide compared
+//! with the noise (`R ≥ 4σ`); until then k0 grows.
+
+use super::geom::{self, Vec3};
+use super::neighbors::{KnnGraph, NeighborIndex};
+use super::range;
+use serde::Serialize;
+
+/// Noise level and spacing of a cloud, in its length unit.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct NoiseEstimate {
+    /// Standard deviation of the noise along the surface normal.
+    pub sigma: f64,
+    /// Typical distance between neighbouring samples on the surface.
+    pub spacing: f64,
+    /// Neighbourhood size the estimate was taken at.
+    pub k: usize,
+    /// Points in the sample.
+    pub samples: usize,
+}
+
+impl NoiseEstimate {
+    /// Noise in units of spacing.
+    pub fn ratio(&self) -> f64 {
+        if self.spacing > 0.0 {
+            self.sigma / self.spacing
+        } else {
+            0.0
+        }
+    }
+}
+
+/// The sample is every `stride`-th point by global index; its size is about
+/// this many points whatever the cloud's size.
+pub const SAMPLE_TARGET: u64 = 20_000;
+
+/// Stride of the index-defined sample of a cloud of `n_total` points.
+pub fn sample_stride(n_total: u64) -> u64 {
+    n_total.div_ceil(SAMPLE_TARGET).max(1)
+}
+
+/// One sample point's contribution: `(σ_i, s_i)`.
+pub fn sample_terms(positions: &[Vec3], graph: &KnnGraph, row: usize, centre: usize) -> (f64, f64) {
+    let nb = graph.of(row);
+    if nb.is_empty() {
+        return (0.0, 0.0);
+    }
+    let (r, ev) = range::pca(positions, centre, nb);
+    let sigma = (ev[0] / (nb.len() + 1) as f64).sqrt();
+    let vi = positions[centre];
+    let mut r2max = 0.0f64;
+    for &j in nb {
+        let d = geom::sub(positions[j as usize], vi);
+        let t = geom::dot(d, r.n);
+        r2max = r2max.max(geom::norm2(d) - t * t);
+    }
+    let spacing = r2max.sqrt() * (std::f64::consts::PI / nb.len() as f64).sqrt();
+    (sigma, spacing)
+}
+
+/// Median of a list (sorted in place); the mean of the middle two for an
+/// even count. Deterministic whatever order the values came in.
+pub fn median(values: &mut [f64]) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    values.sort_unstable_by(f64::total_cmp);
+    let m = values.len() / 2;
+    if values.len() % 2 == 1 {
+        values[m]
+    } else {
+        0.5 * (values[m - 1] + values[m])
+    }
+}
+
+/// First neighbourhood size of the estimate.
+pub const START_K: usize = 16;
+/// Largest neighbourhood size the estimate grows to.
+pub const MAX_K: usize = 256;
+
+/// The neighbourhood size at which a first estimate `e` is trusted, or a
+/// larger one to take it again at.
+pub fn next_k(e: &NoiseEstimate) -> Option<usize> {
+    if e.spacing <= 0.0 {
+        return None;
+    }
+    // R = s √(k/π) ≥ 4σ  ⇔  k ≥ π (4σ/s)².
+    let needed = (std::f64::consts::PI * (4.0 * e.ratio()).powi(2)).ceil() as usize;
+    (needed > e.k && e.k < MAX_K).then(|| needed.min(MAX_K))
+}
+
+/// Estimates noise and spacing of a region whose points are all present
+/// (the in-memory case): the sample is every point whose global id is a
+/// multiple of `sample_stride(n_total)`.
+pub fn estimate(positions: &[Vec3], ids: &[u64], index: &NeighborIndex, n_total: u64) -> NoiseEstimate {
+    let stride = sample_stride(n_total);
+    let sample: Vec<u32> = (0..positions.len() as u32)
+        .filter(|&i| ids[i as usize] % stride == 0)
+        .collect();
+    let mut k = START_K;
+    loop {
+        let graph = index.graph_of(&sample, k);
+        let (mut sig, mut sp): (Vec<f64>, Vec<f64>) = sample
+            .iter()
+            .enumerate()
+            .map(|(row, &i)| sample_terms(positions, &graph, row, i as usize))
+            .unzip();
+        let e = NoiseEstimate {
+            sigma: median(&mut sig),
+            spacing: median(&mut sp),
+            k: graph.k,
+            samples: sample.len(),
+        };
+        match next_k(&e) {
+            Some(bigger) if bigger < positions.len() => k = bigger,
+            _ => return e,
+        }
+    }
+}
+
+/// The automatic neighbourhood size and pass count for a noise-to-spacing
+/// ratio, calibrated on the generator's cases (see the README's table).
+pub fn choose_k_and_iterations(e: &NoiseEstimate) -> (usize, usize) {
+    let ratio = e.ratio();
+    // A neighbourhood radius of about 3σ, and never below the paper's k = 12.
+    let k = (std::f64::consts::PI * (3.0 * ratio).powi(2)).ceil() as usize;
+    let k = k.clamp(12, 64);
+    let iterations = if ratio < 0.5 { 2 } else { 3 };
+    (k, iterations)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A deterministic Gaussian from a counter (Box–Muller over a hash).
+    fn gauss(i: u64) -> f64 {
+        let h = |x: u64| {
+            let mut z = x.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (u1, u2) = (h(2 * i).max(1e-300), h(2 * i + 1));
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+
+    fn noisy_plane(side: usize, spacing: f64, sigma: f64) -> Vec<Vec3> {
+        let mut pts = Vec::new();
+        for a in 0..side {
+            for b in 0..side {
+                let i = (a * side + b) as u64;
+                // Jitter in the plane so the sampling is not a lattice.
+                let jx = 0.3 * gauss(3 * i + 1_000_000);
+                let jy = 0.3 * gauss(3 * i + 2_000_000);
+                pts.push([
+                    (a as f64 + jx) * spacing,
+                    (b as f64 + jy) * spacing,
+                    sigma * gauss(3 * i),
+                ]);
+            }
+        }
+        pts
+    }
+
+    #[test]
+    fn estimates_noise_and_spacing_on_a_plane() {
+        for (sigma, tolerance) in [(0.0, 0.01), (0.2, 0.2), (1.0, 0.2), (2.0, 0.25)] {
+            let pts = noisy_plane(150, 1.0, sigma);
+            let ids: Vec<u64> = (0..pts.len() as u64).collect();
+            let index = NeighborIndex::new(&pts, &ids);
+            let e = estimate(&pts, &ids, &index, pts.len() as u64);
+            assert!((e.spacing - 1.0).abs() < 0.25, "σ={sigma}: spacing {e:?}");
+            if sigma == 0.0 {
+                assert!(e.sigma < tolerance, "{e:?}");
+            } else {
+                assert!(
+                    (e.sigma / sigma - 1.0).abs() < tolerance,
+                    "σ={sigma}: estimate {e:?}"
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,154 @@
+//! Parameters of the method. Every spatial default is a multiple of the
+//! *local* point spacing (the mean distance from a point to its k nearest
+//! neighbours), and every range default derives from the automatic range
+//! bandwidths, so the same defaults work on a unit-box model and on a 1 km
+//! LiDAR tile.
+
+use serde::Serialize;
+
+/// Which filter to run. `MeanShift` is the paper's method; the others are the
+/// comparisons it discusses, in the same engine.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Steps 1–4: mean-shift normals, clustered influence regions, trilateral filter.
+    #[value(name = "meanshift")]
+    MeanShift,
+    /// Mean-shift normals and the trilateral filter over all of `N_k(i)`,
+    /// without clustering (the paper's Fig. 7b).
+    Trilateral,
+    /// PCA normals, `Q_i = N_k(i)` and `s_H = ∞`: the bilateral point filter
+    /// that the paper's method reduces to (Sect. 4).
+    Bilateral,
+    /// The k-NN average (the paper's Fig. 6 baseline); moves points freely.
+    Laplacian,
+}
+
+/// The kernel profile `g` of the mean shift (Eq. 2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Kernel {
+    /// `g(rho) = exp(-rho²/2)`.
+    Gaussian,
+    /// The Epanechnikov kernel's profile: weight 1 for `rho < 1` (Eq. 8), 0 beyond.
+    Epanechnikov,
+}
+
+impl Kernel {
+    /// The weight of a candidate at squared range distance `rho2`.
+    #[inline]
+    pub fn weight(self, rho2: f64) -> f64 {
+        match self {
+            Kernel::Gaussian => (-0.5 * rho2).exp(),
+            Kernel::Epanechnikov => {
+                if rho2 < 1.0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
+/// How step 3 decides that two modes are similar.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Clustering {
+    /// Neighbours whose modes are closer than `r` in space and closer than 1
+    /// in range distance.
+    Pairwise,
+    /// The paper's octree variant: modes in the same cell of size `r` (cells
+    /// keyed to a global origin, so every tile cuts the same cells) and
+    /// closer than 1 in range distance.
+    Octree,
+}
+
+/// Everything that steers one run. `None` means "choose automatically".
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Params {
+    pub method: Method,
+    /// Neighbourhood size k; `None`: chosen from the estimated noise level.
+    pub k: Option<usize>,
+    /// Passes of the four steps; `None`: chosen from the estimated noise level.
+    pub iterations: Option<usize>,
+    pub kernel: Kernel,
+    /// Normal bandwidth `h_n`; `None`: the paper's automatic rule.
+    pub h_normal: Option<f64>,
+    /// Curvature bandwidth `h_H`; `None`: the paper's automatic rule.
+    pub h_curvature: Option<f64>,
+    /// Mean-shift step limit.
+    pub max_shift_steps: usize,
+    /// Mean-shift convergence: stop when the range shift falls below this
+    /// (in bandwidth units).
+    pub shift_epsilon: f64,
+    pub clustering: Clustering,
+    /// Mode-similarity radius `r`, in units of local spacing (pairwise) or
+    /// of the global median spacing (octree cell size).
+    pub mode_radius: f64,
+    /// Spatial kernel width `s_d` of Eq. 14, in units of local spacing.
+    pub sigma_spatial: f64,
+    /// Normal-offset kernel width `s_h` of Eq. 14, in units of local spacing.
+    pub sigma_offset: f64,
+    /// Curvature kernel width `s_H` of Eq. 14, in units of `h_H`.
+    pub sigma_curvature: f64,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            method: Method::MeanShift,
+            k: None,
+            iterations: None,
+            kernel: Kernel::Gaussian,
+            h_normal: None,
+            h_curvature: None,
+            max_shift_steps: 20,
+            shift_epsilon: 1e-3,
+            clustering: Clustering::Pairwise,
+            mode_radius: 2.0,
+            sigma_spatial: 1.0,
+            sigma_offset: 1.0,
+            sigma_curvature: 1.0,
+        }
+    }
+}
+
+impl Params {
+    /// Checks ranges; the error names the parameter.
+    pub fn validate(&self) -> crate::Result<()> {
+        let bad = |name: &'static str, what: &str| {
+            Err(crate::Error::InvalidParameter {
+                name,
+                what: what.to_string(),
+            })
+        };
+        if let Some(k) = self.k {
+            if !(1..=1024).contains(&k) {
+                return bad("k", "must be between 1 and 1024");
+            }
+        }
+        if let Some(it) = self.iterations {
+            if it > 1000 {
+                return bad("iterations", "must be at most 1000");
+            }
+        }
+        let positive = [
+            ("h-normal", self.h_normal),
+            ("h-curvature", self.h_curvature),
+            ("mode-radius", Some(self.mode_radius)),
+            ("sigma-spatial", Some(self.sigma_spatial)),
+            ("sigma-offset", Some(self.sigma_offset)),
+            ("sigma-curvature", Some(self.sigma_curvature)),
+            ("shift-epsilon", Some(self.shift_epsilon)),
+        ];
+        for (name, v) in positive {
+            if let Some(v) = v {
+                if !(v > 0.0 && v.is_finite()) {
+                    return bad(name, "must be a positive finite number");
+                }
+            }
+        }
+        Ok(())
+    }
+}

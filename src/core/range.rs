@@ -1,0 +1,271 @@
+//! Step 1b: the range component `p_i^r = (n_i, H_i)` and its bandwidths.
+//!
+//! PCA of `N_k(i) ∪ {i}`: covariance `C_i` (Eq. 5), normal `n_i` = the
+//! eigenvector of the smallest eigenvalue (Eq. 6), surface variation
+//! `H_i = l1 / (l1 + l2 + l3)` (Eq. 7).
+
+use super::geom::{self, Sym3, Vec3};
+use super::neighbors::KnnGraph;
+use rayon::prelude::*;
+
+/// The range part of a generalised point: an unsigned unit normal and the
+/// surface variation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Range {
+    /// Unit normal, sign arbitrary.
+    pub n: Vec3,
+    /// Surface variation in `[0, 1/3]`; 0 for a degenerate neighbourhood.
+    pub h: f64,
+}
+
+/// Range bandwidths `h^r = (h_n, h_H)`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Bandwidth {
+    /// For normals: differences `|n_a - n_b|` are divided by this.
+    pub normal: f64,
+    /// For surface variation.
+    pub curvature: f64,
+}
+
+impl Bandwidth {
+    /// `rho(a, b)²` (DESIGN §1): the squared range distance in bandwidth
+    /// units, with `b`'s normal sign-aligned to `a`'s first.
+    #[inline]
+    pub fn rho2(&self, a: &Range, b: &Range) -> f64 {
+        let nb = geom::aligned(b.n, a.n);
+        let dn2 = geom::dist2(a.n, nb);
+        let dh = a.h - b.h;
+        dn2 / (self.normal * self.normal) + dh * dh / (self.curvature * self.curvature)
+    }
+}
+
+/// PCA over a set of points given by a centre and its neighbours: returns
+/// the range and the covariance's eigenvalues (ascending).
+pub fn pca(positions: &[Vec3], centre: usize, neighbors: &[u32]) -> (Range, [f64; 3]) {
+    let count = (neighbors.len() + 1) as f64;
+    // Centre on v_i before summing: the covariance of points that are far
+    // from the origin loses digits otherwise.
+    let o = positions[centre];
+    let mut mean = [0.0; 3];
+    for &j in neighbors {
+        mean = geom::add(mean, geom::sub(positions[j as usize], o));
+    }
+    mean = geom::scale(mean, 1.0 / count);
+    // Eq. 5: C_i = sum (q - v̄)(q - v̄)^T over N_k(i) ∪ {i}.
+    let mut c: Sym3 = [0.0; 6];
+    let mut accumulate = |d: Vec3| {
+        c[0] += d[0] * d[0];
+        c[1] += d[0] * d[1];
+        c[2] += d[0] * d[2];
+        c[3] += d[1] * d[1];
+        c[4] += d[1] * d[2];
+        c[5] += d[2] * d[2];
+    };
+    accumulate(geom::scale(mean, -1.0));
+    for &j in neighbors {
+        accumulate(geom::sub(geom::sub(positions[j as usize], o), mean));
+    }
+    match geom::sym3_eigen(&c) {
+        Some(e) => {
+            let [l1, l2, l3] = e.values;
+            let total = l1 + l2 + l3;
+            // Eq. 7; a degenerate (all-identical) neighbourhood has H = 0.
+            let h = if total > 0.0 { l1 / total } else { 0.0 };
+            (
+                Range {
+                    n: e.smallest_vector, // Eq. 6
+                    h,
+                },
+                e.values,
+            )
+        }
+        None => (
+            Range {
+                n: [0.0, 0.0, 1.0],
+                h: 0.0,
+            },
+            [0.0; 3],
+        ),
+    }
+}
+
+/// Step 1 for every point of the region: `p_i^r` from the current positions.
+pub fn estimate(positions: &[Vec3], graph: &KnnGraph) -> Vec<Range> {
+    (0..positions.len())
+        .into_par_iter()
+        .map(|i| pca(positions, i, graph.of(i)).0)
+        .collect()
+}
+
+/// Mean distance from each point to its neighbours at the current
+/// positions: the local point spacing that scales every spatial default.
+pub fn mean_neighbor_distance(positions: &[Vec3], graph: &KnnGraph) -> Vec<f64> {
+    (0..positions.len())
+        .into_par_iter()
+        .map(|i| {
+            let nb = graph.of(i);
+            if nb.is_empty() {
+                return 0.0;
+            }
+            let s: f64 = nb
+                .iter()
+                .map(|&j| geom::norm(geom::sub(positions[j as usize], positions[i])))
+                .sum();
+            s / nb.len() as f64
+        })
+        .collect()
+}
+
+/// Fixed-point scale for the exact accumulation of bandwidth statistics: a
+/// sum of integers does not depend on the order it is taken in, so the
+/// bandwidth is the same whichever way the cloud is split into tiles.
+const FIXED_POINT: f64 = (1u64 << 40) as f64;
+
+/// The per-point terms of the automatic bandwidth (Step 1 of the paper):
+/// `L∞^i`, the largest difference of the range vector to a spatial
+/// neighbour, per component, summed exactly over the points selected.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BandwidthSum {
+    normal: u128,
+    curvature: u128,
+    count: u64,
+}
+
+impl BandwidthSum {
+    /// Adds the terms of the points `selected` (local indices).
+    pub fn accumulate(
+        ranges: &[Range],
+        graph: &KnnGraph,
+        selected: impl IndexedParallelIterator<Item = usize>,
+    ) -> BandwidthSum {
+        selected
+            .map(|i| {
+                let ri = &ranges[i];
+                let (mut dn, mut dh) = (0.0f64, 0.0f64);
+                for &j in graph.of(i) {
+                    let rj = &ranges[j as usize];
+                    dn = dn.max(geom::norm(geom::sub(ri.n, geom::aligned(rj.n, ri.n))));
+                    dh = dh.max((ri.h - rj.h).abs());
+                }
+                BandwidthSum {
+                    normal: (dn * FIXED_POINT).round() as u128,
+                    curvature: (dh * FIXED_POINT).round() as u128,
+                    count: 1,
+                }
+            })
+            .reduce(BandwidthSum::default, BandwidthSum::merge)
+    }
+
+    /// The sum of two partial sums (associative and commutative).
+    pub fn merge(self, other: BandwidthSum) -> BandwidthSum {
+        BandwidthSum {
+            normal: self.normal + other.normal,
+            curvature: self.curvature + other.curvature,
+            count: self.count + other.count,
+        }
+    }
+
+    /// `h^r` = the mean of `L∞^i`, floored so that a perfectly flat or
+    /// perfectly uniform cloud does not divide by zero.
+    pub fn bandwidth(&self) -> Bandwidth {
+        let mean = |s: u128| {
+            if self.count == 0 {
+                0.0
+            } else {
+                s as f64 / FIXED_POINT / self.count as f64
+            }
+        };
+        Bandwidth {
+            normal: mean(self.normal).max(1e-3),
+            curvature: mean(self.curvature).max(1e-4),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pca_of_an_exact_plane() {
+        // A tilted plane through (1e6, 1e6, 0): far from the origin on purpose.
+        let n_true = geom::normalized([1.0, 2.0, 2.0]).unwrap();
+        let u = geom::normalized(geom::cross(n_true, [1.0, 0.0, 0.0])).unwrap();
+        let v = geom::cross(n_true, u);
+        let o = [1e6, 1e6, 0.0];
+        let mut pts = vec![o];
+        for a in -2..=2 {
+            for b in -2..=2 {
+                if a != 0 || b != 0 {
+                    pts.push(geom::add(
+                        o,
+                        geom::add(geom::scale(u, a as f64 * 0.1), geom::scale(v, b as f64 * 0.1)),
+                    ));
+                }
+            }
+        }
+        let nb: Vec<u32> = (1..pts.len() as u32).collect();
+        let (r, ev) = pca(&pts, 0, &nb);
+        assert!(geom::dot(r.n, n_true).abs() > 1.0 - 1e-12, "{:?}", r.n);
+        assert!(r.h < 1e-12, "H = {}", r.h);
+        assert!(ev[0] < 1e-12 * ev[2]);
+    }
+
+    #[test]
+    fn pca_on_a_sphere_gives_radial_normals_and_growing_variation() {
+        // Points on a unit sphere around the north pole: the normal is the
+        // radius; H grows with the patch's angular size.
+        let patch = |half_angle: f64| {
+            let mut pts = vec![[0.0, 0.0, 1.0]];
+            for ring in 1..=3 {
+                let t = half_angle * ring as f64 / 3.0;
+                for s in 0..8 {
+                    let p = s as f64 * std::f64::consts::PI / 4.0;
+                    pts.push([t.sin() * p.cos(), t.sin() * p.sin(), t.cos()]);
+                }
+            }
+            let nb: Vec<u32> = (1..pts.len() as u32).collect();
+            pca(&pts, 0, &nb).0
+        };
+        let small = patch(0.05);
+        let large = patch(0.3);
+        assert!(small.n[2].abs() > 1.0 - 1e-9);
+        assert!(large.n[2].abs() > 1.0 - 1e-9);
+        assert!(small.h > 0.0 && small.h < large.h, "{} {}", small.h, large.h);
+        // For a spherical cap of half-angle t, H ≈ t²/16 for small t.
+        assert!((large.h / (0.3f64 * 0.3 / 16.0) - 1.0).abs() < 0.5, "{}", large.h);
+    }
+
+    #[test]
+    fn degenerate_neighbourhoods() {
+        let pts = vec![[1.0, 2.0, 3.0]; 5];
+        let (r, _) = pca(&pts, 0, &[1, 2, 3, 4]);
+        assert_eq!(r.h, 0.0);
+        assert!((geom::norm(r.n) - 1.0).abs() < 1e-12);
+        // Collinear points: any normal perpendicular to the line is valid.
+        let line: Vec<Vec3> = (0..6).map(|i| [i as f64, 0.0, 0.0]).collect();
+        let (r, _) = pca(&line, 0, &[1, 2, 3, 4, 5]);
+        assert!(r.n[0].abs() < 1e-9 && (geom::norm(r.n) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rho_is_sign_invariant() {
+        let bw = Bandwidth {
+            normal: 0.5,
+            curvature: 0.1,
+        };
+        let a = Range {
+            n: [0.0, 0.0, 1.0],
+            h: 0.02,
+        };
+        let b = Range {
+            n: [0.0, 0.6, 0.8],
+            h: 0.05,
+        };
+        let b_flipped = Range {
+            n: [0.0, -0.6, -0.8],
+            h: 0.05,
+        };
+        assert_eq!(bw.rho2(&a, &b), bw.rho2(&a, &b_flipped));
+    }
+}

@@ -1,0 +1,61 @@
+//! Typed errors of the library. Every variant that concerns a file names it,
+//! says what is wrong and, where there is one, what to do about it.
+
+use std::path::PathBuf;
+
+/// The library's result type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Everything that can go wrong in msdenoise.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// An I/O error on a named file.
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+
+    /// The file's extension names no format msdenoise reads or writes.
+    #[error("{path}: unknown point format (expected .ply, .xyz, .txt, .las or .laz)")]
+    UnknownFormat { path: PathBuf },
+
+    /// The file is of a known format but its content is not valid.
+    #[error("{path}: {what}")]
+    Malformed { path: PathBuf, what: String },
+
+    /// A valid file that uses a feature msdenoise does not support.
+    #[error("{path}: unsupported: {what}")]
+    Unsupported { path: PathBuf, what: String },
+
+    /// The `las` crate rejected the file.
+    #[error("{path}: {source}")]
+    Las {
+        path: PathBuf,
+        #[source]
+        source: las::Error,
+    },
+
+    /// A parameter is out of its valid range.
+    #[error("invalid parameter {name}: {what}")]
+    InvalidParameter { name: &'static str, what: String },
+}
+
+impl Error {
+    /// Wraps an I/O error with the file it happened on.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.into(),
+            source,
+        }
+    }
+
+    /// A malformed-file error.
+    pub fn malformed(path: impl Into<PathBuf>, what: impl Into<String>) -> Self {
+        Error::Malformed {
+            path: path.into(),
+            what: what.into(),
+        }
+    }
+}

@@ -1,0 +1,20 @@
+//! # msdenoise
+//!
+//! Mean shift denoising of point-sampled surfaces (Hu, Peng, Forrest), as a
+//! library: PCA normals and surface variation as the range (step 1), a mean
+//! shift in the joint spatial–range domain (step 2), clustering of similar
+//! modes (step 3), and a trilateral filter along the filtered normal (step 4).
+//!
+//! Module map:
+//! - [`core`]: the algorithm on one *region* — a set of points of which the
+//!   first `n_interior` are interior and the rest halo. The whole cloud in
+//!   memory is the region whose points are all interior.
+//! - [`io`]: PLY, XYZ and LAS/LAZ readers and writers that keep every
+//!   attribute.
+//! - [`error`]: typed errors.
+
+pub mod core;
+pub mod error;
+pub mod io;
+
+pub use error::{Error, Result};
