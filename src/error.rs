@@ -37,6 +37,10 @@ pub enum Error {
         source: las::Error,
     },
 
+    /// A write would replace the file the point set was read from.
+    #[error("{path}: refusing to overwrite the input file; write the output to a different path")]
+    OverwritesInput { path: PathBuf },
+
     /// A parameter is out of its valid range.
     #[error("invalid parameter {name}: {what}")]
     InvalidParameter { name: &'static str, what: String },

@@ -1,0 +1,870 @@
+//! LAS / LAZ 1.0–1.4, point formats 0–10, through the `las` crate.
+//!
+//! Points are kept as the raw point records of the file (`las::PointData`),
+//! so a write back changes exactly the X, Y, Z integers of each record and
+//! nothing else; the header (version, point format, scale, offset, GUID,
+//! dates, system identifier, ...), every VLR and EVLR and the padding are
+//! kept. The `laszip encoded` VLR is dropped and re-created as needed, so
+//! LAS → LAZ and LAZ → LAS work by the output extension.
+//!
+//! A new coordinate that does not fit in an `i32` with the header's scale
+//! and offset is an [`Error::Unsupported`] naming the point and the
+//! coordinate.
+//!
+//! Extra bytes: the `EXTRA_BYTES` VLR (`LASF_Spec`, record 4) is parsed
+//! (types 1–10 are readable by name; a scale or offset in the descriptor is
+//! applied). New fields are appended to every record and described by new
+//! 192-byte descriptors (existing undocumented extra bytes get a type-0
+//! descriptor first, so offsets stay right).
+//!
+//! Standard fields by name (see [`crate::io`] for the full list):
+//! `intensity`, `return_number`, `number_of_returns`, `classification`,
+//! flags, `scan_angle` (degrees), `user_data`, `point_source_id`,
+//! `gps_time`, `red`/`green`/`blue`, `nir`, waveform fields.
+//!
+//! Not kept: the LAS 1.3 "waveform data packets internal" bit and start of
+//! waveform data (the `las` crate does not write them).
+
+use super::column::{get_num, put_num, Col, ColumnData, Num, ScalarType};
+use super::{unfit_value, NewFields};
+use crate::{Error, Result};
+use ::las::{
+    point::Format as PointFormat, Builder, Header, PointData, PointDataBuilder, Transform, Vector,
+    Vlr,
+};
+use std::fs::File;
+use std::io::{BufReader, BufWriter, Seek, SeekFrom};
+use std::path::Path;
+
+const EB_USER: &str = "LASF_Spec";
+const EB_RECORD: u16 = 4;
+const EB_DESC_LEN: usize = 192;
+
+#[derive(Clone, Copy, Debug)]
+enum StdKind {
+    Int(ScalarType),
+    Bits { shift: u8, width: u8 },
+    Angle(ScalarType, f64),
+}
+
+/// A standard LAS point field: name, byte offset in the record, encoding.
+#[derive(Clone, Copy, Debug)]
+struct StdField {
+    name: &'static str,
+    offset: usize,
+    kind: StdKind,
+}
+
+impl StdField {
+    fn export_type(&self) -> ScalarType {
+        match self.kind {
+            StdKind::Int(t) => t,
+            StdKind::Bits { .. } => ScalarType::U8,
+            StdKind::Angle(..) => ScalarType::F32,
+        }
+    }
+
+    fn get(&self, rec: &[u8]) -> Num {
+        let o = self.offset;
+        match self.kind {
+            StdKind::Int(t) => get_num(&rec[o..o + t.size()], t, false),
+            StdKind::Bits { shift, width } => {
+                Num::I(((rec[o] >> shift) & ((1u8 << width) - 1)) as i128)
+            }
+            StdKind::Angle(t, unit) => {
+                Num::F(get_num(&rec[o..o + t.size()], t, false).to_f64() * unit)
+            }
+        }
+    }
+
+    /// `false` if `v` is not exactly representable.
+    fn set(&self, rec: &mut [u8], v: Num) -> bool {
+        let o = self.offset;
+        match self.kind {
+            StdKind::Int(t) => put_num(&mut rec[o..o + t.size()], t, v, false),
+            StdKind::Bits { shift, width } => {
+                let mask = (1u8 << width) - 1;
+                match v.to_int() {
+                    Some(i) if (0..=mask as i128).contains(&i) => {
+                        rec[o] = (rec[o] & !(mask << shift)) | ((i as u8) << shift);
+                        true
+                    }
+                    _ => false,
+                }
+            }
+            StdKind::Angle(t, unit) => {
+                let f = v.to_f64();
+                let raw = (f / unit).round();
+                if !raw.is_finite() || (raw * unit - f).abs() > unit * 0.01 {
+                    return false;
+                }
+                put_num(&mut rec[o..o + t.size()], t, Num::F(raw), false)
+            }
+        }
+    }
+}
+
+fn std_fields(format: u8) -> Vec<StdField> {
+    use ScalarType::*;
+    let int = |name, offset, t| StdField {
+        name,
+        offset,
+        kind: StdKind::Int(t),
+    };
+    let bits = |name, offset, shift, width| StdField {
+        name,
+        offset,
+        kind: StdKind::Bits { shift, width },
+    };
+    let mut f = vec![int("intensity", 12, U16)];
+    let mut off;
+    if format < 6 {
+        f.extend([
+            bits("return_number", 14, 0, 3),
+            bits("number_of_returns", 14, 3, 3),
+            bits("scan_direction_flag", 14, 6, 1),
+            bits("edge_of_flight_line", 14, 7, 1),
+            bits("classification", 15, 0, 5),
+            bits("synthetic", 15, 5, 1),
+            bits("key_point", 15, 6, 1),
+            bits("withheld", 15, 7, 1),
+            StdField {
+                name: "scan_angle",
+                offset: 16,
+                kind: StdKind::Angle(I8, 1.0),
+            },
+            int("user_data", 17, U8),
+            int("point_source_id", 18, U16),
+        ]);
+        off = 20;
+        if matches!(format, 1 | 3 | 4 | 5) {
+            f.push(int("gps_time", off, F64));
+            off += 8;
+        }
+        if matches!(format, 2 | 3 | 5) {
+            f.extend([
+                int("red", off, U16),
+                int("green", off + 2, U16),
+                int("blue", off + 4, U16),
+            ]);
+            off += 6;
+        }
+    } else {
+        f.extend([
+            bits("return_number", 14, 0, 4),
+            bits("number_of_returns", 14, 4, 4),
+            bits("synthetic", 15, 0, 1),
+            bits("key_point", 15, 1, 1),
+            bits("withheld", 15, 2, 1),
+            bits("overlap", 15, 3, 1),
+            bits("scanner_channel", 15, 4, 2),
+            bits("scan_direction_flag", 15, 6, 1),
+            bits("edge_of_flight_line", 15, 7, 1),
+            int("classification", 16, U8),
+            int("user_data", 17, U8),
+            StdField {
+                name: "scan_angle",
+                offset: 18,
+                kind: StdKind::Angle(I16, 0.006),
+            },
+            int("point_source_id", 20, U16),
+            int("gps_time", 22, F64),
+        ]);
+        off = 30;
+        if matches!(format, 7 | 8 | 10) {
+            f.extend([
+                int("red", 30, U16),
+                int("green", 32, U16),
+                int("blue", 34, U16),
+            ]);
+            off = 36;
+        }
+        if matches!(format, 8 | 10) {
+            f.push(int("nir", 36, U16));
+            off = 38;
+        }
+    }
+    if matches!(format, 4 | 5 | 9 | 10) {
+        f.extend([
+            int("wave_packet_descriptor_index", off, U8),
+            int("byte_offset_to_waveform_data", off + 1, U64),
+            int("waveform_packet_size", off + 9, U32),
+            int("return_point_waveform_location", off + 13, F32),
+            int("x_t", off + 17, F32),
+            int("y_t", off + 21, F32),
+            int("z_t", off + 25, F32),
+        ]);
+    }
+    f
+}
+
+/// One field described by the EXTRA_BYTES VLR.
+#[derive(Clone, Debug)]
+struct ExtraDim {
+    name: String,
+    /// Byte offset within the point record.
+    offset: usize,
+    size: usize,
+    /// `None` for undocumented bytes and deprecated array types.
+    ty: Option<ScalarType>,
+    scale: Option<f64>,
+    add: Option<f64>,
+}
+
+impl ExtraDim {
+    fn get(&self, rec: &[u8]) -> Option<Num> {
+        let t = self.ty?;
+        let raw = get_num(&rec[self.offset..self.offset + t.size()], t, false);
+        Some(if self.scale.is_some() || self.add.is_some() {
+            Num::F(raw.to_f64() * self.scale.unwrap_or(1.0) + self.add.unwrap_or(0.0))
+        } else {
+            raw
+        })
+    }
+
+    fn set(&self, rec: &mut [u8], v: Num) -> bool {
+        let Some(t) = self.ty else { return false };
+        let v = if self.scale.is_some() || self.add.is_some() {
+            let raw = (v.to_f64() - self.add.unwrap_or(0.0)) / self.scale.unwrap_or(1.0);
+            Num::F(if t.is_float() { raw } else { raw.round() })
+        } else {
+            v
+        };
+        put_num(&mut rec[self.offset..self.offset + t.size()], t, v, false)
+    }
+
+    fn export_type(&self) -> Option<ScalarType> {
+        let t = self.ty?;
+        Some(if self.scale.is_some() || self.add.is_some() {
+            ScalarType::F64
+        } else {
+            t
+        })
+    }
+}
+
+fn is_eb_vlr(v: &Vlr) -> bool {
+    v.user_id == EB_USER && v.record_id == EB_RECORD
+}
+
+/// Parses the EXTRA_BYTES descriptors that fit in the records' extra bytes.
+fn parse_extra_dims(header: &Header) -> Vec<ExtraDim> {
+    let fmt = header.point_format();
+    let total = fmt.extra_bytes as usize;
+    let base = fmt.len() as usize - total;
+    let Some(vlr) = header.all_vlrs().find(|v| is_eb_vlr(v)) else {
+        return Vec::new();
+    };
+    let mut dims = Vec::new();
+    let mut off = 0usize;
+    for d in vlr.data.chunks_exact(EB_DESC_LEN) {
+        let (code, options) = (d[2], d[3]);
+        let (size, ty) = match code {
+            0 => (options as usize, None),
+            1..=10 => {
+                let t = ScalarType::from_las_code(code).unwrap_or(ScalarType::U8);
+                (t.size(), Some(t))
+            }
+            11..=30 => {
+                let k = if code <= 20 { 2 } else { 3 };
+                let base_code = code - if code <= 20 { 10 } else { 20 };
+                let t = ScalarType::from_las_code(base_code).unwrap_or(ScalarType::U8);
+                (k * t.size(), None)
+            }
+            _ => break,
+        };
+        if off + size > total {
+            break;
+        }
+        let name_bytes = &d[4..36];
+        let end = name_bytes.iter().position(|&b| b == 0).unwrap_or(32);
+        let name = String::from_utf8_lossy(&name_bytes[..end])
+            .trim_end()
+            .to_string();
+        let f64_at = |o: usize| {
+            let mut b = [0u8; 8];
+            b.copy_from_slice(&d[o..o + 8]);
+            f64::from_le_bytes(b)
+        };
+        dims.push(ExtraDim {
+            name,
+            offset: base + off,
+            size,
+            ty,
+            scale: (options & 8 != 0).then(|| f64_at(112)),
+            add: (options & 16 != 0).then(|| f64_at(136)),
+        });
+        off += size;
+    }
+    dims
+}
+
+/// A 192-byte extra-bytes descriptor.
+fn descriptor(name: &str, code: u8, options: u8) -> [u8; EB_DESC_LEN] {
+    let mut d = [0u8; EB_DESC_LEN];
+    d[2] = code;
+    d[3] = options;
+    let n = name.len().min(32);
+    d[4..4 + n].copy_from_slice(&name.as_bytes()[..n]);
+    let desc = b"msdenoise";
+    d[160..160 + desc.len()].copy_from_slice(desc);
+    d
+}
+
+/// Everything of a LAS/LAZ file except the positions.
+#[derive(Clone)]
+pub(crate) struct LasData {
+    header: Header,
+    points: PointData,
+    std: Vec<StdField>,
+    dims: Vec<ExtraDim>,
+}
+
+impl LasData {
+    pub(crate) fn is_compressed(&self) -> bool {
+        self.header.point_format().is_compressed
+    }
+
+    fn records(&self) -> std::slice::ChunksExact<'_, u8> {
+        self.points
+            .raw_bytes()
+            .chunks_exact(self.points.record_len())
+    }
+
+    fn dim(&self, name: &str) -> Option<&ExtraDim> {
+        self.dims.iter().find(|d| d.name == name && d.ty.is_some())
+    }
+
+    fn std_field(&self, name: &str) -> Option<StdField> {
+        self.std.iter().find(|f| f.name == name).copied()
+    }
+
+    pub(crate) fn has_field(&self, name: &str) -> bool {
+        self.dim(name).is_some() || self.std_field(name).is_some()
+    }
+
+    pub(crate) fn scalar(&self, name: &str) -> Option<Vec<f64>> {
+        if let Some(d) = self.dim(name) {
+            return self.records().map(|r| d.get(r).map(Num::to_f64)).collect();
+        }
+        let f = self.std_field(name)?;
+        Some(self.records().map(|r| f.get(r).to_f64()).collect())
+    }
+
+    pub(crate) fn scalar_names(&self) -> Vec<String> {
+        let mut names: Vec<String> = self.std.iter().map(|f| f.name.to_string()).collect();
+        for d in &self.dims {
+            if d.ty.is_some() && !names.contains(&d.name) {
+                names.push(d.name.clone());
+            }
+        }
+        names
+    }
+
+    pub(crate) fn set_scalar(&mut self, name: &str, values: &[f64]) -> Option<Result<(), String>> {
+        let len = self.points.record_len();
+        let n = self.points.len();
+        enum Target {
+            Dim(ExtraDim),
+            Std(StdField),
+        }
+        let target = match self.dim(name) {
+            Some(d) => Target::Dim(d.clone()),
+            None => Target::Std(self.std_field(name)?),
+        };
+        // Check every value before changing anything.
+        let mut scratch = self.points.raw_bytes().get(..len).map(<[u8]>::to_vec);
+        for (i, &v) in values.iter().enumerate() {
+            let Some(rec) = scratch.as_deref_mut() else {
+                break;
+            };
+            let ok = match &target {
+                Target::Dim(d) => d.set(rec, Num::F(v)),
+                Target::Std(f) => f.set(rec, Num::F(v)),
+            };
+            if !ok {
+                return Some(Err(format!(
+                    "value {v} of point {i} cannot be stored exactly in the LAS field"
+                )));
+            }
+        }
+        scratch.take();
+        let bytes = self.points.resize_for(n);
+        for (rec, &v) in bytes.chunks_exact_mut(len).zip(values) {
+            match &target {
+                Target::Dim(d) => d.set(rec, Num::F(v)),
+                Target::Std(f) => f.set(rec, Num::F(v)),
+            };
+        }
+        Some(Ok(()))
+    }
+
+    /// Standard fields and typed extra-bytes fields as columns.
+    pub(crate) fn export(&self) -> Vec<(String, ColumnData)> {
+        let n = self.points.len();
+        let mut out: Vec<(String, ColumnData)> = Vec::new();
+        for f in &self.std {
+            let mut c = ColumnData::with_capacity(f.export_type(), n);
+            for r in self.records() {
+                c.push_num(f.get(r));
+            }
+            out.push((f.name.to_string(), c));
+        }
+        for d in &self.dims {
+            let Some(t) = d.export_type() else { continue };
+            let mut c = ColumnData::with_capacity(t, n);
+            for r in self.records() {
+                if let Some(v) = d.get(r) {
+                    c.push_num(v);
+                }
+            }
+            if let Some(slot) = out.iter_mut().find(|(nm, _)| *nm == d.name) {
+                slot.1 = c;
+            } else {
+                out.push((d.name.clone(), c));
+            }
+        }
+        out
+    }
+}
+
+fn las_err(path: &Path) -> impl Fn(::las::Error) -> Error + '_ {
+    move |source| Error::Las {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Reads a LAS or LAZ file.
+pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, LasData)> {
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    let mut buf = BufReader::new(file);
+    let raw = ::las::raw::Header::read_from(&mut buf).map_err(las_err(path))?;
+    let n_evlrs = raw.evlr.map_or(0, |e| e.number_of_evlrs);
+    let mut file = buf.into_inner();
+    file.seek(SeekFrom::Start(0))
+        .map_err(|e| Error::io(path, e))?;
+    let mut reader = ::las::Reader::new(BufReader::new(file)).map_err(las_err(path))?;
+    let mut header = reader.header().clone();
+    let n = header.number_of_points();
+    if !header.point_format().is_compressed {
+        let need = u64::from(raw.offset_to_point_data)
+            .saturating_add(n.saturating_mul(u64::from(header.point_format().len())));
+        if need > file_len {
+            return Err(Error::malformed(
+                path,
+                format!(
+                    "LAS file truncated: the header announces {n} points ({need} bytes) but the \
+                     file has {file_len} bytes"
+                ),
+            ));
+        }
+    }
+    let points = reader.read_all().map_err(las_err(path))?;
+    if points.len() as u64 != n {
+        return Err(Error::malformed(
+            path,
+            format!("LAS header announces {n} points, read {}", points.len()),
+        ));
+    }
+    drop(reader);
+    // The `las` crate reads only the first EVLR; read all of them.
+    if n_evlrs > 1 {
+        if let Some(e) = raw.evlr {
+            let mut f = BufReader::new(File::open(path).map_err(|e| Error::io(path, e))?);
+            f.seek(SeekFrom::Start(e.start_of_first_evlr))
+                .map_err(|e| Error::io(path, e))?;
+            let mut evlrs = Vec::new();
+            for _ in 0..e.number_of_evlrs {
+                let v = ::las::raw::Vlr::read_from(&mut f, true).map_err(las_err(path))?;
+                evlrs.push(Vlr::new(v));
+            }
+            let mut b = Builder::from(header);
+            b.evlrs = evlrs;
+            header = b.into_header().map_err(las_err(path))?;
+        }
+    }
+    let positions: Vec<[f64; 3]> = points
+        .x()
+        .zip(points.y())
+        .zip(points.z())
+        .map(|((x, y), z)| [x, y, z])
+        .collect();
+    let format_id = header.point_format().to_u8().map_err(las_err(path))?;
+    let data = LasData {
+        std: std_fields(format_id),
+        dims: parse_extra_dims(&header),
+        header,
+        points,
+    };
+    Ok((positions, data))
+}
+
+/// Converts a coordinate to the raw integer of `t`, if it fits.
+fn to_raw(v: f64, t: &Transform) -> Option<i32> {
+    let r = ((v - t.offset) / t.scale).round();
+    (r.is_finite() && r >= i32::MIN as f64 && r <= i32::MAX as f64).then_some(r as i32)
+}
+
+/// Checks that every position fits the transforms.
+fn check_positions(path: &Path, positions: &[[f64; 3]], t: &Vector<Transform>) -> Result<()> {
+    for (i, p) in positions.iter().enumerate() {
+        for (a, (name, tr)) in [("x", &t.x), ("y", &t.y), ("z", &t.z)]
+            .into_iter()
+            .enumerate()
+        {
+            if to_raw(p[a], tr).is_none() {
+                return Err(Error::Unsupported {
+                    path: path.to_path_buf(),
+                    what: format!(
+                        "point {i}: {name} = {} cannot be represented with the header's scale {} \
+                         and offset {} (the scaled value does not fit in a 32-bit integer); \
+                         write to another format or move the points less",
+                        p[a], tr.scale, tr.offset
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+fn put_xyz(rec: &mut [u8], p: &[f64; 3], t: &Vector<Transform>) {
+    // Checked by `check_positions`.
+    let r = [
+        to_raw(p[0], &t.x).unwrap_or(0),
+        to_raw(p[1], &t.y).unwrap_or(0),
+        to_raw(p[2], &t.z).unwrap_or(0),
+    ];
+    rec[0..4].copy_from_slice(&r[0].to_le_bytes());
+    rec[4..8].copy_from_slice(&r[1].to_le_bytes());
+    rec[8..12].copy_from_slice(&r[2].to_le_bytes());
+}
+
+/// Appends extra-bytes descriptors for `fields` to the builder's
+/// EXTRA_BYTES VLR (creating it), documenting `documented..existing` first;
+/// returns the new fields' record offsets.
+fn add_extra_fields(
+    path: &Path,
+    b: &mut Builder,
+    dims: &[ExtraDim],
+    fields: &[(String, ScalarType)],
+) -> Result<Vec<usize>> {
+    let existing = b.point_format.extra_bytes as usize;
+    let base = b.point_format.len() as usize - existing;
+    let documented: usize = dims.iter().map(|d| d.size).sum();
+    let mut data: Vec<u8> = b
+        .vlrs
+        .iter()
+        .chain(&b.evlrs)
+        .find(|v| is_eb_vlr(v))
+        .map(|v| v.data[..(dims.len() * EB_DESC_LEN).min(v.data.len())].to_vec())
+        .unwrap_or_default();
+    let mut gap = existing - documented.min(existing);
+    let mut at = documented;
+    while gap > 0 {
+        let k = gap.min(255);
+        data.extend_from_slice(&descriptor(&format!("unknown_{at}"), 0, k as u8));
+        gap -= k;
+        at += k;
+    }
+    let mut offsets = Vec::new();
+    let mut total = existing;
+    for (name, t) in fields {
+        if name.len() > 32 {
+            return Err(Error::Unsupported {
+                path: path.to_path_buf(),
+                what: format!(
+                    "field name '{name}' is longer than the 32 bytes LAS extra bytes allow"
+                ),
+            });
+        }
+        data.extend_from_slice(&descriptor(name, t.las_code(), 0));
+        offsets.push(base + total);
+        total += t.size();
+    }
+    if base + total > u16::MAX as usize {
+        return Err(Error::Unsupported {
+            path: path.to_path_buf(),
+            what: format!("point records of {} bytes (LAS allows 65535)", base + total),
+        });
+    }
+    b.point_format.extra_bytes = total as u16;
+    let vlr = Vlr {
+        user_id: EB_USER.to_string(),
+        record_id: EB_RECORD,
+        description: "Extra Bytes Record".to_string(),
+        data,
+    };
+    if let Some(slot) = b.vlrs.iter_mut().find(|v| is_eb_vlr(v)) {
+        *slot = vlr;
+    } else if let Some(slot) = b.evlrs.iter_mut().find(|v| is_eb_vlr(v)) {
+        *slot = vlr;
+    } else {
+        b.vlrs.push(vlr);
+    }
+    Ok(offsets)
+}
+
+const CHUNK: usize = 1 << 18;
+
+/// Writes records produced by `fill(i, record)` to a new LAS/LAZ file.
+fn write_records(
+    file: File,
+    path: &Path,
+    header: Header,
+    n: usize,
+    mut fill: impl FnMut(std::ops::Range<usize>, &mut [u8]) -> Result<()>,
+) -> Result<File> {
+    let format = *header.point_format();
+    let transforms = *header.transforms();
+    let len = format.len() as usize;
+    let mut writer = ::las::Writer::new(BufWriter::with_capacity(1 << 20, file), header)
+        .map_err(las_err(path))?;
+    let mut body = || -> Result<()> {
+        let mut start = 0;
+        while start < n {
+            let m = CHUNK.min(n - start);
+            let mut buf = vec![0u8; m * len];
+            fill(start..start + m, &mut buf)?;
+            let pd = PointDataBuilder::new()
+                .with_format(format)
+                .with_transforms(transforms)
+                .build_from_bytes(buf)
+                .map_err(las_err(path))?;
+            writer.write_points(&pd).map_err(las_err(path))?;
+            start += m;
+        }
+        Ok(())
+    };
+    let result = body().and_then(|()| writer.close().map_err(las_err(path)));
+    match result {
+        Ok(()) => {
+            let inner = writer.into_inner().map_err(las_err(path))?;
+            inner
+                .into_inner()
+                .map_err(|e| Error::io(path, e.into_error()))
+        }
+        Err(e) => {
+            // `las::Writer` panics in Drop if closing fails: close it now,
+            // and if that fails too, leak it rather than panic.
+            if writer.close().is_err() {
+                std::mem::forget(writer);
+            }
+            Err(e)
+        }
+    }
+}
+
+/// Writes a LAS/LAZ read from a LAS/LAZ file back with new positions.
+pub(crate) fn write_same(
+    file: File,
+    path: &Path,
+    data: &LasData,
+    positions: &[[f64; 3]],
+    nf: &NewFields<'_>,
+    compress: bool,
+) -> Result<File> {
+    let mut b = Builder::from(data.header.clone());
+    b.vlrs.retain(|v| !::las::laz::is_laszip_vlr(v));
+    b.evlrs.retain(|v| !::las::laz::is_laszip_vlr(v));
+    b.point_format.is_compressed = compress;
+    let new_types: Vec<(String, ScalarType)> = nf
+        .appended
+        .iter()
+        .map(|(n, c)| (n.clone(), c.view().scalar_type()))
+        .collect();
+    let new_offsets = if new_types.is_empty() {
+        Vec::new()
+    } else {
+        add_extra_fields(path, &mut b, &data.dims, &new_types)?
+    };
+    let header = b.into_header().map_err(las_err(path))?;
+    let t = *header.transforms();
+    check_positions(path, positions, &t)?;
+    enum Target<'a> {
+        Dim(&'a ExtraDim),
+        Std(StdField),
+    }
+    let overrides: Vec<(&str, Target<'_>, &Col<'_>)> = nf
+        .overrides
+        .iter()
+        .filter_map(|(name, col)| {
+            let target = match data.dim(name) {
+                Some(d) => Target::Dim(d),
+                None => Target::Std(data.std_field(name)?),
+            };
+            Some((name.as_str(), target, col))
+        })
+        .collect();
+    let old_len = data.points.record_len();
+    let new_len = header.point_format().len() as usize;
+    let src = data.points.raw_bytes();
+    write_records(file, path, header, positions.len(), |rows, buf| {
+        for (k, rec) in buf.chunks_exact_mut(new_len).enumerate() {
+            let i = rows.start + k;
+            rec[..old_len].copy_from_slice(&src[i * old_len..(i + 1) * old_len]);
+            put_xyz(rec, &positions[i], &t);
+            for (name, target, col) in &overrides {
+                let v = col.view().num(i);
+                let ok = match target {
+                    Target::Dim(d) => d.set(rec, v),
+                    Target::Std(f) => f.set(rec, v),
+                };
+                if !ok {
+                    return Err(unfit_value(
+                        path,
+                        name,
+                        i,
+                        v.to_f64(),
+                        "the LAS field's type",
+                    ));
+                }
+            }
+        }
+        for ((name, col), (off, (_, ty))) in
+            nf.appended.iter().zip(new_offsets.iter().zip(&new_types))
+        {
+            let v = col.view();
+            v.encode_strided(*ty, rows.clone(), buf, new_len, *off, false)
+                .map_err(|i| unfit_value(path, name, i, v.num(i).to_f64(), "extra bytes"))?;
+        }
+        Ok(())
+    })
+}
+
+/// Scale and offset for one axis: a power of ten such that the half-extent
+/// spans at most 1e9 steps, offset at the centre.
+fn transform_for(min: f64, max: f64) -> Transform {
+    let half = (max - min) / 2.0;
+    let centre = min + half;
+    let exp = (half.max(1e-300) / 1e9).log10().ceil().max(-9.0);
+    let scale = 10f64.powi(exp as i32);
+    Transform {
+        scale,
+        offset: (centre / scale).round() * scale,
+    }
+}
+
+/// Writes a LAS/LAZ from another format's set.
+pub(crate) fn write_cross(
+    file: File,
+    path: &Path,
+    positions: &[[f64; 3]],
+    fields: &[(String, Col<'_>)],
+    compress: bool,
+) -> Result<File> {
+    let n = positions.len();
+    let field = |name: &str| {
+        fields
+            .iter()
+            .find(|(f, _)| f == name)
+            .map(|(_, c)| c.view())
+    };
+    let max_of = |name: &str| {
+        field(name).map_or(0.0, |v| {
+            (0..v.len()).map(|i| v.num(i).to_f64()).fold(0.0, f64::max)
+        })
+    };
+    let has_rgb = ["red", "green", "blue"].iter().all(|c| field(c).is_some());
+    let has_nir = has_rgb && field("nir").is_some();
+    let has_gps = field("gps_time").is_some();
+    let extended = has_nir
+        || field("overlap").is_some()
+        || field("scanner_channel").is_some()
+        || max_of("return_number") > 7.0
+        || max_of("number_of_returns") > 7.0
+        || max_of("classification") > 31.0;
+    let format_id: u8 = if extended {
+        match (has_rgb, has_nir) {
+            (true, true) => 8,
+            (true, false) => 7,
+            _ => 6,
+        }
+    } else {
+        u8::from(has_gps) + 2 * u8::from(has_rgb)
+    };
+    let std = std_fields(format_id);
+    let colour = |name: &str| matches!(name, "red" | "green" | "blue" | "nir");
+    let value = |name: &str, c: &Col<'_>, i: usize| {
+        let v = c.view();
+        match (colour(name), v) {
+            (true, super::column::ColView::U8(s)) => Num::I(s[i] as i128 * 257),
+            _ => v.num(i),
+        }
+    };
+    // Standard fields where every value fits, extra bytes for the rest.
+    let base_len = PointFormat::new(format_id).map_err(las_err(path))?.len() as usize;
+    let mut scratch = vec![0u8; base_len];
+    let mut std_map: Vec<(StdField, &str, &Col<'_>)> = Vec::new();
+    let mut extra: Vec<(String, ScalarType, &Col<'_>)> = Vec::new();
+    for (name, col) in fields {
+        let target = std.iter().find(|f| f.name == name.as_str()).copied();
+        let fits = target.is_some_and(|f| (0..n).all(|i| f.set(&mut scratch, value(name, col, i))));
+        match target {
+            Some(f) if fits => std_map.push((f, name, col)),
+            _ => extra.push((name.clone(), col.view().scalar_type(), col)),
+        }
+    }
+    let mut b = Builder::from((1, if extended { 4 } else { 2 }));
+    b.point_format = PointFormat::new(format_id).map_err(las_err(path))?;
+    b.point_format.is_compressed = compress;
+    b.generating_software = "msdenoise".to_string();
+    b.system_identifier = "msdenoise".to_string();
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for (i, p) in positions.iter().enumerate() {
+        for a in 0..3 {
+            if !p[a].is_finite() {
+                return Err(Error::Unsupported {
+                    path: path.to_path_buf(),
+                    what: format!("point {i}: coordinate {} is not finite", p[a]),
+                });
+            }
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    if n > 0 {
+        b.transforms = Vector {
+            x: transform_for(lo[0], hi[0]),
+            y: transform_for(lo[1], hi[1]),
+            z: transform_for(lo[2], hi[2]),
+        };
+    }
+    let types: Vec<(String, ScalarType)> = extra.iter().map(|(n, t, _)| (n.clone(), *t)).collect();
+    let offsets = if types.is_empty() {
+        Vec::new()
+    } else {
+        add_extra_fields(path, &mut b, &[], &types)?
+    };
+    let header = b.into_header().map_err(las_err(path))?;
+    let t = *header.transforms();
+    check_positions(path, positions, &t)?;
+    let len = header.point_format().len() as usize;
+    write_records(file, path, header, n, |rows, buf| {
+        for (k, rec) in buf.chunks_exact_mut(len).enumerate() {
+            let i = rows.start + k;
+            put_xyz(rec, &positions[i], &t);
+            for (f, name, col) in &std_map {
+                f.set(rec, value(name, col, i));
+            }
+        }
+        for ((name, ty, col), off) in extra.iter().zip(&offsets) {
+            let v = col.view();
+            v.encode_strided(*ty, rows.clone(), buf, len, *off, false)
+                .map_err(|i| unfit_value(path, name, i, v.num(i).to_f64(), "extra bytes"))?;
+        }
+        Ok(())
+    })
+}
+
+impl std::fmt::Debug for LasData {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LasData")
+            .field("format", self.header.point_format())
+            .field("points", &self.points.len())
+            .finish()
+    }
+}

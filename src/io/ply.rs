@@ -1,0 +1,1178 @@
+//! PLY (Stanford polygon file format) reading and writing, hand-written.
+//!
+//! Supported: `ascii`, `binary_little_endian` and `binary_big_endian`; any
+//! number of elements; scalar types `char`/`int8`, `uchar`/`uint8`,
+//! `short`/`int16`, `ushort`/`uint16`, `int`/`int32`, `uint`/`uint32`,
+//! `float`/`float32`, `double`/`float64`, and the `int64`/`uint64`
+//! extension; list properties anywhere.
+//!
+//! The `vertex` element must have scalar `x`, `y`, `z` of type `float` or
+//! `double`. Every other vertex property is decoded into a typed column
+//! ([`crate::io::PointSet::scalar`] reads scalar ones by name); other
+//! elements are kept as raw bytes (binary) or normalised token lines (ascii)
+//! and written back unchanged. Comments and `obj_info` lines are kept in
+//! order.
+//!
+//! Binary vertex data with only scalar properties is decoded column by
+//! column over fixed strides from the file read into memory in one go.
+
+use super::column::{decode_strided, get_num, put_num, Col, ColView, ColumnData, Num, ScalarType};
+use super::{unfit_value, write_err, NewFields};
+use crate::{Error, Result};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+/// A PLY body encoding.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Encoding {
+    Ascii,
+    BinaryLe,
+    BinaryBe,
+}
+
+impl Encoding {
+    fn name(self) -> &'static str {
+        match self {
+            Encoding::Ascii => "ascii",
+            Encoding::BinaryLe => "binary_little_endian",
+            Encoding::BinaryBe => "binary_big_endian",
+        }
+    }
+}
+
+/// A header line that is kept in order.
+#[derive(Clone, Debug)]
+pub(crate) enum HeaderItem {
+    Comment(String),
+    ObjInfo(String),
+    Element(usize),
+}
+
+/// A property declaration, with the type spellings of the input.
+#[derive(Clone, Debug)]
+pub(crate) struct PropDef {
+    name: String,
+    kind: PropKind,
+}
+
+#[derive(Clone, Debug)]
+enum PropKind {
+    Scalar(ScalarType, String),
+    List {
+        count: ScalarType,
+        count_name: String,
+        item: ScalarType,
+        item_name: String,
+    },
+}
+
+/// An element declaration plus, for elements other than `vertex`, its body.
+#[derive(Clone, Debug)]
+pub(crate) struct Element {
+    name: String,
+    count: usize,
+    props: Vec<PropDef>,
+    body: Vec<u8>,
+}
+
+/// The decoded values of one vertex property.
+#[derive(Clone, Debug)]
+enum VCol {
+    Pos(usize),
+    Scalar(ColumnData),
+    List {
+        /// `starts[i]..starts[i + 1]` are the items of vertex `i`.
+        starts: Vec<usize>,
+        items: ColumnData,
+    },
+}
+
+/// Everything of a PLY file except the vertex positions.
+#[derive(Clone, Debug)]
+pub(crate) struct PlyData {
+    encoding: Encoding,
+    version: String,
+    header: Vec<HeaderItem>,
+    elements: Vec<Element>,
+    vertex: usize,
+    /// One per property of the vertex element, in order.
+    vcols: Vec<VCol>,
+}
+
+impl PlyData {
+    fn vprops(&self) -> &[PropDef] {
+        &self.elements[self.vertex].props
+    }
+
+    fn find(&self, name: &str) -> Option<usize> {
+        self.vprops().iter().position(|p| p.name == name)
+    }
+
+    pub(crate) fn has_scalar(&self, name: &str) -> bool {
+        self.find(name).is_some()
+    }
+
+    pub(crate) fn scalar(&self, name: &str) -> Option<Vec<f64>> {
+        let i = self.find(name)?;
+        match &self.vcols[i] {
+            VCol::Scalar(c) => Some(c.view().to_f64_vec()),
+            _ => None,
+        }
+    }
+
+    pub(crate) fn scalar_names(&self) -> Vec<String> {
+        self.vprops()
+            .iter()
+            .zip(&self.vcols)
+            .filter(|(_, c)| matches!(c, VCol::Scalar(_)))
+            .map(|(p, _)| p.name.clone())
+            .collect()
+    }
+
+    /// Replaces a property's values, in its own type. `None` if the vertex
+    /// element has no property `name`.
+    pub(crate) fn set_scalar(&mut self, name: &str, values: &[f64]) -> Option<Result<(), String>> {
+        let i = self.find(name)?;
+        let ty = self.vprops()[i].kind.clone();
+        Some(match &mut self.vcols[i] {
+            VCol::Scalar(c) => {
+                let t = c.scalar_type();
+                match ColumnData::convert_from(t, ColView::F64(values)) {
+                    Ok(new) => {
+                        *c = new;
+                        Ok(())
+                    }
+                    Err(k) => Err(format!(
+                        "value {} of point {k} cannot be stored exactly as the PLY property's type {}",
+                        values[k],
+                        t.ply_name()
+                    )),
+                }
+            }
+            _ => Err(format!(
+                "the PLY vertex property is not a scalar ({:?}) and cannot be replaced",
+                ty
+            )),
+        })
+    }
+
+    /// Scalar vertex properties as columns.
+    pub(crate) fn export(&self) -> Vec<(String, Col<'_>)> {
+        self.vprops()
+            .iter()
+            .zip(&self.vcols)
+            .filter_map(|(p, c)| match c {
+                VCol::Scalar(c) => Some((p.name.clone(), Col::Borrowed(c.view()))),
+                _ => None,
+            })
+            .collect()
+    }
+}
+
+fn malformed(path: &Path, what: impl Into<String>) -> Error {
+    Error::malformed(path, what)
+}
+
+/// Parses the header; returns the data (bodies empty) and the body offset.
+fn parse_header(path: &Path, bytes: &[u8]) -> Result<(PlyData, usize)> {
+    let mut pos = 0usize;
+    let mut line_no = 0usize;
+    let mut encoding = None;
+    let mut version = String::new();
+    let mut header = Vec::new();
+    let mut elements: Vec<Element> = Vec::new();
+    let mut ended = false;
+    while pos < bytes.len() {
+        let end = bytes[pos..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(bytes.len(), |k| pos + k);
+        let raw = &bytes[pos..end];
+        pos = (end + 1).min(bytes.len());
+        line_no += 1;
+        let line = String::from_utf8_lossy(raw);
+        let line = line.trim_end_matches('\r');
+        if line_no == 1 {
+            if line.trim() != "ply" {
+                return Err(malformed(
+                    path,
+                    "not a PLY file: expected 'ply' as the first line",
+                ));
+            }
+            continue;
+        }
+        let mut toks = line.split_ascii_whitespace();
+        let keyword = match toks.next() {
+            Some(k) => k,
+            None => continue,
+        };
+        let toks: Vec<&str> = toks.collect();
+        let bad = |expected: &str| {
+            malformed(
+                path,
+                format!("PLY header line {line_no}: expected '{expected}', found '{line}'"),
+            )
+        };
+        match keyword {
+            "format" => {
+                if toks.len() != 2 {
+                    return Err(bad(
+                        "format ascii|binary_little_endian|binary_big_endian <version>",
+                    ));
+                }
+                encoding = Some(match toks[0] {
+                    "ascii" => Encoding::Ascii,
+                    "binary_little_endian" => Encoding::BinaryLe,
+                    "binary_big_endian" => Encoding::BinaryBe,
+                    _ => {
+                        return Err(bad(
+                            "format ascii|binary_little_endian|binary_big_endian <version>",
+                        ))
+                    }
+                });
+                version = toks[1].to_string();
+            }
+            "comment" | "obj_info" => {
+                let rest = line.trim_start()[keyword.len()..].to_string();
+                let rest = rest.strip_prefix([' ', '\t']).unwrap_or(&rest).to_string();
+                header.push(if keyword == "comment" {
+                    HeaderItem::Comment(rest)
+                } else {
+                    HeaderItem::ObjInfo(rest)
+                });
+            }
+            "element" => {
+                if toks.len() != 2 {
+                    return Err(bad("element <name> <count>"));
+                }
+                let count: usize = toks[1]
+                    .parse()
+                    .map_err(|_| bad("element <name> <count> with a non-negative integer count"))?;
+                header.push(HeaderItem::Element(elements.len()));
+                elements.push(Element {
+                    name: toks[0].to_string(),
+                    count,
+                    props: Vec::new(),
+                    body: Vec::new(),
+                });
+            }
+            "property" => {
+                let type_of = |s: &str| {
+                    ScalarType::from_ply_name(s).ok_or_else(|| {
+                        malformed(
+                            path,
+                            format!(
+                                "PLY header line {line_no}: expected a type (char, uchar, short, \
+                                 ushort, int, uint, float, double, int8, uint8, int16, uint16, \
+                                 int32, uint32, float32, float64), found '{s}'"
+                            ),
+                        )
+                    })
+                };
+                let kind_name = if toks.first() == Some(&"list") {
+                    if toks.len() != 4 {
+                        return Err(bad("property list <count type> <item type> <name>"));
+                    }
+                    let count = type_of(toks[1])?;
+                    if count.is_float() {
+                        return Err(bad("property list <integer count type> <item type> <name>"));
+                    }
+                    (
+                        PropKind::List {
+                            count,
+                            count_name: toks[1].to_string(),
+                            item: type_of(toks[2])?,
+                            item_name: toks[2].to_string(),
+                        },
+                        toks[3],
+                    )
+                } else {
+                    if toks.len() != 2 {
+                        return Err(bad("property <type> <name>"));
+                    }
+                    (
+                        PropKind::Scalar(type_of(toks[0])?, toks[0].to_string()),
+                        toks[1],
+                    )
+                };
+                let el = elements.last_mut().ok_or_else(|| {
+                    malformed(
+                        path,
+                        format!(
+                            "PLY header line {line_no}: expected 'element <name> <count>' before \
+                             the first property"
+                        ),
+                    )
+                })?;
+                el.props.push(PropDef {
+                    name: kind_name.1.to_string(),
+                    kind: kind_name.0,
+                });
+            }
+            "end_header" => {
+                ended = true;
+                break;
+            }
+            _ => {
+                return Err(bad(
+                    "format, comment, obj_info, element, property or end_header",
+                ))
+            }
+        }
+    }
+    if !ended {
+        return Err(malformed(
+            path,
+            "PLY header: expected 'end_header' before the end of the file",
+        ));
+    }
+    let encoding = encoding.ok_or_else(|| {
+        malformed(
+            path,
+            "PLY header: expected a 'format ascii|binary_little_endian|binary_big_endian 1.0' line",
+        )
+    })?;
+    let vertex = elements
+        .iter()
+        .position(|e| e.name == "vertex")
+        .ok_or_else(|| malformed(path, "PLY header: expected an 'element vertex <count>'"))?;
+    let mut vcols = Vec::new();
+    let n = elements[vertex].count;
+    for p in &elements[vertex].props {
+        let axis = match p.name.as_str() {
+            "x" => Some(0),
+            "y" => Some(1),
+            "z" => Some(2),
+            _ => None,
+        };
+        vcols.push(match (&p.kind, axis) {
+            (PropKind::Scalar(t, _), Some(a)) => {
+                if !t.is_float() {
+                    return Err(Error::Unsupported {
+                        path: path.to_path_buf(),
+                        what: format!(
+                            "vertex property '{}' has type {}; only float and double coordinates \
+                             are supported",
+                            p.name,
+                            t.ply_name()
+                        ),
+                    });
+                }
+                VCol::Pos(a)
+            }
+            (PropKind::List { .. }, Some(_)) => {
+                return Err(malformed(
+                    path,
+                    format!("PLY header: vertex property '{}' must be a scalar", p.name),
+                ))
+            }
+            (PropKind::Scalar(t, _), None) => {
+                VCol::Scalar(ColumnData::with_capacity(*t, n.min(1 << 24)))
+            }
+            (PropKind::List { item, .. }, None) => VCol::List {
+                starts: vec![0],
+                items: ColumnData::with_capacity(*item, 0),
+            },
+        });
+    }
+    for (a, name) in ["x", "y", "z"].iter().enumerate() {
+        if !vcols.iter().any(|c| matches!(c, VCol::Pos(b) if *b == a)) {
+            return Err(malformed(
+                path,
+                format!("PLY header: expected a 'property float|double {name}' in element vertex"),
+            ));
+        }
+    }
+    Ok((
+        PlyData {
+            encoding,
+            version,
+            header,
+            elements,
+            vertex,
+            vcols,
+        },
+        pos,
+    ))
+}
+
+/// Reads a PLY file.
+pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, PlyData)> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let (mut data, body) = parse_header(path, &bytes)?;
+    let positions = match data.encoding {
+        Encoding::Ascii => read_ascii(path, &bytes, body, &mut data)?,
+        Encoding::BinaryLe | Encoding::BinaryBe => read_binary(path, &bytes, body, &mut data)?,
+    };
+    Ok((positions, data))
+}
+
+fn truncated(path: &Path, element: &str, need: usize, at: usize, have: usize) -> Error {
+    malformed(
+        path,
+        format!(
+            "PLY body truncated: element '{element}' needs {need} more bytes at offset {at}, but \
+             the file ends at {have}"
+        ),
+    )
+}
+
+fn fixed_stride(props: &[PropDef]) -> Option<usize> {
+    props
+        .iter()
+        .map(|p| match p.kind {
+            PropKind::Scalar(t, _) => Some(t.size()),
+            PropKind::List { .. } => None,
+        })
+        .sum()
+}
+
+fn read_binary(
+    path: &Path,
+    bytes: &[u8],
+    mut pos: usize,
+    data: &mut PlyData,
+) -> Result<Vec<[f64; 3]>> {
+    let be = data.encoding == Encoding::BinaryBe;
+    let mut positions = Vec::new();
+    for ei in 0..data.elements.len() {
+        let el = &data.elements[ei];
+        let n = el.count;
+        if let Some(stride) = fixed_stride(&el.props) {
+            let len = n
+                .checked_mul(stride)
+                .filter(|&l| l <= bytes.len() - pos)
+                .ok_or_else(|| {
+                    truncated(path, &el.name, n.saturating_mul(stride), pos, bytes.len())
+                })?;
+            let block = &bytes[pos..pos + len];
+            if ei == data.vertex {
+                positions = vec![[0.0f64; 3]; n];
+                let mut off = 0;
+                for (p, col) in el.props.iter().zip(data.vcols.iter_mut()) {
+                    let PropKind::Scalar(t, _) = p.kind else {
+                        unreachable!("fixed stride implies scalars")
+                    };
+                    match col {
+                        VCol::Pos(a) => decode_axis(block, stride, off, t, be, *a, &mut positions),
+                        VCol::Scalar(c) => *c = decode_strided(block, n, stride, off, t, be),
+                        VCol::List { .. } => unreachable!("fixed stride implies scalars"),
+                    }
+                    off += t.size();
+                }
+            } else {
+                data.elements[ei].body = block.to_vec();
+            }
+            pos += len;
+        } else if ei == data.vertex {
+            positions = Vec::with_capacity(n.min(1 << 24));
+            let props = data.elements[ei].props.clone();
+            for _ in 0..n {
+                let mut p = [0.0f64; 3];
+                for (prop, col) in props.iter().zip(data.vcols.iter_mut()) {
+                    match (&prop.kind, col) {
+                        (PropKind::Scalar(t, _), VCol::Pos(a)) => {
+                            p[*a] = take(path, bytes, &mut pos, *t, be, &prop.name)?.to_f64();
+                        }
+                        (PropKind::Scalar(t, _), VCol::Scalar(c)) => {
+                            c.push_num(take(path, bytes, &mut pos, *t, be, &prop.name)?);
+                        }
+                        (PropKind::List { count, item, .. }, VCol::List { starts, items }) => {
+                            let k = list_len(path, bytes, &mut pos, *count, be, &prop.name)?;
+                            for _ in 0..k {
+                                items.push_num(take(path, bytes, &mut pos, *item, be, &prop.name)?);
+                            }
+                            starts.push(items.len());
+                        }
+                        _ => unreachable!("vertex columns match their declarations"),
+                    }
+                }
+                positions.push(p);
+            }
+        } else {
+            let start = pos;
+            let el = &data.elements[ei];
+            for _ in 0..n {
+                for prop in &el.props {
+                    match prop.kind {
+                        PropKind::Scalar(t, _) => skip(path, bytes, &mut pos, t.size(), &el.name)?,
+                        PropKind::List { count, item, .. } => {
+                            let k = list_len(path, bytes, &mut pos, count, be, &el.name)?;
+                            let len = k.saturating_mul(item.size());
+                            skip(path, bytes, &mut pos, len, &el.name)?;
+                        }
+                    }
+                }
+            }
+            data.elements[ei].body = bytes[start..pos].to_vec();
+        }
+    }
+    Ok(positions)
+}
+
+fn decode_axis(
+    block: &[u8],
+    stride: usize,
+    off: usize,
+    t: ScalarType,
+    be: bool,
+    axis: usize,
+    positions: &mut [[f64; 3]],
+) {
+    let recs = block.chunks_exact(stride);
+    match (t, be) {
+        (ScalarType::F32, false) => {
+            for (p, r) in positions.iter_mut().zip(recs) {
+                p[axis] = f32::from_le_bytes([r[off], r[off + 1], r[off + 2], r[off + 3]]) as f64;
+            }
+        }
+        (ScalarType::F32, true) => {
+            for (p, r) in positions.iter_mut().zip(recs) {
+                p[axis] = f32::from_be_bytes([r[off], r[off + 1], r[off + 2], r[off + 3]]) as f64;
+            }
+        }
+        (_, false) => {
+            for (p, r) in positions.iter_mut().zip(recs) {
+                let mut b = [0u8; 8];
+                b.copy_from_slice(&r[off..off + 8]);
+                p[axis] = f64::from_le_bytes(b);
+            }
+        }
+        (_, true) => {
+            for (p, r) in positions.iter_mut().zip(recs) {
+                let mut b = [0u8; 8];
+                b.copy_from_slice(&r[off..off + 8]);
+                p[axis] = f64::from_be_bytes(b);
+            }
+        }
+    }
+}
+
+fn skip(path: &Path, bytes: &[u8], pos: &mut usize, len: usize, element: &str) -> Result<()> {
+    if len > bytes.len() - *pos {
+        return Err(truncated(path, element, len, *pos, bytes.len()));
+    }
+    *pos += len;
+    Ok(())
+}
+
+fn take(
+    path: &Path,
+    bytes: &[u8],
+    pos: &mut usize,
+    t: ScalarType,
+    be: bool,
+    what: &str,
+) -> Result<Num> {
+    let s = t.size();
+    if s > bytes.len() - *pos {
+        return Err(truncated(path, what, s, *pos, bytes.len()));
+    }
+    let v = get_num(&bytes[*pos..*pos + s], t, be);
+    *pos += s;
+    Ok(v)
+}
+
+fn list_len(
+    path: &Path,
+    bytes: &[u8],
+    pos: &mut usize,
+    t: ScalarType,
+    be: bool,
+    what: &str,
+) -> Result<usize> {
+    let at = *pos;
+    let n = take(path, bytes, pos, t, be, what)?;
+    n.to_int()
+        .and_then(|i| usize::try_from(i).ok())
+        .ok_or_else(|| {
+            malformed(
+                path,
+                format!("PLY body: negative list length {n} at offset {at}"),
+            )
+        })
+}
+
+/// Whitespace-separated tokens over lines, tracking the line number.
+struct Tokens<'a> {
+    lines: std::str::Split<'a, char>,
+    cur: std::str::SplitAsciiWhitespace<'a>,
+    line: usize,
+}
+
+impl<'a> Tokens<'a> {
+    fn next(&mut self) -> Option<&'a str> {
+        loop {
+            if let Some(t) = self.cur.next() {
+                return Some(t);
+            }
+            let l = self.lines.next()?;
+            self.line += 1;
+            self.cur = l.split_ascii_whitespace();
+        }
+    }
+}
+
+fn read_ascii(path: &Path, bytes: &[u8], body: usize, data: &mut PlyData) -> Result<Vec<[f64; 3]>> {
+    let header_lines = bytes[..body].iter().filter(|&&b| b == b'\n').count();
+    let text = std::str::from_utf8(&bytes[body..]).map_err(|e| {
+        let line = header_lines
+            + 1
+            + bytes[body..body + e.valid_up_to()]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count();
+        malformed(
+            path,
+            format!("line {line}: PLY ascii body is not valid text (UTF-8)"),
+        )
+    })?;
+    let mut toks = Tokens {
+        lines: text.split('\n'),
+        cur: "".split_ascii_whitespace(),
+        line: header_lines,
+    };
+    let mut positions = Vec::new();
+    for ei in 0..data.elements.len() {
+        let el = data.elements[ei].clone_decl();
+        let mut next = |prop: &str, inst: usize| {
+            toks.next()
+                .ok_or_else(|| {
+                    malformed(
+                        path,
+                        format!(
+                        "line {}: expected a value for property '{prop}' of element '{}' number \
+                         {inst}, found the end of the file",
+                        toks.line, el.name
+                    ),
+                    )
+                })
+                .map(|t| (t, toks.line))
+        };
+        let bad = |tok: &str, line: usize, t: ScalarType, prop: &str| {
+            malformed(
+                path,
+                format!(
+                    "line {line}: '{tok}' is not a valid {} (property '{prop}' of element '{}')",
+                    t.ply_name(),
+                    el.name
+                ),
+            )
+        };
+        if ei == data.vertex {
+            positions = Vec::with_capacity(el.count.min(1 << 24));
+            for i in 0..el.count {
+                let mut p = [0.0f64; 3];
+                for (prop, col) in el.props.iter().zip(data.vcols.iter_mut()) {
+                    match (&prop.kind, col) {
+                        (PropKind::Scalar(t, _), VCol::Pos(a)) => {
+                            let (tok, line) = next(&prop.name, i)?;
+                            p[*a] = tok.parse().map_err(|_| bad(tok, line, *t, &prop.name))?;
+                        }
+                        (PropKind::Scalar(t, _), VCol::Scalar(c)) => {
+                            let (tok, line) = next(&prop.name, i)?;
+                            if !c.push_text(tok) {
+                                return Err(bad(tok, line, *t, &prop.name));
+                            }
+                        }
+                        (PropKind::List { count, item, .. }, VCol::List { starts, items }) => {
+                            let (tok, line) = next(&prop.name, i)?;
+                            let k: usize = tok
+                                .parse()
+                                .map_err(|_| bad(tok, line, *count, &prop.name))?;
+                            for _ in 0..k {
+                                let (tok, line) = next(&prop.name, i)?;
+                                if !items.push_text(tok) {
+                                    return Err(bad(tok, line, *item, &prop.name));
+                                }
+                            }
+                            starts.push(items.len());
+                        }
+                        _ => unreachable!("vertex columns match their declarations"),
+                    }
+                }
+                positions.push(p);
+            }
+        } else {
+            let mut out = String::new();
+            for i in 0..el.count {
+                let mut first = true;
+                let mut put = |tok: &str, out: &mut String| {
+                    if !first {
+                        out.push(' ');
+                    }
+                    first = false;
+                    out.push_str(tok);
+                };
+                for prop in &el.props {
+                    match &prop.kind {
+                        PropKind::Scalar(..) => {
+                            let (tok, _) = next(&prop.name, i)?;
+                            put(tok, &mut out);
+                        }
+                        PropKind::List { count, .. } => {
+                            let (tok, line) = next(&prop.name, i)?;
+                            let k: usize = tok
+                                .parse()
+                                .map_err(|_| bad(tok, line, *count, &prop.name))?;
+                            put(tok, &mut out);
+                            for _ in 0..k {
+                                let (tok, _) = next(&prop.name, i)?;
+                                put(tok, &mut out);
+                            }
+                        }
+                    }
+                }
+                out.push('\n');
+            }
+            data.elements[ei].body = out.into_bytes();
+        }
+    }
+    Ok(positions)
+}
+
+impl Element {
+    /// The declaration without the body.
+    fn clone_decl(&self) -> Element {
+        Element {
+            name: self.name.clone(),
+            count: self.count,
+            props: self.props.clone(),
+            body: Vec::new(),
+        }
+    }
+}
+
+/// One vertex property to write.
+struct OutProp<'a> {
+    name: String,
+    kind: OutKind<'a>,
+}
+
+enum OutKind<'a> {
+    Pos(usize, ScalarType, String),
+    Scalar(ScalarType, String, ColView<'a>),
+    List {
+        count: ScalarType,
+        count_name: String,
+        item: ScalarType,
+        item_name: String,
+        starts: &'a [usize],
+        items: ColView<'a>,
+    },
+}
+
+/// The type an appended column is written with: its own, but 64-bit
+/// integers that fit in 32 bits are written as `int`/`uint` (PLY has no
+/// standard 64-bit types).
+fn appended_type(v: ColView<'_>) -> ScalarType {
+    match v {
+        ColView::U64(s) if s.iter().all(|&x| x <= u32::MAX as u64) => ScalarType::U32,
+        ColView::I64(s) if s.iter().all(|&x| i32::try_from(x).is_ok()) => ScalarType::I32,
+        _ => v.scalar_type(),
+    }
+}
+
+fn appended<'a>(name: &str, col: &'a Col<'a>) -> OutProp<'a> {
+    let v = col.view();
+    let t = appended_type(v);
+    OutProp {
+        name: name.to_string(),
+        kind: OutKind::Scalar(t, t.ply_name().to_string(), v),
+    }
+}
+
+/// Writes a PLY read from a PLY file back with new positions.
+pub(crate) fn write_same(
+    file: File,
+    path: &Path,
+    data: &PlyData,
+    positions: &[[f64; 3]],
+    nf: &NewFields<'_>,
+) -> Result<File> {
+    let mut props = Vec::new();
+    for (p, c) in data.vprops().iter().zip(&data.vcols) {
+        let over = nf.overrides.iter().find(|(n, _)| *n == p.name);
+        let kind = match (&p.kind, c) {
+            (PropKind::Scalar(t, tn), VCol::Pos(a)) => OutKind::Pos(*a, *t, tn.clone()),
+            (PropKind::Scalar(t, tn), VCol::Scalar(c)) => OutKind::Scalar(
+                *t,
+                tn.clone(),
+                over.map_or_else(|| c.view(), |(_, o)| o.view()),
+            ),
+            (
+                PropKind::List {
+                    count,
+                    count_name,
+                    item,
+                    item_name,
+                },
+                VCol::List { starts, items },
+            ) => {
+                if over.is_some() {
+                    return Err(Error::InvalidParameter {
+                        name: "extras",
+                        what: format!(
+                            "{}: vertex property '{}' is a list and cannot be replaced",
+                            path.display(),
+                            p.name
+                        ),
+                    });
+                }
+                OutKind::List {
+                    count: *count,
+                    count_name: count_name.clone(),
+                    item: *item,
+                    item_name: item_name.clone(),
+                    starts,
+                    items: items.view(),
+                }
+            }
+            _ => unreachable!("vertex columns match their declarations"),
+        };
+        props.push(OutProp {
+            name: p.name.clone(),
+            kind,
+        });
+    }
+    for (name, col) in &nf.appended {
+        props.push(appended(name, col));
+    }
+    write_ply(
+        file,
+        path,
+        data.encoding,
+        &data.version,
+        &data.header,
+        &data.elements,
+        data.vertex,
+        &props,
+        positions,
+    )
+}
+
+/// Writes a PLY from another format's set: binary little endian, double
+/// coordinates, every field as a property of its type.
+pub(crate) fn write_cross(
+    file: File,
+    path: &Path,
+    positions: &[[f64; 3]],
+    fields: &[(String, Col<'_>)],
+) -> Result<File> {
+    let mut props = Vec::new();
+    for (a, name) in ["x", "y", "z"].iter().enumerate() {
+        props.push(OutProp {
+            name: name.to_string(),
+            kind: OutKind::Pos(a, ScalarType::F64, "double".into()),
+        });
+    }
+    for (name, col) in fields {
+        props.push(appended(name, col));
+    }
+    let elements = [Element {
+        name: "vertex".into(),
+        count: positions.len(),
+        props: Vec::new(),
+        body: Vec::new(),
+    }];
+    write_ply(
+        file,
+        path,
+        Encoding::BinaryLe,
+        "1.0",
+        &[HeaderItem::Element(0)],
+        &elements,
+        0,
+        &props,
+        positions,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_ply(
+    file: File,
+    path: &Path,
+    encoding: Encoding,
+    version: &str,
+    header: &[HeaderItem],
+    elements: &[Element],
+    vertex: usize,
+    props: &[OutProp<'_>],
+    positions: &[[f64; 3]],
+) -> Result<File> {
+    let mut out = BufWriter::with_capacity(1 << 20, file);
+    let mut h = format!("ply\nformat {} {}\n", encoding.name(), version);
+    for item in header {
+        match item {
+            HeaderItem::Comment(c) if c.is_empty() => h.push_str("comment\n"),
+            HeaderItem::Comment(c) => h.push_str(&format!("comment {c}\n")),
+            HeaderItem::ObjInfo(c) => h.push_str(&format!("obj_info {c}\n")),
+            HeaderItem::Element(i) if *i == vertex => {
+                h.push_str(&format!("element vertex {}\n", positions.len()));
+                for p in props {
+                    match &p.kind {
+                        OutKind::Pos(_, _, tn) | OutKind::Scalar(_, tn, _) => {
+                            h.push_str(&format!("property {tn} {}\n", p.name))
+                        }
+                        OutKind::List {
+                            count_name,
+                            item_name,
+                            ..
+                        } => h.push_str(&format!(
+                            "property list {count_name} {item_name} {}\n",
+                            p.name
+                        )),
+                    }
+                }
+            }
+            HeaderItem::Element(i) => {
+                let el = &elements[*i];
+                h.push_str(&format!("element {} {}\n", el.name, el.count));
+                for p in &el.props {
+                    match &p.kind {
+                        PropKind::Scalar(_, tn) => {
+                            h.push_str(&format!("property {tn} {}\n", p.name))
+                        }
+                        PropKind::List {
+                            count_name,
+                            item_name,
+                            ..
+                        } => h.push_str(&format!(
+                            "property list {count_name} {item_name} {}\n",
+                            p.name
+                        )),
+                    }
+                }
+            }
+        }
+    }
+    h.push_str("end_header\n");
+    out.write_all(h.as_bytes()).map_err(write_err(path))?;
+    for item in header {
+        if let HeaderItem::Element(i) = item {
+            if *i == vertex {
+                match encoding {
+                    Encoding::Ascii => write_vertices_ascii(&mut out, path, props, positions)?,
+                    _ => write_vertices_binary(
+                        &mut out,
+                        path,
+                        props,
+                        positions,
+                        encoding == Encoding::BinaryBe,
+                    )?,
+                }
+            } else {
+                out.write_all(&elements[*i].body).map_err(write_err(path))?;
+            }
+        }
+    }
+    out.into_inner()
+        .map_err(|e| Error::io(path, e.into_error()))
+}
+
+const CHUNK: usize = 1 << 16;
+
+fn write_vertices_binary(
+    out: &mut impl Write,
+    path: &Path,
+    props: &[OutProp<'_>],
+    positions: &[[f64; 3]],
+    be: bool,
+) -> Result<()> {
+    let n = positions.len();
+    let stride: Option<usize> = props
+        .iter()
+        .map(|p| match &p.kind {
+            OutKind::Pos(_, t, _) | OutKind::Scalar(t, _, _) => Some(t.size()),
+            OutKind::List { .. } => None,
+        })
+        .sum();
+    if let Some(stride) = stride {
+        let mut buf = vec![0u8; CHUNK.min(n.max(1)) * stride];
+        let mut start = 0;
+        while start < n {
+            let m = CHUNK.min(n - start);
+            let rows = start..start + m;
+            let block = &mut buf[..m * stride];
+            let mut off = 0;
+            for p in props {
+                match &p.kind {
+                    OutKind::Pos(a, t, _) => {
+                        encode_axis(&positions[rows.clone()], *a, *t, be, block, stride, off)
+                    }
+                    OutKind::Scalar(t, _, v) => v
+                        .encode_strided(*t, rows.clone(), block, stride, off, be)
+                        .map_err(|i| {
+                            unfit_value(path, &p.name, i, v.num(i).to_f64(), t.ply_name())
+                        })?,
+                    OutKind::List { .. } => unreachable!("fixed stride implies scalars"),
+                }
+                if let OutKind::Pos(_, t, _) | OutKind::Scalar(t, _, _) = &p.kind {
+                    off += t.size();
+                }
+            }
+            out.write_all(block).map_err(write_err(path))?;
+            start += m;
+        }
+        return Ok(());
+    }
+    // Slow path: a vertex list property.
+    let mut buf = Vec::with_capacity(1 << 20);
+    for (i, pos) in positions.iter().enumerate() {
+        for p in props {
+            match &p.kind {
+                OutKind::Pos(a, t, _) => {
+                    push(&mut buf, *t, Num::F(pos[*a]), be);
+                }
+                OutKind::Scalar(t, _, v) => {
+                    if !push(&mut buf, *t, v.num(i), be) {
+                        return Err(unfit_value(
+                            path,
+                            &p.name,
+                            i,
+                            v.num(i).to_f64(),
+                            t.ply_name(),
+                        ));
+                    }
+                }
+                OutKind::List {
+                    count,
+                    item,
+                    starts,
+                    items,
+                    ..
+                } => {
+                    let (s, e) = (starts[i], starts[i + 1]);
+                    if !push(&mut buf, *count, Num::I((e - s) as i128), be) {
+                        return Err(unfit_value(
+                            path,
+                            &p.name,
+                            i,
+                            (e - s) as f64,
+                            count.ply_name(),
+                        ));
+                    }
+                    for k in s..e {
+                        push(&mut buf, *item, items.num(k), be);
+                    }
+                }
+            }
+        }
+        if buf.len() >= 1 << 20 {
+            out.write_all(&buf).map_err(write_err(path))?;
+            buf.clear();
+        }
+    }
+    out.write_all(&buf).map_err(write_err(path))
+}
+
+fn push(buf: &mut Vec<u8>, t: ScalarType, n: Num, be: bool) -> bool {
+    let at = buf.len();
+    buf.resize(at + t.size(), 0);
+    put_num(&mut buf[at..], t, n, be)
+}
+
+fn encode_axis(
+    pos: &[[f64; 3]],
+    axis: usize,
+    t: ScalarType,
+    be: bool,
+    block: &mut [u8],
+    stride: usize,
+    off: usize,
+) {
+    let recs = block.chunks_exact_mut(stride);
+    match (t, be) {
+        (ScalarType::F32, false) => {
+            for (r, p) in recs.zip(pos) {
+                r[off..off + 4].copy_from_slice(&(p[axis] as f32).to_le_bytes());
+            }
+        }
+        (ScalarType::F32, true) => {
+            for (r, p) in recs.zip(pos) {
+                r[off..off + 4].copy_from_slice(&(p[axis] as f32).to_be_bytes());
+            }
+        }
+        (_, false) => {
+            for (r, p) in recs.zip(pos) {
+                r[off..off + 8].copy_from_slice(&p[axis].to_le_bytes());
+            }
+        }
+        (_, true) => {
+            for (r, p) in recs.zip(pos) {
+                r[off..off + 8].copy_from_slice(&p[axis].to_be_bytes());
+            }
+        }
+    }
+}
+
+/// Formats `n` as type `t`; `false` if it does not fit exactly.
+fn fmt_as(t: ScalarType, n: Num, out: &mut String) -> bool {
+    use super::column::{fmt_f32, fmt_f64};
+    match t {
+        ScalarType::F32 => fmt_f32(n.to_f64() as f32, out),
+        ScalarType::F64 => fmt_f64(n.to_f64(), out),
+        _ => {
+            let mut scratch = [0u8; 8];
+            if !put_num(&mut scratch[..t.size()], t, n, false) {
+                return false;
+            }
+            out.push_str(&get_num(&scratch[..t.size()], t, false).to_string());
+        }
+    }
+    true
+}
+
+fn write_vertices_ascii(
+    out: &mut impl Write,
+    path: &Path,
+    props: &[OutProp<'_>],
+    positions: &[[f64; 3]],
+) -> Result<()> {
+    let mut s = String::with_capacity(1 << 20);
+    for (i, pos) in positions.iter().enumerate() {
+        for (k, p) in props.iter().enumerate() {
+            if k > 0 {
+                s.push(' ');
+            }
+            match &p.kind {
+                OutKind::Pos(a, t, _) => {
+                    fmt_as(*t, Num::F(pos[*a]), &mut s);
+                }
+                OutKind::Scalar(t, _, v) => {
+                    if v.scalar_type() == *t {
+                        v.fmt_value(i, &mut s);
+                    } else if !fmt_as(*t, v.num(i), &mut s) {
+                        return Err(unfit_value(
+                            path,
+                            &p.name,
+                            i,
+                            v.num(i).to_f64(),
+                            t.ply_name(),
+                        ));
+                    }
+                }
+                OutKind::List {
+                    starts,
+                    items,
+                    item,
+                    ..
+                } => {
+                    let (a, e) = (starts[i], starts[i + 1]);
+                    s.push_str(&(e - a).to_string());
+                    for k in a..e {
+                        s.push(' ');
+                        fmt_as(*item, items.num(k), &mut s);
+                    }
+                }
+            }
+        }
+        s.push('\n');
+        if s.len() >= 1 << 20 {
+            out.write_all(s.as_bytes()).map_err(write_err(path))?;
+            s.clear();
+        }
+    }
+    out.write_all(s.as_bytes()).map_err(write_err(path))
+}
