@@ -293,10 +293,10 @@ fn ply_binary_vertex_list_property() {
         )
         .into_bytes();
         let lists: [&[f64]; 3] = [&[0.5, 0.25], &[], &[9.0, 8.0, 7.0]];
-        for i in 0..3 {
+        for (i, list) in lists.iter().enumerate() {
             encode("double", i as f64, enc, &mut bytes);
-            encode("uchar", lists[i].len() as f64, enc, &mut bytes);
-            for &w in lists[i] {
+            encode("uchar", list.len() as f64, enc, &mut bytes);
+            for &w in *list {
                 encode("float", w, enc, &mut bytes);
             }
             encode("double", 10.0 + i as f64, enc, &mut bytes);
