@@ -11,10 +11,12 @@
 //!   memory is the region whose points are all interior.
 //! - [`io`]: PLY, XYZ and LAS/LAZ readers and writers that keep every
 //!   attribute.
+//! - [`progress`]: indicatif progress for the terminal.
 //! - [`error`]: typed errors.
 
 pub mod core;
 pub mod error;
 pub mod io;
+pub mod progress;
 
 pub use error::{Error, Result};

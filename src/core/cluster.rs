@@ -96,14 +96,11 @@ impl ModeSimilarity {
         let k = graph.k;
         let mut member = vec![false; graph.neighbors.len()];
         if k > 0 {
-            member
-                .par_chunks_mut(k)
-                .enumerate()
-                .for_each(|(i, flags)| {
-                    for (flag, &j) in flags.iter_mut().zip(graph.of(i)) {
-                        *flag = self.similar(&modes[i], &modes[j as usize], spacing[i]);
-                    }
-                });
+            member.par_chunks_mut(k).enumerate().for_each(|(i, flags)| {
+                for (flag, &j) in flags.iter_mut().zip(graph.of(i)) {
+                    *flag = self.similar(&modes[i], &modes[j as usize], spacing[i]);
+                }
+            });
         }
         InfluenceRegions { k, member }
     }

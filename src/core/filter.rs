@@ -32,12 +32,6 @@ pub struct Trilateral {
     pub curvature: f64,
 }
 
-/// `exp(-t² / (2 s²))` written with the precomputed `1 / (2 s²)`.
-#[inline]
-fn gauss(t2: f64, inv_two_s2: f64) -> f64 {
-    (-t2 * inv_two_s2).exp()
-}
-
 impl Trilateral {
     /// `w_i` of Eq. 13 for one point.
     pub fn offset_of(
@@ -71,8 +65,8 @@ impl Trilateral {
             let d = geom::sub(positions[j as usize], vi);
             let t = geom::dot(n, d);
             let dh = hi - ranges[j as usize].h;
-            // Eq. 14: spatial × offset × curvature kernels.
-            let g = gauss(geom::norm2(d), inv_d) * gauss(t * t, inv_h) * gauss(dh * dh, inv_c);
+            // Eq. 14: spatial × offset × curvature Gaussians, as one exp.
+            let g = (-(geom::norm2(d) * inv_d + t * t * inv_h + dh * dh * inv_c)).exp();
             num += g * t;
             den += g;
         }

@@ -4,9 +4,9 @@
 //! candidates are the fixed spatial window `N_k(i) ∪ {i}`; each step weights
 //! every candidate `q` by `g(rho(M^r, q^r))` — the kernel is evaluated at the
 //! *current* mean-shift point, which is what makes it a mean shift — and
-//! moves `M` to the weighted mean of the candidates (Eq. 2, 3). The weights
-//! depend on the range part alone, so the spatial part of the mode is the
-//! weighted mean of the candidates' positions under the final weights.
+//! moves all seven components of `M` to the weighted mean of the candidates
+//! (Eqs. 2, 3). The weights depend on the range part alone; the spatial part
+//! follows along.
 
 use super::geom::{self, Vec3};
 use super::neighbors::KnnGraph;
@@ -36,53 +36,70 @@ pub struct MeanShift {
 }
 
 impl MeanShift {
-    /// The local mode of point `i`.
+    /// The local mode of point `i`. `scratch` is reused between calls.
     pub fn mode_of(&self, positions: &[Vec3], ranges: &[Range], i: usize, nb: &[u32]) -> Mode {
-        let candidates = || std::iter::once(i).chain(nb.iter().map(|&j| j as usize));
+        self.mode_with(positions, ranges, i, nb, &mut Vec::new())
+    }
+
+    fn mode_with(
+        &self,
+        positions: &[Vec3],
+        ranges: &[Range],
+        i: usize,
+        nb: &[u32],
+        candidates: &mut Vec<(Vec3, Range)>,
+    ) -> Mode {
+        // The candidates N_k(i) ∪ {i}, gathered once: positions relative to
+        // v_i (so that far-from-origin coordinates keep their digits).
+        let o = positions[i];
+        candidates.clear();
+        candidates.push(([0.0; 3], ranges[i]));
+        candidates.extend(
+            nb.iter()
+                .map(|&j| (geom::sub(positions[j as usize], o), ranges[j as usize])),
+        );
+        let (inv_n2, inv_h2) = (
+            1.0 / (self.bandwidth.normal * self.bandwidth.normal),
+            1.0 / (self.bandwidth.curvature * self.bandwidth.curvature),
+        );
         let mut m = ranges[i];
+        let mut x = [0.0; 3];
         let mut steps = 0;
         let eps2 = self.epsilon * self.epsilon;
         while steps < self.max_steps {
-            // Eq. 2: weights at the current mean-shift point.
-            let (mut sw, mut sn, mut sh) = (0.0, [0.0; 3], 0.0);
-            for q in candidates() {
-                let rq = &ranges[q];
-                let w = self.kernel.weight(self.bandwidth.rho2(&m, rq));
+            // Eq. 2: weights at the current mean-shift point M.
+            let (mut sw, mut sx, mut sn, mut sh) = (0.0, [0.0; 3], [0.0; 3], 0.0);
+            for (q, rq) in candidates.iter() {
+                let nq = geom::aligned(rq.n, m.n);
+                let dh = m.h - rq.h;
+                let rho2 = geom::dist2(m.n, nq) * inv_n2 + dh * dh * inv_h2;
+                let w = self.kernel.weight(rho2);
                 sw += w;
-                sn = geom::add(sn, geom::scale(geom::aligned(rq.n, m.n), w));
+                sx = geom::add(sx, geom::scale(*q, w));
+                sn = geom::add(sn, geom::scale(nq, w));
                 sh += w * rq.h;
             }
             if sw <= 0.0 {
                 break; // No candidate in the window: M stays where it is.
             }
-            // Eq. 3: M := M + M_v, i.e. M := the weighted mean; the normal
-            // is re-normalised and keeps M's sign.
+            // Eq. 3: M := M + M_v, i.e. M := the weighted mean, every
+            // component with the same weights; the normal is re-normalised
+            // and keeps M's sign.
             let next = Range {
                 n: geom::normalized(sn).map_or(m.n, |n| geom::aligned(n, m.n)),
                 h: sh / sw,
             };
-            let shift2 = self.bandwidth.rho2(&m, &next);
+            x = geom::scale(sx, 1.0 / sw);
+            let dh = next.h - m.h;
+            let shift2 = geom::dist2(next.n, m.n) * inv_n2 + dh * dh * inv_h2;
             m = next;
             steps += 1;
             if shift2 < eps2 {
                 break;
             }
         }
-        // The spatial part: the candidates' mean under the final weights.
-        let (mut sw, mut sx) = (0.0, [0.0; 3]);
-        let o = positions[i];
-        for q in candidates() {
-            let w = self.kernel.weight(self.bandwidth.rho2(&m, &ranges[q]));
-            sw += w;
-            sx = geom::add(sx, geom::scale(geom::sub(positions[q], o), w));
-        }
-        let x = if sw > 0.0 {
-            geom::add(o, geom::scale(sx, 1.0 / sw))
-        } else {
-            o
-        };
         Mode {
-            x,
+            x: geom::add(o, x),
             range: m,
             steps: steps as u32,
         }
@@ -92,7 +109,9 @@ impl MeanShift {
     pub fn modes(&self, positions: &[Vec3], ranges: &[Range], graph: &KnnGraph) -> Vec<Mode> {
         (0..positions.len())
             .into_par_iter()
-            .map(|i| self.mode_of(positions, ranges, i, graph.of(i)))
+            .map_init(Vec::new, |buf, i| {
+                self.mode_with(positions, ranges, i, graph.of(i), buf)
+            })
             .collect()
     }
 }
@@ -131,7 +150,12 @@ mod tests {
             epsilon: 1e-6,
         };
         let m = ms.mode_of(&positions, &ranges, 0, &nb);
-        assert!(m.range.n[2].abs() > 0.99, "mode normal {:?} after {}", m.range.n, m.steps);
+        assert!(
+            m.range.n[2].abs() > 0.99,
+            "mode normal {:?} after {}",
+            m.range.n,
+            m.steps
+        );
         assert!(m.steps > 1 && m.steps < 50);
         // The spatial part is pulled towards the +Z points (indices 1..=8).
         assert!(m.x[0] > 3.0 && m.x[0] < 6.0, "{:?}", m.x);

@@ -177,7 +177,13 @@ impl Region {
     /// Builds `N_k(i)` for every point. `loaded` is the box every point of
     /// the cloud inside which is present in the region; `None` means the
     /// region is the whole cloud.
-    pub fn new(positions: Vec<Vec3>, ids: Vec<u64>, n_interior: usize, loaded: Option<Aabb>, k: usize) -> Region {
+    pub fn new(
+        positions: Vec<Vec3>,
+        ids: Vec<u64>,
+        n_interior: usize,
+        loaded: Option<Aabb>,
+        k: usize,
+    ) -> Region {
         let graph = NeighborIndex::new(&positions, &ids).graph(k);
         Region::with_graph(positions, ids, n_interior, loaded, graph)
     }
@@ -308,7 +314,9 @@ impl Region {
                 let regions = sim.influence_regions(modes, &self.spacing, &self.graph);
                 let q_valid = hop(&mode_valid, &self.graph);
                 if last {
-                    self.labels = Some(Segments::labels(&self.graph, &regions, &self.ids, |i| q_valid[i]));
+                    self.labels = Some(Segments::labels(&self.graph, &regions, &self.ids, |i| {
+                        q_valid[i]
+                    }));
                 }
                 (regions, q_valid)
             }
@@ -332,8 +340,16 @@ impl Region {
                 p.sigma_curvature * bandwidth.curvature
             },
         };
-        let (next, w) = tri.apply(&self.positions, &self.ranges, &normals, &self.graph, &regions, &self.spacing);
-        stats.displacement_rms = (w.iter().map(|w| w * w).sum::<f64>() / w.len().max(1) as f64).sqrt();
+        let (next, w) = tri.apply(
+            &self.positions,
+            &self.ranges,
+            &normals,
+            &self.graph,
+            &regions,
+            &self.spacing,
+        );
+        stats.displacement_rms =
+            (w.iter().map(|w| w * w).sum::<f64>() / w.len().max(1) as f64).sqrt();
         self.positions = next;
         self.valid = filter_valid;
         self.normals = normals;
@@ -410,22 +426,44 @@ impl Progress for Silent {}
 
 /// Resolves the automatic choices (k and iterations from the noise
 /// estimate) for a cloud whose points are all in `index`.
-pub fn resolve(params: &Params, positions: &[Vec3], ids: &[u64], index: &NeighborIndex, n_total: u64) -> Settings {
-    let needs_estimate = params.k.is_none() || params.iterations.is_none() || params.clustering == Clustering::Octree;
-    let noise = (needs_estimate && positions.len() > 1).then(|| noise::estimate(positions, ids, index, n_total));
-    let (k_auto, it_auto) = noise.as_ref().map_or((12, 1), noise::choose_k_and_iterations);
+pub fn resolve(
+    params: &Params,
+    positions: &[Vec3],
+    ids: &[u64],
+    index: &NeighborIndex,
+    n_total: u64,
+) -> Settings {
+    let needs_estimate = params.k.is_none()
+        || params.iterations.is_none()
+        || params.clustering == Clustering::Octree;
+    let noise = (needs_estimate && positions.len() > 1)
+        .then(|| noise::estimate(positions, ids, index, n_total));
+    let (k_auto, it_auto) = noise
+        .as_ref()
+        .map_or((12, 1), noise::choose_k_and_iterations);
     let spacing = noise.as_ref().map_or(1.0, |e| e.spacing);
-    let mut s = Settings::explicit(params.clone(), params.k.unwrap_or(k_auto), params.iterations.unwrap_or(it_auto), spacing);
+    let mut s = Settings::explicit(
+        params.clone(),
+        params.k.unwrap_or(k_auto),
+        params.iterations.unwrap_or(it_auto),
+        spacing,
+    );
     s.noise = noise;
     s
 }
 
 /// Denoises a whole cloud in memory: the region whose points are all interior.
-pub fn denoise(input: &[Vec3], params: &Params, progress: &dyn Progress) -> crate::Result<Denoised> {
+pub fn denoise(
+    input: &[Vec3],
+    params: &Params,
+    progress: &dyn Progress,
+) -> crate::Result<Denoised> {
     params.validate()?;
     let start = Instant::now();
     // Non-finite points take no part: they keep their position.
-    let finite: Vec<usize> = (0..input.len()).filter(|&i| input[i].iter().all(|v| v.is_finite())).collect();
+    let finite: Vec<usize> = (0..input.len())
+        .filter(|&i| input[i].iter().all(|v| v.is_finite()))
+        .collect();
     let bounds = Aabb::of(finite.iter().map(|&i| input[i]));
     let mut out_pos = input.to_vec();
     let mut out_n = vec![[0.0; 3]; input.len()];
@@ -435,7 +473,12 @@ pub fn denoise(input: &[Vec3], params: &Params, progress: &dyn Progress) -> crat
             normals: out_n,
             labels: (params.method == Method::MeanShift).then(|| vec![u64::MAX; input.len()]),
             report: Report {
-                settings: Settings::explicit(params.clone(), params.k.unwrap_or(12), params.iterations.unwrap_or(1), 1.0),
+                settings: Settings::explicit(
+                    params.clone(),
+                    params.k.unwrap_or(12),
+                    params.iterations.unwrap_or(1),
+                    1.0,
+                ),
                 points: input.len(),
                 non_finite: input.len(),
                 seconds_noise_estimate: 0.0,
@@ -449,10 +492,16 @@ pub fn denoise(input: &[Vec3], params: &Params, progress: &dyn Progress) -> crat
     // Morton order (a locality order for the tree; results do not depend
     // on it, since neighbourhoods are ordered by global index on ties).
     let origin = bounds.min;
-    let mut order: Vec<(u64, u64)> = finite.par_iter().map(|&i| (morton_code(input[i], &bounds), i as u64)).collect();
+    let mut order: Vec<(u64, u64)> = finite
+        .par_iter()
+        .map(|&i| (morton_code(input[i], &bounds), i as u64))
+        .collect();
     order.par_sort_unstable();
     let ids: Vec<u64> = order.iter().map(|&(_, i)| i).collect();
-    let local: Vec<Vec3> = ids.par_iter().map(|&i| geom::sub(input[i as usize], origin)).collect();
+    let local: Vec<Vec3> = ids
+        .par_iter()
+        .map(|&i| geom::sub(input[i as usize], origin))
+        .collect();
 
     let t = Instant::now();
     progress.begin("neighbours", local.len() as u64);
@@ -476,7 +525,11 @@ pub fn denoise(input: &[Vec3], params: &Params, progress: &dyn Progress) -> crat
         progress.end("range");
         let range_seconds = t.elapsed().as_secs_f64();
         progress.begin("filter", n as u64);
-        let mut st = region.filter_pass(&settings, settings.bandwidth(automatic), pass + 1 == settings.iterations);
+        let mut st = region.filter_pass(
+            &settings,
+            settings.bandwidth(automatic),
+            pass + 1 == settings.iterations,
+        );
         st.seconds.range = range_seconds;
         progress.end("filter");
         passes.push(st);
@@ -509,4 +562,22 @@ pub fn denoise(input: &[Vec3], params: &Params, progress: &dyn Progress) -> crat
             seconds_total: start.elapsed().as_secs_f64(),
         },
     })
+}
+
+/// Estimates the noise level and spacing of a whole cloud (for `info`);
+/// `None` when it has fewer than two finite points.
+pub fn estimate_noise(input: &[Vec3]) -> Option<NoiseEstimate> {
+    let ids: Vec<u64> = (0..input.len() as u64)
+        .filter(|&i| input[i as usize].iter().all(|v| v.is_finite()))
+        .collect();
+    if ids.len() < 2 {
+        return None;
+    }
+    let bounds = Aabb::of(ids.iter().map(|&i| input[i as usize]))?;
+    let local: Vec<Vec3> = ids
+        .iter()
+        .map(|&i| geom::sub(input[i as usize], bounds.min))
+        .collect();
+    let index = NeighborIndex::new(&local, &ids);
+    Some(noise::estimate(&local, &ids, &index, input.len() as u64))
 }

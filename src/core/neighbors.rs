@@ -134,10 +134,17 @@ impl<'a> NeighborIndex<'a> {
         );
         let by_distance_then_id =
             |a: &(f64, u64, u32), b: &(f64, u64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
-        cand.sort_unstable_by(by_distance_then_id);
+        // kiddo returns them by distance: only runs of equal distances
+        // need ordering by id.
+        if cand.windows(2).any(|w| w[0].0 == w[1].0) {
+            cand.sort_unstable_by(by_distance_then_id);
+        }
         if cand.len() > k && cand[k].0 == cand[k - 1].0 {
             let cutoff = cand[k - 1].0;
-            let all = tree.query(q).within::<SquaredEuclidean<f64>>(cutoff).execute();
+            let all = tree
+                .query(q)
+                .within::<SquaredEuclidean<f64>>(cutoff)
+                .execute();
             cand.clear();
             cand.extend(
                 all.iter()

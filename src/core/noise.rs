@@ -104,7 +104,12 @@ pub fn next_k(e: &NoiseEstimate) -> Option<usize> {
 /// Estimates noise and spacing of a region whose points are all present
 /// (the in-memory case): the sample is every point whose global id is a
 /// multiple of `sample_stride(n_total)`.
-pub fn estimate(positions: &[Vec3], ids: &[u64], index: &NeighborIndex, n_total: u64) -> NoiseEstimate {
+pub fn estimate(
+    positions: &[Vec3],
+    ids: &[u64],
+    index: &NeighborIndex,
+    n_total: u64,
+) -> NoiseEstimate {
     let stride = sample_stride(n_total);
     let sample: Vec<u32> = (0..positions.len() as u32)
         .filter(|&i| ids[i as usize] % stride == 0)

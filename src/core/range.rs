@@ -199,7 +199,10 @@ mod tests {
                 if a != 0 || b != 0 {
                     pts.push(geom::add(
                         o,
-                        geom::add(geom::scale(u, a as f64 * 0.1), geom::scale(v, b as f64 * 0.1)),
+                        geom::add(
+                            geom::scale(u, a as f64 * 0.1),
+                            geom::scale(v, b as f64 * 0.1),
+                        ),
                     ));
                 }
             }
@@ -231,9 +234,18 @@ mod tests {
         let large = patch(0.3);
         assert!(small.n[2].abs() > 1.0 - 1e-9);
         assert!(large.n[2].abs() > 1.0 - 1e-9);
-        assert!(small.h > 0.0 && small.h < large.h, "{} {}", small.h, large.h);
+        assert!(
+            small.h > 0.0 && small.h < large.h,
+            "{} {}",
+            small.h,
+            large.h
+        );
         // For a spherical cap of half-angle t, H ≈ t²/16 for small t.
-        assert!((large.h / (0.3f64 * 0.3 / 16.0) - 1.0).abs() < 0.5, "{}", large.h);
+        assert!(
+            (large.h / (0.3f64 * 0.3 / 16.0) - 1.0).abs() < 0.5,
+            "{}",
+            large.h
+        );
     }
 
     #[test]

@@ -1,0 +1,245 @@
+//! Invariants of the core: determinism across threads, tiles with halos
+//! giving the whole-cloud result, motion along the filtered normal only.
+
+mod common;
+
+use msdenoise::core::geom::{self, Vec3};
+use msdenoise::core::range::Bandwidth;
+use msdenoise::core::{self, Aabb, Method, Params, Region, Settings, Silent};
+
+fn run(points: &[Vec3], params: &Params, threads: usize) -> core::Denoised {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(|| core::denoise(points, params, &Silent).unwrap())
+}
+
+#[test]
+fn one_and_two_threads_give_identical_bits() {
+    let case = common::cube(30_000, 0.004, 7);
+    for method in [
+        Method::MeanShift,
+        Method::Bilateral,
+        Method::Trilateral,
+        Method::Laplacian,
+    ] {
+        let params = Params {
+            method,
+            ..Params::default()
+        };
+        let a = run(&case.noisy, &params, 1);
+        let b = run(&case.noisy, &params, 2);
+        let bits = |v: &[Vec3]| {
+            v.iter()
+                .flat_map(|p| p.map(f64::to_bits))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&a.positions), bits(&b.positions), "{method:?}");
+        assert_eq!(bits(&a.normals), bits(&b.normals), "{method:?}");
+        assert_eq!(a.labels, b.labels, "{method:?}");
+    }
+}
+
+/// Runs a region through `settings.iterations` passes, with the given
+/// bandwidth per pass or (None) the region's own automatic one; returns the
+/// bandwidths used.
+fn run_region(
+    region: &mut Region,
+    settings: &Settings,
+    given: Option<&[Bandwidth]>,
+) -> Vec<Bandwidth> {
+    let mut used = Vec::new();
+    for pass in 0..settings.iterations {
+        region.estimate_range();
+        let bw = match given {
+            Some(b) => b[pass],
+            None => settings.bandwidth(region.bandwidth_terms().bandwidth()),
+        };
+        region.filter_pass(settings, bw, pass + 1 == settings.iterations);
+        used.push(bw);
+    }
+    used
+}
+
+#[test]
+fn an_interior_subset_with_a_large_halo_gives_the_whole_cloud_result() {
+    let case = common::sphere(40_000, 0.01, 3);
+    let ids: Vec<u64> = (0..case.noisy.len() as u64).collect();
+    for (k, iterations) in [(8, 1), (16, 3)] {
+        let settings = Settings::explicit(Params::default(), k, iterations, 0.01);
+        let mut whole = Region::new(case.noisy.clone(), ids.clone(), ids.len(), None, k);
+        let bandwidths = run_region(&mut whole, &settings, None);
+
+        // A tile: the interior box, and the points of a larger box as halo
+        // (in a scrambled order, interior first).
+        let interior_box = Aabb {
+            min: [-0.3, -0.2, 0.0],
+            max: [0.4, 0.5, 1.2],
+        };
+        let loaded = Aabb {
+            min: [-0.9, -0.8, -0.6],
+            max: [1.0, 1.1, 1.8],
+        };
+        let inside = |b: &Aabb, p: &Vec3| (0..3).all(|a| p[a] >= b.min[a] && p[a] < b.max[a]);
+        let mut interior: Vec<usize> = (0..ids.len())
+            .filter(|&i| inside(&interior_box, &case.noisy[i]))
+            .collect();
+        let mut halo: Vec<usize> = (0..ids.len())
+            .filter(|&i| inside(&loaded, &case.noisy[i]) && !inside(&interior_box, &case.noisy[i]))
+            .collect();
+        interior.reverse();
+        halo.sort_by_key(|&i| (i * 7919) % 10007);
+        let order: Vec<usize> = interior.iter().chain(&halo).copied().collect();
+        let mut tile = Region::new(
+            order.iter().map(|&i| case.noisy[i]).collect(),
+            order.iter().map(|&i| i as u64).collect(),
+            interior.len(),
+            Some(loaded),
+            k,
+        );
+        run_region(&mut tile, &settings, Some(&bandwidths));
+
+        let complete = tile.complete();
+        let incomplete = (0..interior.len()).filter(|&i| !complete[i]).count();
+        assert_eq!(
+            incomplete, 0,
+            "k={k} it={iterations}: halo too small for {incomplete} points"
+        );
+        let whole_labels = whole.labels.as_ref().unwrap();
+        let tile_labels = tile.labels.as_ref().unwrap();
+        for (local, &i) in interior.iter().enumerate() {
+            assert_eq!(
+                tile.positions[local].map(f64::to_bits),
+                whole.positions[i].map(f64::to_bits),
+                "k={k} it={iterations}: point {i}"
+            );
+            assert_eq!(
+                tile.normals[local].map(f64::to_bits),
+                whole.normals[i].map(f64::to_bits)
+            );
+            // Labels are merged across tiles by the out-of-core engine; inside
+            // one tile, a label is at least as large as the whole-cloud one
+            // (a component seen in part has its smallest id or a larger one).
+            assert!(tile_labels[local] >= whole_labels[i]);
+        }
+        // Points near the loaded box's faces cannot be complete.
+        let halo_complete = (interior.len()..tile.len())
+            .filter(|&i| complete[i])
+            .count();
+        assert!(
+            halo_complete < halo.len(),
+            "some halo points must be marked incomplete"
+        );
+    }
+}
+
+#[test]
+fn a_small_halo_is_detected_not_trusted() {
+    let case = common::plane(20_000, 0.002, 5);
+    let ids: Vec<u64> = (0..case.noisy.len() as u64).collect();
+    let settings = Settings::explicit(Params::default(), 12, 2, 0.01);
+    let mut whole = Region::new(case.noisy.clone(), ids.clone(), ids.len(), None, 12);
+    let bws = run_region(&mut whole, &settings, None);
+    // A halo narrower than the k-NN radius: the interior points near the
+    // border must be flagged; the ones flagged complete must be exact.
+    let loaded = Aabb {
+        min: [0.3, 0.3, -1.0],
+        max: [0.7, 0.7, 1.0],
+    };
+    let inner = Aabb {
+        min: [0.31, 0.31, -1.0],
+        max: [0.69, 0.69, 1.0],
+    };
+    let inside = |b: &Aabb, p: &Vec3| (0..3).all(|a| p[a] >= b.min[a] && p[a] < b.max[a]);
+    let interior: Vec<usize> = (0..ids.len())
+        .filter(|&i| inside(&inner, &case.noisy[i]))
+        .collect();
+    let halo: Vec<usize> = (0..ids.len())
+        .filter(|&i| inside(&loaded, &case.noisy[i]) && !inside(&inner, &case.noisy[i]))
+        .collect();
+    let order: Vec<usize> = interior.iter().chain(&halo).copied().collect();
+    let mut tile = Region::new(
+        order.iter().map(|&i| case.noisy[i]).collect(),
+        order.iter().map(|&i| i as u64).collect(),
+        interior.len(),
+        Some(loaded),
+        12,
+    );
+    run_region(&mut tile, &settings, Some(&bws));
+    let complete = tile.complete();
+    let flagged = (0..interior.len()).filter(|&i| !complete[i]).count();
+    assert!(flagged > 0);
+    let mut exact = 0;
+    for (local, &i) in interior.iter().enumerate() {
+        if complete[local] {
+            assert_eq!(tile.positions[local], whole.positions[i]);
+            exact += 1;
+        }
+    }
+    assert!(exact > interior.len() / 4, "{exact} of {}", interior.len());
+}
+
+#[test]
+fn one_pass_moves_every_point_along_its_own_filtered_normal() {
+    let case = common::cube(20_000, 0.005, 11);
+    for method in [Method::MeanShift, Method::Trilateral, Method::Bilateral] {
+        let params = Params {
+            method,
+            iterations: Some(1),
+            ..Params::default()
+        };
+        let out = core::denoise(&case.noisy, &params, &Silent).unwrap();
+        let mut moved = 0;
+        for i in 0..case.noisy.len() {
+            let d = geom::sub(out.positions[i], case.noisy[i]);
+            let n = out.normals[i];
+            assert!((geom::norm(n) - 1.0).abs() < 1e-12);
+            let tangential = geom::norm(geom::cross(d, n));
+            assert!(
+                tangential <= 1e-12 * (1.0 + geom::norm(case.noisy[i])),
+                "{method:?} point {i}: {tangential}"
+            );
+            moved += (geom::norm(d) > 0.0) as usize;
+        }
+        assert!(
+            moved > case.noisy.len() * 9 / 10,
+            "{method:?}: only {moved} points moved"
+        );
+    }
+}
+
+#[test]
+fn awkward_inputs_are_results_not_errors() {
+    let p = Params::default();
+    // Empty, one point, two points, fewer points than k, all identical.
+    for pts in [
+        vec![],
+        vec![[1.0, 2.0, 3.0]],
+        vec![[0.0; 3], [1.0, 0.0, 0.0]],
+        (0..5)
+            .map(|i| [i as f64, (i * i) as f64, 0.0])
+            .collect::<Vec<_>>(),
+        vec![[0.5; 3]; 50],
+    ] {
+        let out = core::denoise(&pts, &p, &Silent).unwrap();
+        assert_eq!(out.positions.len(), pts.len());
+        assert!(out
+            .positions
+            .iter()
+            .all(|q| q.iter().all(|v| v.is_finite())));
+    }
+    // Non-finite points keep their place and take no part.
+    let mut case = common::plane(2_000, 0.002, 1).noisy;
+    case[10] = [f64::NAN, 0.0, 0.0];
+    case[20] = [f64::INFINITY, 1.0, 2.0];
+    let out = core::denoise(&case, &p, &Silent).unwrap();
+    assert!(out.positions[10][0].is_nan());
+    assert_eq!(out.positions[20][0], f64::INFINITY);
+    assert_eq!(out.report.non_finite, 2);
+    assert!(out
+        .positions
+        .iter()
+        .enumerate()
+        .all(|(i, q)| i == 10 || i == 20 || q.iter().all(|v| v.is_finite())));
+}
