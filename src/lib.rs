@@ -17,6 +17,7 @@
 pub mod core;
 pub mod error;
 pub mod io;
+pub mod ooc;
 pub mod progress;
 
 pub use error::{Error, Result};

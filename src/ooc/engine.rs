@@ -1,0 +1,1088 @@
+//! The tiled engine: bin → noise estimate → regions → per-pass sweeps →
+//! label merge → finalize. It gives bit for bit what
+//! [`crate::core::denoise`] gives on the whole cloud.
+//!
+//! # Why the results are exact
+//!
+//! Every point is the interior point of exactly one *region*: a tile, or a
+//! fallback region holding the points a tile could not finish. A region
+//! holds its interior, every point of the cloud inside its *loaded box*
+//! (halo), and its k-NN graph, built once on the input positions. A point's
+//! neighbourhood is complete when its k-NN ball lies in the loaded box; each
+//! step of a pass needs one more hop of completeness ([`HOPS`] per sweep).
+//! Interior points that do not have them go to a fallback region whose box
+//! is wider by at least their own k-NN radius, so one isolated outlier makes
+//! one small extra region instead of a wide halo for everyone.
+//!
+//! # Why one sweep per pass
+//!
+//! The range bandwidth of a pass is a global mean (exact integer sums), and
+//! it is needed before step 2 of that pass can start anywhere. So each pass
+//! is a sweep over all regions, and between sweeps the state is *spilled*,
+//! not recomputed: each region's graph is stored once (compressed), and the
+//! current position of every point lives in a per-point array (a file-backed
+//! map out of core). A sweep reads a region's graph, takes the current
+//! positions of all its points from the array — exact for every point,
+//! since each was written by its own region in the previous sweep — runs
+//! the filter with the pass's bandwidth, writes its interior's new
+//! positions to the next array, and sums the next pass's bandwidth terms.
+//! Because all loaded positions are exact at the start of a sweep, the halo
+//! needs the reach of one pass (plus the terms), not of all passes, and
+//! the k-NN search is done once, as in memory.
+//!
+//! # Segment labels
+//!
+//! Within a region a label is the smallest global id of a component in that
+//! region's view. Every edge of the whole-cloud mode-similarity graph is seen
+//! in the region where its first point is interior; two regions' components
+//! that share a point are the same segment. So: each interior point stores
+//! its region's label; each halo point gives a pair (its label here, its
+//! owner's label), merged in a union-find over labels that keeps the
+//! smallest as root. The root of a point's label is then the smallest id of
+//! its whole-cloud component.
+
+use super::plan::Plan;
+use super::scan::{finite, Scan};
+use super::source::PointSource;
+use super::spill::{codec, Blocks, TempDir};
+use super::store::Store;
+use crate::core::geom::{self, Vec3};
+use crate::core::neighbors::{KnnGraph, NeighborIndex};
+use crate::core::noise::{self, NoiseEstimate};
+use crate::core::range::{self, Bandwidth, BandwidthSum};
+use crate::core::{Aabb, Clustering, Method, Params, Region, Settings};
+use crate::{Error, Result};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::collections::{HashMap, HashSet};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Graph hops of completeness one sweep needs: range, mode and influence
+/// region for the filter (3), then range and bandwidth terms of the next
+/// pass (2). An upper bound for every method.
+pub const HOPS: usize = 5;
+
+/// Settings of the tiled engine.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// Bytes the program's own (anonymous) memory may use.
+    pub memory: u64,
+    /// Interior points per tile, forced (tests); `None`: from the budget.
+    pub tile_points: Option<u64>,
+    /// Spill to a temp directory made inside this one; `None`: keep bins,
+    /// region states and per-point arrays in memory.
+    pub spill_dir: Option<PathBuf>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            memory: 1 << 30,
+            tile_points: None,
+            spill_dir: None,
+        }
+    }
+}
+
+/// Bytes of memory per loaded point of a region being processed, at
+/// neighbourhood size `k` (measured on the core's buffers, rounded up:
+/// positions twice, graph, ranges, modes, influence flags, serialized state).
+pub fn bytes_per_point(k: usize) -> u64 {
+    240 + 24 * k as u64
+}
+
+/// Regions in memory at once: one being loaded, one queued, one computing.
+const IN_FLIGHT: u64 = 3;
+
+/// Interior points per tile for a budget: the regions in flight (with a
+/// halo of up to half the interior) get two thirds of the budget.
+pub fn tile_points_for(memory: u64, k: usize) -> u64 {
+    let per_region = memory * 2 / 3 / IN_FLIGHT;
+    (per_region / bytes_per_point(k) * 2 / 3).max(1000)
+}
+
+/// Figures of a tiled run, for the report.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct OocReport {
+    pub points: u64,
+    pub finite: u64,
+    pub grid_dims: [usize; 3],
+    pub grid_cell: f64,
+    pub tile_target: u64,
+    pub tiles: usize,
+    /// Tiles as (cell box lo, hi, points).
+    pub plan: Vec<([usize; 3], [usize; 3], u64)>,
+    /// Regions processed per sweep (tiles and fallback regions).
+    pub regions: usize,
+    pub fallback_regions: usize,
+    /// Interior points whose first region could not finish them.
+    pub reprocessed_points: u64,
+    /// Loaded points over all regions / finite points.
+    pub halo_overhead: f64,
+    pub loaded_points: u64,
+    /// Sweeps of the noise estimate (one per neighbourhood size tried).
+    pub noise_sweeps: usize,
+    /// Bandwidth used per pass.
+    pub bandwidths: Vec<Bandwidth>,
+    pub seconds_scan: f64,
+    pub seconds_bin: f64,
+    pub seconds_noise: f64,
+    pub seconds_regions: f64,
+    pub seconds_sweeps: Vec<f64>,
+    pub seconds_labels: f64,
+    pub seconds_finalize: f64,
+    /// Bytes of temp files at their largest.
+    pub temp_bytes_peak: u64,
+    /// Bin bytes raw and as stored.
+    pub bin_bytes_raw: u64,
+    pub bin_bytes_stored: u64,
+    /// Peak resident memory seen at stage ends, from /proc/self/status.
+    pub peak_rss_anon_bytes: u64,
+    pub peak_rss_file_bytes: u64,
+    pub vm_hwm_bytes: u64,
+}
+
+/// Resident memory now: (anonymous, file-backed, peak total) in bytes, from
+/// `/proc/self/status`; zeros where unavailable.
+pub fn rss() -> (u64, u64, u64) {
+    let Ok(s) = std::fs::read_to_string("/proc/self/status") else {
+        return (0, 0, 0);
+    };
+    let field = |name: &str| {
+        s.lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<u64>().ok())
+            .map_or(0, |kb| kb * 1024)
+    };
+    (field("RssAnon:"), field("RssFile:"), field("VmHWM:"))
+}
+
+/// Observer of the sweeps: the engine calls it as regions finish.
+pub trait SweepProgress: Sync {
+    /// A sweep named `what` over `points` interior points begins.
+    fn begin(&self, _what: &str, _points: u64) {}
+    /// `points` more interior points are done.
+    fn advance(&self, _points: u64) {}
+    /// The sweep ends.
+    fn end(&self) {}
+}
+
+/// Shows nothing.
+pub struct Quiet;
+impl SweepProgress for Quiet {}
+
+/// The outcome: per-point arrays by original index.
+pub struct Outcome {
+    pub settings: Settings,
+    pub report: OocReport,
+    /// New positions (non-finite inputs as they were).
+    pub positions: Store<Vec3>,
+    /// Output normals (zero for non-finite inputs).
+    pub normals: Store<Vec3>,
+    /// Segment labels (`u64::MAX` for non-finite inputs), for the mean-shift
+    /// method with at least one pass.
+    pub labels: Option<Store<u64>>,
+    /// The temp directory, alive as long as the file-backed arrays are.
+    pub temp: Option<TempDir>,
+}
+
+/// One region as stored between sweeps.
+struct RegionState {
+    ids: Vec<u64>,
+    /// Input positions (local): the graph's completeness is about them.
+    pos0: Vec<Vec3>,
+    n_interior: usize,
+    loaded: Aabb,
+    graph: KnnGraph,
+}
+
+impl RegionState {
+    fn encode(&self) -> Vec<u8> {
+        let n = self.ids.len();
+        let k = self.graph.k;
+        let mut b = Vec::with_capacity(80 + n * (40 + 4 * k));
+        codec::put_u64(&mut b, n as u64);
+        codec::put_u64(&mut b, self.n_interior as u64);
+        codec::put_u64(&mut b, k as u64);
+        for v in self.loaded.min.iter().chain(&self.loaded.max) {
+            codec::put_f64(&mut b, *v);
+        }
+        for &id in &self.ids {
+            codec::put_u64(&mut b, id);
+        }
+        for p in &self.pos0 {
+            for &v in p {
+                codec::put_f64(&mut b, v);
+            }
+        }
+        for &j in &self.graph.neighbors {
+            codec::put_u32(&mut b, j);
+        }
+        for &r in &self.graph.radius2 {
+            codec::put_f64(&mut b, r);
+        }
+        b
+    }
+
+    fn decode(buf: &[u8]) -> Result<RegionState> {
+        let bad = || Error::InvalidParameter {
+            name: "tmp-dir",
+            what: "a region state file in the temp directory is corrupt".into(),
+        };
+        if buf.len() < 72 {
+            return Err(bad());
+        }
+        let mut r = codec::Reader::new(buf);
+        let n = r.u64() as usize;
+        let n_interior = r.u64() as usize;
+        let k = r.u64() as usize;
+        let need = 72 + n * (8 + 24 + 4 * k + 8);
+        if buf.len() != need || n_interior > n {
+            return Err(bad());
+        }
+        let mut mm = [0.0; 6];
+        for v in &mut mm {
+            *v = r.f64();
+        }
+        let loaded = Aabb {
+            min: [mm[0], mm[1], mm[2]],
+            max: [mm[3], mm[4], mm[5]],
+        };
+        let ids = (0..n).map(|_| r.u64()).collect();
+        let pos0 = (0..n).map(|_| [r.f64(), r.f64(), r.f64()]).collect();
+        let neighbors = (0..n * k).map(|_| r.u32()).collect();
+        let radius2 = (0..n).map(|_| r.f64()).collect();
+        Ok(RegionState {
+            ids,
+            pos0,
+            n_interior,
+            loaded,
+            graph: KnnGraph {
+                k,
+                neighbors,
+                radius2,
+            },
+        })
+    }
+
+    fn region(&self) -> Region {
+        Region::with_graph(
+            self.pos0.clone(),
+            self.ids.clone(),
+            self.n_interior,
+            Some(self.loaded),
+            self.graph.clone(),
+        )
+    }
+}
+
+/// `ok[i]` and `ok[j]` for every neighbour `j`: one hop of completeness
+/// (the core's rule).
+fn hop(ok: &[bool], graph: &KnnGraph) -> Vec<bool> {
+    (0..ok.len())
+        .into_par_iter()
+        .map(|i| ok[i] && graph.of(i).iter().all(|&j| ok[j as usize]))
+        .collect()
+}
+
+/// Whether `p` is in the closed box.
+#[inline]
+fn inside(b: &Aabb, p: &Vec3) -> bool {
+    (0..3).all(|a| p[a] >= b.min[a] && p[a] <= b.max[a])
+}
+
+fn intersects(a: &Aabb, b: &Aabb) -> bool {
+    (0..3).all(|i| a.min[i] <= b.max[i] && b.min[i] <= a.max[i])
+}
+
+/// The k-NN ball test of the core, with its rounding margin.
+#[inline]
+fn ball_inside(b: &Aabb, p: Vec3, radius2: f64) -> bool {
+    let r = radius2.sqrt() * (1.0 + 1e-9) + 1e-12;
+    b.contains_ball(p, r)
+}
+
+/// Bytes of one binned point: id and local xyz.
+const RECORD: usize = 32;
+
+/// Points binned by tile.
+struct Bins {
+    blocks: Blocks,
+    /// Bounds of each tile's points (local).
+    bounds: Vec<Option<Aabb>>,
+    counts: Vec<u64>,
+}
+
+impl Bins {
+    fn read(&self, t: usize) -> Result<(Vec<u64>, Vec<Vec3>)> {
+        let n = self.counts[t] as usize;
+        let mut ids = Vec::with_capacity(n);
+        let mut pos = Vec::with_capacity(n);
+        for block in self.blocks.read(t)? {
+            let mut r = codec::Reader::new(&block);
+            while !r.done() {
+                ids.push(r.u64());
+                pos.push([r.f64(), r.f64(), r.f64()]);
+            }
+        }
+        Ok((ids, pos))
+    }
+}
+
+/// Running state of one tiled run.
+struct Engine<'a> {
+    params: &'a Params,
+    options: &'a Options,
+    scan: Scan,
+    plan: Plan,
+    bins: Bins,
+    temp: Option<TempDir>,
+    report: OocReport,
+    /// Spacing estimate per tile from the grid, times the calibration.
+    tile_spacing: Vec<f64>,
+}
+
+/// Runs the tiled engine on `source`.
+pub fn run(
+    source: &dyn PointSource,
+    params: &Params,
+    options: &Options,
+    progress: &dyn SweepProgress,
+) -> Result<Outcome> {
+    params.validate()?;
+    let t = Instant::now();
+    let n_total = source.len();
+    let temp = match &options.spill_dir {
+        Some(d) => Some(TempDir::new(d)?),
+        None => None,
+    };
+    let Some(scan) = Scan::run(source)? else {
+        return all_non_finite(source, params, temp);
+    };
+    let mut report = OocReport {
+        points: n_total,
+        finite: scan.finite,
+        grid_dims: scan.grid.dims,
+        grid_cell: scan.grid.cell,
+        seconds_scan: t.elapsed().as_secs_f64(),
+        ..Default::default()
+    };
+    let k_plan = params.k.unwrap_or(64);
+    let target = options
+        .tile_points
+        .unwrap_or_else(|| tile_points_for(options.memory, k_plan));
+    let plan = Plan::new(&scan.grid, target);
+    report.tile_target = plan.target;
+    report.tiles = plan.tiles.len();
+    report.plan = plan.tiles.iter().map(|t| (t.lo, t.hi, t.points)).collect();
+
+    let t = Instant::now();
+    let bins = bin(source, &scan, &plan, temp.as_ref(), options.memory)?;
+    report.seconds_bin = t.elapsed().as_secs_f64();
+    report.bin_bytes_raw = bins
+        .blocks
+        .raw_bytes
+        .load(std::sync::atomic::Ordering::Relaxed);
+    report.bin_bytes_stored = bins
+        .blocks
+        .stored_bytes
+        .load(std::sync::atomic::Ordering::Relaxed);
+
+    let tile_spacing = plan
+        .tiles
+        .iter()
+        .map(|tile| {
+            let mut occupied = 0u64;
+            for z in tile.lo[2]..tile.hi[2] {
+                for y in tile.lo[1]..tile.hi[1] {
+                    for x in tile.lo[0]..tile.hi[0] {
+                        occupied += (scan.grid.counts[scan.grid.index([x, y, z])] > 0) as u64;
+                    }
+                }
+            }
+            // Points on a surface crossing the cells: cell / sqrt(points per cell).
+            scan.grid.cell
+                / (tile.points as f64 / occupied.max(1) as f64)
+                    .max(1.0)
+                    .sqrt()
+        })
+        .collect();
+    let mut e = Engine {
+        params,
+        options,
+        scan,
+        plan,
+        bins,
+        temp,
+        report,
+        tile_spacing,
+    };
+    e.sample_memory();
+    e.run(source, progress)
+}
+
+/// The result for a source without a finite point: the core's early return.
+fn all_non_finite(
+    source: &dyn PointSource,
+    params: &Params,
+    temp: Option<TempDir>,
+) -> Result<Outcome> {
+    let n = source.len() as usize;
+    let mut positions = Store::<Vec3>::anon(n)?;
+    {
+        let out = positions.as_mut_slice();
+        source.for_each_chunk(&mut |start, chunk| {
+            out[start as usize..start as usize + chunk.len()].copy_from_slice(chunk);
+            Ok(())
+        })?;
+    }
+    let labels = if params.method == Method::MeanShift {
+        let mut l = Store::<u64>::anon(n)?;
+        l.as_mut_slice().fill(u64::MAX);
+        Some(l)
+    } else {
+        None
+    };
+    Ok(Outcome {
+        settings: Settings::explicit(
+            params.clone(),
+            params.k.unwrap_or(12),
+            params.iterations.unwrap_or(1),
+            1.0,
+        ),
+        report: OocReport {
+            points: n as u64,
+            ..Default::default()
+        },
+        positions,
+        normals: Store::anon(n)?,
+        labels,
+        temp,
+    })
+}
+
+/// Bin: every finite point to its tile, in buffers flushed as blocks.
+fn bin(
+    source: &dyn PointSource,
+    scan: &Scan,
+    plan: &Plan,
+    temp: Option<&TempDir>,
+    memory: u64,
+) -> Result<Bins> {
+    let nt = plan.tiles.len();
+    let blocks = Blocks::new(temp.map(|t| t.path()), "bin", nt);
+    // Bin buffers get an eighth of the budget, 4 KiB to 1 MiB each.
+    let buf = ((memory / 8) / nt.max(1) as u64).clamp(4 << 10, 1 << 20) as usize;
+    let buf = buf / RECORD * RECORD;
+    let mut buffers: Vec<Vec<u8>> = vec![Vec::new(); nt];
+    let mut bounds: Vec<Option<Aabb>> = vec![None; nt];
+    let mut counts = vec![0u64; nt];
+    let origin = scan.origin;
+    source.for_each_chunk(&mut |start, chunk| {
+        for (j, p) in chunk.iter().enumerate() {
+            if !finite(p) {
+                continue;
+            }
+            let l = geom::sub(*p, origin);
+            let cell = scan.grid.index(scan.grid.cell_of(l));
+            let t = plan.cell_tile[cell] as usize;
+            let b = &mut buffers[t];
+            if b.capacity() == 0 {
+                b.reserve_exact(buf);
+            }
+            codec::put_u64(b, start + j as u64);
+            for v in l {
+                codec::put_f64(b, v);
+            }
+            counts[t] += 1;
+            let bb = bounds[t].get_or_insert(Aabb { min: l, max: l });
+            for a in 0..3 {
+                bb.min[a] = bb.min[a].min(l[a]);
+                bb.max[a] = bb.max[a].max(l[a]);
+            }
+            if b.len() + RECORD > buf {
+                let full = std::mem::replace(b, Vec::with_capacity(buf));
+                blocks.append(t, full)?;
+            }
+        }
+        Ok(())
+    })?;
+    for (t, b) in buffers.into_iter().enumerate() {
+        if !b.is_empty() {
+            blocks.append(t, b)?;
+        }
+    }
+    Ok(Bins {
+        blocks,
+        bounds,
+        counts,
+    })
+}
+
+/// Runs `consume` on `load(i)` for i in 0..n, loading the next item on
+/// another thread while the current one is consumed: a bounded channel of
+/// one item gives the back-pressure that bounds memory.
+fn prefetch<T: Send>(
+    n: usize,
+    load: impl Fn(usize) -> Result<T> + Sync,
+    mut consume: impl FnMut(usize, T) -> Result<()>,
+) -> Result<()> {
+    std::thread::scope(|s| {
+        let (tx, rx) = crossbeam::channel::bounded::<(usize, Result<T>)>(1);
+        let load = &load;
+        s.spawn(move || {
+            for i in 0..n {
+                let item = load(i);
+                let failed = item.is_err();
+                if tx.send((i, item)).is_err() || failed {
+                    break;
+                }
+            }
+        });
+        for (i, item) in rx {
+            consume(i, item?)?;
+        }
+        Ok(())
+    })
+}
+
+/// Bandwidth sums are exact integers: order-free.
+fn merge(a: BandwidthSum, b: BandwidthSum) -> BandwidthSum {
+    a.merge(b)
+}
+
+impl Engine<'_> {
+    fn sample_memory(&mut self) {
+        let (anon, file, hwm) = rss();
+        let r = &mut self.report;
+        r.peak_rss_anon_bytes = r.peak_rss_anon_bytes.max(anon);
+        r.peak_rss_file_bytes = r.peak_rss_file_bytes.max(file);
+        r.vm_hwm_bytes = r.vm_hwm_bytes.max(hwm);
+        if let Some(t) = &self.temp {
+            r.temp_bytes_peak = r.temp_bytes_peak.max(t.disk_usage());
+        }
+    }
+
+    /// The box `b` widened by `w`, unbounded on every side where it reaches
+    /// past the cloud (no point lies there, so all points "there" are loaded).
+    fn expand(&self, b: &Aabb, w: f64) -> Aabb {
+        let mut out = Aabb {
+            min: [0.0; 3],
+            max: [0.0; 3],
+        };
+        for a in 0..3 {
+            let lo = b.min[a] - w;
+            let hi = b.max[a] + w;
+            out.min[a] = if lo <= 0.0 { f64::NEG_INFINITY } else { lo };
+            out.max[a] = if hi >= self.scan.local_max[a] {
+                f64::INFINITY
+            } else {
+                hi
+            };
+        }
+        out
+    }
+
+    /// Appends the points inside `b` to (ids, pos), skipping tile `skip_tile`
+    /// and the ids in `skip`.
+    fn load_box(
+        &self,
+        b: &Aabb,
+        skip_tile: Option<usize>,
+        skip: Option<&HashSet<u64>>,
+        ids: &mut Vec<u64>,
+        pos: &mut Vec<Vec3>,
+    ) -> Result<()> {
+        for t in 0..self.plan.tiles.len() {
+            if Some(t) == skip_tile {
+                continue;
+            }
+            let Some(tb) = &self.bins.bounds[t] else {
+                continue;
+            };
+            if !intersects(tb, b) {
+                continue;
+            }
+            let (ti, tp) = self.bins.read(t)?;
+            for (id, p) in ti.into_iter().zip(tp) {
+                if inside(b, &p) && !skip.is_some_and(|s| s.contains(&id)) {
+                    ids.push(id);
+                    pos.push(p);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Estimated k-NN radius in tile `t`.
+    fn radius_estimate(&self, t: usize, k: usize) -> f64 {
+        let r = self.tile_spacing[t] * (k.max(1) as f64 / std::f64::consts::PI).sqrt();
+        r.max(self.scan.grid.cell * 1e-6).max(f64::MIN_POSITIVE)
+    }
+
+    fn k_eff(&self, k: usize) -> usize {
+        k.min(self.scan.finite.saturating_sub(1) as usize)
+    }
+
+    /// The noise estimate of [`noise::estimate`], over tiles: each sample
+    /// point's terms from a region where its k0-neighbourhood is complete.
+    fn noise_estimate(&mut self) -> Result<NoiseEstimate> {
+        let stride = noise::sample_stride(self.report.points);
+        let n_finite = self.scan.finite as usize;
+        let mut k = noise::START_K;
+        loop {
+            self.report.noise_sweeps += 1;
+            let kk = self.k_eff(k);
+            let mut sig = Vec::new();
+            let mut sp = Vec::new();
+            let nt = self.plan.tiles.len();
+            let this = &*self;
+            prefetch(
+                nt,
+                |t| this.bins.read(t),
+                |t, (ids, pos)| {
+                    let mut pending: Vec<(u64, Vec3)> = ids
+                        .iter()
+                        .zip(&pos)
+                        .filter(|(&id, _)| id % stride == 0)
+                        .map(|(&id, &p)| (id, p))
+                        .collect();
+                    let mut w = 2.0 * this.radius_estimate(t, kk);
+                    while !pending.is_empty() {
+                        let core_box =
+                            Aabb::of(pending.iter().map(|x| x.1)).expect("finite points");
+                        let loaded = this.expand(&core_box, w);
+                        let skip: HashSet<u64> = pending.iter().map(|x| x.0).collect();
+                        let mut li: Vec<u64> = pending.iter().map(|x| x.0).collect();
+                        let mut lp: Vec<Vec3> = pending.iter().map(|x| x.1).collect();
+                        this.load_box(&loaded, None, Some(&skip), &mut li, &mut lp)?;
+                        let index = NeighborIndex::new(&lp, &li);
+                        let rows: Vec<u32> = (0..pending.len() as u32).collect();
+                        let graph = index.graph_of(&rows, kk);
+                        let mut failed = Vec::new();
+                        let mut max_r2 = 0.0f64;
+                        for (row, item) in pending.iter().enumerate() {
+                            if graph.k == kk && ball_inside(&loaded, lp[row], graph.radius2[row]) {
+                                let (s, d) = noise::sample_terms(&lp, &graph, row, row);
+                                sig.push(s);
+                                sp.push(d);
+                            } else {
+                                max_r2 = max_r2.max(graph.radius2[row]);
+                                failed.push(*item);
+                            }
+                        }
+                        pending = failed;
+                        w = (2.0 * w).max(w + max_r2.sqrt());
+                    }
+                    Ok(())
+                },
+            )?;
+            let samples = sig.len();
+            let e = NoiseEstimate {
+                sigma: noise::median(&mut sig),
+                spacing: noise::median(&mut sp),
+                k: kk,
+                samples,
+            };
+            match noise::next_k(&e) {
+                Some(bigger) if bigger < n_finite => k = bigger,
+                _ => return Ok(e),
+            }
+        }
+    }
+
+    /// [`crate::core::resolve`] over tiles.
+    fn resolve(&mut self) -> Result<Settings> {
+        let p = self.params;
+        let needs_estimate =
+            p.k.is_none() || p.iterations.is_none() || p.clustering == Clustering::Octree;
+        let noise = if needs_estimate && self.scan.finite > 1 {
+            Some(self.noise_estimate()?)
+        } else {
+            None
+        };
+        let (k_auto, it_auto) = noise
+            .as_ref()
+            .map_or((12, 1), noise::choose_k_and_iterations);
+        let spacing = noise.as_ref().map_or(1.0, |e| e.spacing);
+        let mut s = Settings::explicit(
+            p.clone(),
+            p.k.unwrap_or(k_auto),
+            p.iterations.unwrap_or(it_auto),
+            spacing,
+        );
+        s.noise = noise;
+        Ok(s)
+    }
+
+    /// Builds the regions of tile `t` (the tile, then fallback regions for
+    /// what it could not finish), calling `done` on each.
+    fn build_tile(
+        &self,
+        t: usize,
+        ids: Vec<u64>,
+        pos: Vec<Vec3>,
+        k: usize,
+        stats: &mut (u64, usize, u64),
+        done: &mut dyn FnMut(RegionState) -> Result<()>,
+    ) -> Result<()> {
+        let k_eff = self.k_eff(k);
+        let mut w = (HOPS + 1) as f64 * 1.25 * self.radius_estimate(t, k_eff);
+        let mut interior: Vec<(u64, Vec3)> = ids.into_iter().zip(pos).collect();
+        let mut first = true;
+        while !interior.is_empty() {
+            let core_box = if first {
+                self.bins.bounds[t].expect("a tile with points has bounds")
+            } else {
+                Aabb::of(interior.iter().map(|x| x.1)).expect("finite points")
+            };
+            let loaded = self.expand(&core_box, w);
+            let mut li: Vec<u64> = interior.iter().map(|x| x.0).collect();
+            let mut lp: Vec<Vec3> = interior.iter().map(|x| x.1).collect();
+            if first {
+                self.load_box(&loaded, Some(t), None, &mut li, &mut lp)?;
+            } else {
+                let skip: HashSet<u64> = li.iter().copied().collect();
+                self.load_box(&loaded, None, Some(&skip), &mut li, &mut lp)?;
+            }
+            let graph = NeighborIndex::new(&lp, &li).graph(k_eff);
+            let k_ok = graph.k == k_eff;
+            let valid0: Vec<bool> = (0..lp.len())
+                .into_par_iter()
+                .map(|i| k_ok && ball_inside(&loaded, lp[i], graph.radius2[i]))
+                .collect();
+            let mut need = valid0;
+            for _ in 0..HOPS {
+                need = hop(&need, &graph);
+            }
+            let n_int = interior.len();
+            let failed: Vec<usize> = (0..n_int).filter(|&i| !need[i]).collect();
+            stats.2 += lp.len() as u64;
+            if failed.is_empty() {
+                done(RegionState {
+                    ids: li,
+                    pos0: lp,
+                    n_interior: n_int,
+                    loaded,
+                    graph,
+                })?;
+                return Ok(());
+            }
+            // Keep the finished part (reordered so its interior comes first)
+            // and try the rest again, wider.
+            let max_r2 = failed
+                .iter()
+                .map(|&i| if k_ok { graph.radius2[i] } else { 0.0 })
+                .fold(0.0f64, f64::max);
+            let next: Vec<(u64, Vec3)> = failed.iter().map(|&i| (li[i], lp[i])).collect();
+            let passed = n_int - failed.len();
+            if passed > 0 {
+                let mut order: Vec<u32> = (0..n_int as u32).filter(|&i| need[i as usize]).collect();
+                order.extend(failed.iter().map(|&i| i as u32));
+                order.extend(n_int as u32..lp.len() as u32);
+                done(permute(li, lp, graph, &order, passed, loaded))?;
+            }
+            stats.0 += next.len() as u64;
+            stats.1 += 1;
+            interior = next;
+            w = (2.0 * w).max(w + max_r2.sqrt());
+            first = false;
+        }
+        Ok(())
+    }
+
+    fn run(mut self, source: &dyn PointSource, progress: &dyn SweepProgress) -> Result<Outcome> {
+        let n = self.report.points as usize;
+        let t = Instant::now();
+        let settings = self.resolve()?;
+        self.report.seconds_noise = t.elapsed().as_secs_f64();
+        self.sample_memory();
+        // Calibrate the grid's spacing guesses by the measured median spacing.
+        if let Some(e) = &settings.noise {
+            let mut guesses: Vec<f64> = self.tile_spacing.clone();
+            let g = noise::median(&mut guesses);
+            if g > 0.0 && e.spacing > 0.0 {
+                let c = (e.spacing / g).clamp(0.25, 4.0);
+                for s in &mut self.tile_spacing {
+                    *s *= c;
+                }
+            }
+        }
+
+        let dir = self.temp.as_ref().map(|t| t.path().to_path_buf());
+        let file_backed = dir.is_some();
+        let new_store = |name: &str| -> Result<Store<Vec3>> {
+            match &dir {
+                Some(d) => Store::file(&d.join(name), n),
+                None => Store::anon(n),
+            }
+        };
+        let mut cur = new_store("positions-a")?;
+        let mut next = new_store("positions-b")?;
+        let mut normals = new_store("normals")?;
+        let iterations = settings.iterations;
+        let with_labels = settings.params.method == Method::MeanShift && iterations > 0;
+        let mut labels = if with_labels {
+            Some(match &dir {
+                Some(d) => Store::<u64>::file(&d.join("labels"), n)?,
+                None => Store::<u64>::anon(n)?,
+            })
+        } else {
+            None
+        };
+        let mut states = Blocks::new(dir.as_deref(), "region", 0);
+
+        // Regions, and sweep 0: the first pass's bandwidth terms.
+        let t = Instant::now();
+        progress.begin("regions", self.scan.finite);
+        let mut stats = (0u64, 0usize, 0u64);
+        let mut sum = BandwidthSum::default();
+        {
+            let this = &self;
+            let cur_s = cur.as_mut_slice();
+            let normals_s = normals.as_mut_slice();
+            let states = &mut states;
+            let stats = &mut stats;
+            let sum = &mut sum;
+            prefetch(
+                this.plan.tiles.len(),
+                |t| this.bins.read(t),
+                |t, (ids, pos)| {
+                    this.build_tile(t, ids, pos, settings.k, stats, &mut |st| {
+                        let mut r = st.region();
+                        for i in 0..st.n_interior {
+                            cur_s[st.ids[i] as usize] = st.pos0[i];
+                        }
+                        if iterations > 0 {
+                            r.estimate_range();
+                            *sum = merge(*sum, r.bandwidth_terms());
+                        } else {
+                            let ranges = range::estimate(&st.pos0, &st.graph);
+                            for i in 0..st.n_interior {
+                                normals_s[st.ids[i] as usize] = ranges[i].n;
+                            }
+                        }
+                        progress.advance(st.n_interior as u64);
+                        let key = states.add_key();
+                        states.append(key, st.encode())
+                    })
+                },
+            )?;
+        }
+        progress.end();
+        self.report.reprocessed_points = stats.0;
+        self.report.fallback_regions = stats.1;
+        self.report.loaded_points = stats.2;
+        self.report.regions = states.keys();
+        self.report.halo_overhead = stats.2 as f64 / self.scan.finite.max(1) as f64 - 1.0;
+        self.report.seconds_regions = t.elapsed().as_secs_f64();
+        self.sample_memory();
+
+        // Sweeps 1..=P: pass p-1 with its bandwidth, then the next pass's terms.
+        let pairs = Blocks::new(dir.as_deref(), "pairs", 1);
+        for pass in 0..iterations {
+            let t = Instant::now();
+            let last = pass + 1 == iterations;
+            let bw = settings.bandwidth(sum.bandwidth(settings.k));
+            self.report.bandwidths.push(bw);
+            progress.begin(
+                &format!("pass {}/{}", pass + 1, iterations),
+                self.scan.finite,
+            );
+            let mut next_sum = BandwidthSum::default();
+            {
+                let cur_s = cur.as_slice();
+                let next_s = next.as_mut_slice();
+                let normals_s = normals.as_mut_slice();
+                let mut labels_s = labels.as_mut().map(|l| l.as_mut_slice());
+                let states = &states;
+                let mut pair_buf: Vec<u8> = Vec::new();
+                prefetch(
+                    states.keys(),
+                    |i| {
+                        let blocks = states.read(i)?;
+                        let block = blocks.first().ok_or_else(|| Error::InvalidParameter {
+                            name: "tmp-dir",
+                            what: "a region state is missing from the temp directory".into(),
+                        })?;
+                        RegionState::decode(block)
+                    },
+                    |_, st| {
+                        let mut r = st.region();
+                        r.positions = st.ids.iter().map(|&id| cur_s[id as usize]).collect();
+                        r.estimate_range();
+                        r.filter_pass(&settings, bw, last);
+                        let complete = r.complete();
+                        if let Some(i) = (0..st.n_interior).find(|&i| !complete[i]) {
+                            return Err(Error::InvalidParameter {
+                                name: "out-of-core",
+                                what: format!(
+                                    "internal: point {} incomplete in its region (halo rule out of date)",
+                                    st.ids[i]
+                                ),
+                            });
+                        }
+                        for i in 0..st.n_interior {
+                            next_s[st.ids[i] as usize] = r.positions[i];
+                        }
+                        if last {
+                            for i in 0..st.n_interior {
+                                normals_s[st.ids[i] as usize] = r.normals[i];
+                            }
+                            if let (Some(ls), Some(rl)) = (labels_s.as_mut(), r.labels.as_ref()) {
+                                for i in 0..st.n_interior {
+                                    ls[st.ids[i] as usize] = rl[i];
+                                }
+                                for i in st.n_interior..st.ids.len() {
+                                    {
+                                        codec::put_u64(&mut pair_buf, st.ids[i]);
+                                        codec::put_u64(&mut pair_buf, rl[i]);
+                                    }
+                                }
+                                if pair_buf.len() >= 1 << 20 {
+                                    pairs.append(0, std::mem::take(&mut pair_buf))?;
+                                }
+                            }
+                        } else {
+                            r.estimate_range();
+                            next_sum = merge(next_sum, r.bandwidth_terms());
+                        }
+                        progress.advance(st.n_interior as u64);
+                        Ok(())
+                    },
+                )?;
+                if !pair_buf.is_empty() {
+                    pairs.append(0, pair_buf)?;
+                }
+            }
+            progress.end();
+            std::mem::swap(&mut cur, &mut next);
+            cur.release(file_backed);
+            next.release(file_backed);
+            sum = next_sum;
+            self.report.seconds_sweeps.push(t.elapsed().as_secs_f64());
+            self.sample_memory();
+        }
+        drop(states);
+        drop(next);
+
+        // Labels: union of region labels over shared points, smallest root.
+        let t = Instant::now();
+        if let Some(ls) = labels.as_mut() {
+            let ls = ls.as_mut_slice();
+            let mut parent: HashMap<u64, u64> = HashMap::new();
+            fn find(parent: &mut HashMap<u64, u64>, mut a: u64) -> u64 {
+                let mut path = Vec::new();
+                while let Some(&p) = parent.get(&a) {
+                    if p == a {
+                        break;
+                    }
+                    path.push(a);
+                    a = p;
+                }
+                for x in path {
+                    parent.insert(x, a);
+                }
+                a
+            }
+            for block in pairs.read(0)? {
+                let mut r = codec::Reader::new(&block);
+                while !r.done() {
+                    let id = r.u64();
+                    let here = r.u64();
+                    let owner = ls[id as usize];
+                    let (a, b) = (find(&mut parent, here), find(&mut parent, owner));
+                    if a != b {
+                        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                        parent.insert(hi, lo);
+                        parent.entry(lo).or_insert(lo);
+                    }
+                }
+            }
+            pairs.clear(0)?;
+            if !parent.is_empty() {
+                // Flatten once so the per-point lookups are single steps.
+                let keys: Vec<u64> = parent.keys().copied().collect();
+                for key in keys {
+                    find(&mut parent, key);
+                }
+                ls.par_iter_mut().for_each(|l| {
+                    if let Some(&p) = parent.get(l) {
+                        *l = p;
+                    }
+                });
+            }
+        }
+        self.report.seconds_labels = t.elapsed().as_secs_f64();
+
+        // Finalize: global coordinates; non-finite points as they were.
+        let t = Instant::now();
+        {
+            let origin = self.scan.origin;
+            let pos = cur.as_mut_slice();
+            let mut ls = labels.as_mut().map(|l| l.as_mut_slice());
+            source.for_each_chunk(&mut |start, chunk| {
+                let s = start as usize;
+                for (j, p) in chunk.iter().enumerate() {
+                    if finite(p) {
+                        pos[s + j] = geom::add(pos[s + j], origin);
+                    } else {
+                        pos[s + j] = *p;
+                        if let Some(l) = ls.as_mut() {
+                            l[s + j] = u64::MAX;
+                        }
+                    }
+                }
+                Ok(())
+            })?;
+        }
+        self.report.seconds_finalize = t.elapsed().as_secs_f64();
+        self.sample_memory();
+        let _ = self.options;
+        Ok(Outcome {
+            settings,
+            report: self.report,
+            positions: cur,
+            normals,
+            labels,
+            temp: self.temp,
+        })
+    }
+}
+
+/// A region state from loaded points and their graph, in the local order
+/// `order` (new → old); the first `n_interior` of the new order are interior.
+fn permute(
+    ids: Vec<u64>,
+    pos: Vec<Vec3>,
+    graph: KnnGraph,
+    order: &[u32],
+    n_interior: usize,
+    loaded: Aabb,
+) -> RegionState {
+    let n = order.len();
+    let mut inv = vec![0u32; n];
+    for (new, &old) in order.iter().enumerate() {
+        inv[old as usize] = new as u32;
+    }
+    let k = graph.k;
+    let mut neighbors = Vec::with_capacity(n * k);
+    let mut radius2 = Vec::with_capacity(n);
+    for &old in order {
+        neighbors.extend(graph.of(old as usize).iter().map(|&j| inv[j as usize]));
+        radius2.push(graph.radius2[old as usize]);
+    }
+    RegionState {
+        ids: order.iter().map(|&o| ids[o as usize]).collect(),
+        pos0: order.iter().map(|&o| pos[o as usize]).collect(),
+        n_interior,
+        loaded,
+        graph: KnnGraph {
+            k,
+            neighbors,
+            radius2,
+        },
+    }
+}

@@ -1,0 +1,100 @@
+//! Per-point arrays indexed by original point index, memory-mapped: either
+//! anonymous (the in-memory mode) or backed by a file in the temp directory
+//! (out of core), where their pages are the kernel's page cache, written back
+//! and dropped under memory pressure instead of counting against the budget.
+
+use crate::{Error, Result};
+use memmap2::{MmapMut, MmapOptions, UncheckedAdvice};
+use std::fs::OpenOptions;
+use std::marker::PhantomData;
+use std::path::Path;
+
+/// Plain data that may live in a mapped array (no padding, any bits valid).
+///
+/// # Safety
+/// Implementors must be `Copy`, without padding, valid for every bit pattern.
+pub unsafe trait Plain: Copy + Send + Sync + 'static {}
+unsafe impl Plain for u64 {}
+unsafe impl Plain for [f64; 3] {}
+
+/// A fixed-length array of `T` in a memory map.
+pub struct Store<T: Plain> {
+    map: MmapMut,
+    len: usize,
+    _t: PhantomData<T>,
+}
+
+impl<T: Plain> Store<T> {
+    fn bytes(len: usize) -> usize {
+        (len * std::mem::size_of::<T>()).max(1)
+    }
+
+    /// Zero-filled anonymous memory.
+    pub fn anon(len: usize) -> Result<Store<T>> {
+        let map = MmapOptions::new()
+            .len(Self::bytes(len))
+            .map_anon()
+            .map_err(|e| Error::io("<anonymous map>", e))?;
+        Ok(Store {
+            map,
+            len,
+            _t: PhantomData,
+        })
+    }
+
+    /// Zero-filled, backed by a new file at `path`.
+    pub fn file(path: &Path, len: usize) -> Result<Store<T>> {
+        let f = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(path)
+            .map_err(|e| Error::io(path, e))?;
+        f.set_len(Self::bytes(len) as u64)
+            .map_err(|e| Error::io(path, e))?;
+        // SAFETY: the file is ours, in our private temp directory.
+        let map = unsafe { MmapMut::map_mut(&f) }.map_err(|e| Error::io(path, e))?;
+        Ok(Store {
+            map,
+            len,
+            _t: PhantomData,
+        })
+    }
+
+    /// The elements.
+    pub fn as_slice(&self) -> &[T] {
+        // SAFETY: the map is at least len * size_of::<T>() bytes, page
+        // aligned, and T is plain data.
+        unsafe { std::slice::from_raw_parts(self.map.as_ptr() as *const T, self.len) }
+    }
+
+    /// The elements, writable.
+    pub fn as_mut_slice(&mut self) -> &mut [T] {
+        // SAFETY: as in `as_slice`, and we hold the only reference.
+        unsafe { std::slice::from_raw_parts_mut(self.map.as_mut_ptr() as *mut T, self.len) }
+    }
+
+    /// Number of elements.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether the store is empty.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Tells the kernel our mapping of the pages may be dropped for now:
+    /// for a file-backed store they stay in the page cache (dirty ones are
+    /// written back), reading them again is correct, only slower. A no-op
+    /// for anonymous maps, whose pages would be lost.
+    pub fn release(&self, file_backed: bool) {
+        if file_backed {
+            let _ = self.map.flush_async();
+            // SAFETY: on a shared file mapping MADV_DONTNEED unmaps the pages
+            // from this process only; the data stays in the page cache/file.
+            let _ = unsafe { self.map.unchecked_advise(UncheckedAdvice::DontNeed) };
+        }
+    }
+}
