@@ -91,3 +91,133 @@ fn small_tiles_k_iterations_threads() {
         }
     }
 }
+
+#[test]
+fn automatic_settings_spilled_to_disk() {
+    // k, iterations and the noise estimate chosen from the data, over tiles;
+    // bins, region states and per-point arrays in a temp dir that goes away.
+    let case = common::cube(100_000, 0.006, 5);
+    let params = Params::default();
+    let mem = memory(&case.noisy, &params);
+    let dir = tempfile::tempdir().unwrap();
+    let options = Options {
+        tile_points: Some(6_000),
+        spill_dir: Some(dir.path().to_path_buf()),
+        ..Options::default()
+    };
+    let t = pool(2).install(|| ooc::denoise_slice(&case.noisy, &params, &options).unwrap());
+    assert!(t.report.noise_sweeps >= 1);
+    assert!(t.report.bin_bytes_stored > 0 && t.report.temp_bytes_peak > 0);
+    assert_same("auto, spilled", &mem, &t);
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        0,
+        "temp files left behind"
+    );
+}
+
+#[test]
+fn tiles_smaller_than_the_knn_radius() {
+    let case = common::plane(12_000, 0.003, 9);
+    let params = Params {
+        k: Some(16),
+        iterations: Some(2),
+        ..Params::default()
+    };
+    let mem = memory(&case.noisy, &params);
+    let t = tiled(&case.noisy, &params, 10, 2);
+    assert!(t.report.tiles > 1000, "{} tiles", t.report.tiles);
+    assert_same("tiny tiles", &mem, &t);
+}
+
+/// Isolated points far off the surface: each has a huge k-NN radius.
+#[test]
+fn isolated_outliers_are_finished_in_small_fallback_regions() {
+    let mut pts = common::plane(60_000, 0.002, 3).noisy;
+    let mut rng = common::Rng::new(77);
+    for _ in 0..12 {
+        pts.push([rng.uniform(), rng.uniform(), 0.2 + 0.5 * rng.uniform()]);
+    }
+    let params = Params {
+        k: Some(12),
+        iterations: Some(2),
+        ..Params::default()
+    };
+    let mem = memory(&pts, &params);
+    let t = tiled(&pts, &params, 3_000, 2);
+    assert_same("outliers", &mem, &t);
+    assert!(t.report.fallback_regions > 0, "outliers need wider regions");
+    // Only the outliers (and a few points next to them) are re-processed.
+    assert!(
+        t.report.reprocessed_points < 2_000,
+        "{} re-processed",
+        t.report.reprocessed_points
+    );
+}
+
+#[test]
+fn a_scene_denser_in_one_corner() {
+    let mut rng = common::Rng::new(4);
+    let mut pts: Vec<Vec3> = Vec::new();
+    for i in 0..80_000 {
+        // A quarter of the area holds most of the points.
+        let (x, y) = if i % 4 != 0 {
+            (0.25 * rng.uniform(), 0.25 * rng.uniform())
+        } else {
+            (rng.uniform(), rng.uniform())
+        };
+        let z = 0.05 * (6.0 * x).sin() * (5.0 * y).cos() + 0.002 * rng.gauss();
+        pts.push([x, y, z]);
+    }
+    let params = Params {
+        k: Some(8),
+        iterations: Some(3),
+        ..Params::default()
+    };
+    let mem = memory(&pts, &params);
+    let t = tiled(&pts, &params, 5_000, 1);
+    assert_same("dense corner", &mem, &t);
+}
+
+#[test]
+fn other_methods_octree_and_non_finite_points() {
+    use msdenoise::core::{Clustering, Method};
+    let mut pts = common::sphere(15_000, 0.01, 8).noisy;
+    pts[5] = [f64::NAN, 0.0, 0.0];
+    pts[700] = [1.0, f64::INFINITY, 0.0];
+    for (method, clustering) in [
+        (Method::MeanShift, Clustering::Octree),
+        (Method::Bilateral, Clustering::Pairwise),
+        (Method::Trilateral, Clustering::Pairwise),
+        (Method::Laplacian, Clustering::Pairwise),
+    ] {
+        for iterations in [Some(0), Some(2)] {
+            let params = Params {
+                method,
+                clustering,
+                k: Some(10),
+                iterations,
+                ..Params::default()
+            };
+            let mem = memory(&pts, &params);
+            let t = tiled(&pts, &params, 1_500, 2);
+            assert_same(
+                &format!("{method:?} {clustering:?} {iterations:?}"),
+                &mem,
+                &t,
+            );
+            assert!(t.positions[5][0].is_nan() && t.positions[700][1].is_infinite());
+        }
+    }
+    // Nothing finite at all, and nothing at all.
+    let none = vec![[f64::NAN; 3]; 10];
+    let mem = memory(&none, &Params::default());
+    assert_same(
+        "no finite point",
+        &mem,
+        &tiled(&none, &Params::default(), 100, 1),
+    );
+    let empty: Vec<Vec3> = Vec::new();
+    let mem = memory(&empty, &Params::default());
+    assert_same("empty", &mem, &tiled(&empty, &Params::default(), 100, 1));
+}

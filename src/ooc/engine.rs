@@ -390,25 +390,7 @@ pub fn run(
         .stored_bytes
         .load(std::sync::atomic::Ordering::Relaxed);
 
-    let tile_spacing = plan
-        .tiles
-        .iter()
-        .map(|tile| {
-            let mut occupied = 0u64;
-            for z in tile.lo[2]..tile.hi[2] {
-                for y in tile.lo[1]..tile.hi[1] {
-                    for x in tile.lo[0]..tile.hi[0] {
-                        occupied += (scan.grid.counts[scan.grid.index([x, y, z])] > 0) as u64;
-                    }
-                }
-            }
-            // Points on a surface crossing the cells: cell / sqrt(points per cell).
-            scan.grid.cell
-                / (tile.points as f64 / occupied.max(1) as f64)
-                    .max(1.0)
-                    .sqrt()
-        })
-        .collect();
+    let tile_spacing = spacing_guesses(&scan, &plan);
     let mut e = Engine {
         params,
         options,
@@ -421,6 +403,46 @@ pub fn run(
     };
     e.sample_memory();
     e.run(source, progress)
+}
+
+/// A guess of the point spacing around each tile, from the grid: for the
+/// finest power-of-two coarsening of the grid in which the coarse cell at
+/// the tile's centre holds at least 16 points, `cell / sqrt(points)` (a
+/// surface crossing the cell). Only the first halo width comes from it;
+/// completeness is measured, not trusted.
+fn spacing_guesses(scan: &Scan, plan: &Plan) -> Vec<f64> {
+    let g = &scan.grid;
+    // Pyramid of counts: level l has cells 2^l grid cells wide.
+    let mut levels: Vec<([usize; 3], Vec<u64>)> =
+        vec![(g.dims, g.counts.iter().map(|&c| c as u64).collect())];
+    while levels.last().is_some_and(|(d, _)| d.iter().any(|&x| x > 1)) {
+        let (d, c) = levels.last().expect("non-empty");
+        let nd = d.map(|x| x.div_ceil(2));
+        let mut nc = vec![0u64; nd[0] * nd[1] * nd[2]];
+        for z in 0..d[2] {
+            for y in 0..d[1] {
+                for x in 0..d[0] {
+                    nc[x / 2 + nd[0] * (y / 2 + nd[1] * (z / 2))] += c[x + d[0] * (y + d[1] * z)];
+                }
+            }
+        }
+        levels.push((nd, nc));
+    }
+    plan.tiles
+        .iter()
+        .map(|tile| {
+            let centre = [0, 1, 2].map(|a| (tile.lo[a] + tile.hi[a]) / 2);
+            for (l, (d, c)) in levels.iter().enumerate() {
+                let cc = centre.map(|x| x >> l);
+                let n = c[cc[0].min(d[0] - 1)
+                    + d[0] * (cc[1].min(d[1] - 1) + d[1] * cc[2].min(d[2] - 1))];
+                if n >= 16 || l + 1 == levels.len() {
+                    return g.cell * (1u64 << l) as f64 / (n.max(1) as f64).sqrt();
+                }
+            }
+            g.cell
+        })
+        .collect()
 }
 
 /// The result for a source without a finite point: the core's early return.
@@ -472,7 +494,7 @@ fn bin(
     memory: u64,
 ) -> Result<Bins> {
     let nt = plan.tiles.len();
-    let blocks = Blocks::new(temp.map(|t| t.path()), "bin", nt);
+    let blocks = Blocks::new(temp.map(|t| t.path()), "bins", nt)?;
     // Bin buffers get an eighth of the budget, 4 KiB to 1 MiB each.
     let buf = ((memory / 8) / nt.max(1) as u64).clamp(4 << 10, 1 << 20) as usize;
     let buf = buf / RECORD * RECORD;
@@ -832,7 +854,7 @@ impl Engine<'_> {
         } else {
             None
         };
-        let mut states = Blocks::new(dir.as_deref(), "region", 0);
+        let mut states = Blocks::new(dir.as_deref(), "regions", 0)?;
 
         // Regions, and sweep 0: the first pass's bandwidth terms.
         let t = Instant::now();
@@ -881,7 +903,7 @@ impl Engine<'_> {
         self.sample_memory();
 
         // Sweeps 1..=P: pass p-1 with its bandwidth, then the next pass's terms.
-        let pairs = Blocks::new(dir.as_deref(), "pairs", 1);
+        let pairs = Blocks::new(dir.as_deref(), "pairs", 1)?;
         for pass in 0..iterations {
             let t = Instant::now();
             let last = pass + 1 == iterations;

@@ -4,7 +4,6 @@
 
 use crate::{Error, Result};
 use std::fs::{File, OpenOptions};
-use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
@@ -69,38 +68,47 @@ enum Slot {
 }
 
 /// Keyed lists of byte blocks: appended to, read back whole, in order.
-/// With a directory, every list is one file of zstd frames.
+/// With a directory, all lists share one file of zstd frames (level 1; one
+/// file, so thousands of tiles need no thousands of open files), with an
+/// index of each list's frames in memory.
 pub struct Blocks {
-    dir: Option<PathBuf>,
-    name: &'static str,
-    slots: Vec<Mutex<(Slot, Option<File>)>>,
+    path: Option<PathBuf>,
+    file: Option<File>,
+    end: Mutex<u64>,
+    slots: Vec<Mutex<Slot>>,
     /// Raw and stored bytes written.
     pub raw_bytes: AtomicU64,
     pub stored_bytes: AtomicU64,
 }
 
 impl Blocks {
-    /// `keys` lists, in memory (`dir = None`) or in files `dir/name-<key>`.
-    pub fn new(dir: Option<&Path>, name: &'static str, keys: usize) -> Blocks {
-        let slots = (0..keys)
-            .map(|_| {
-                Mutex::new((
-                    if dir.is_some() {
-                        Slot::File(Vec::new())
-                    } else {
-                        Slot::Memory(Vec::new())
-                    },
-                    None,
-                ))
-            })
-            .collect();
-        Blocks {
-            dir: dir.map(Path::to_path_buf),
-            name,
-            slots,
+    /// `keys` lists, in memory (`dir = None`) or in the file `dir/name`.
+    pub fn new(dir: Option<&Path>, name: &str, keys: usize) -> Result<Blocks> {
+        let path = dir.map(|d| d.join(name));
+        let file = match &path {
+            Some(p) => Some(
+                OpenOptions::new()
+                    .read(true)
+                    .write(true)
+                    .create(true)
+                    .truncate(true)
+                    .open(p)
+                    .map_err(|e| Error::io(p, e))?,
+            ),
+            None => None,
+        };
+        let mut b = Blocks {
+            path,
+            file,
+            end: Mutex::new(0),
+            slots: Vec::new(),
             raw_bytes: AtomicU64::new(0),
             stored_bytes: AtomicU64::new(0),
+        };
+        for _ in 0..keys {
+            b.add_key();
         }
+        Ok(b)
     }
 
     /// Number of lists.
@@ -110,103 +118,111 @@ impl Blocks {
 
     /// Adds a list; returns its key.
     pub fn add_key(&mut self) -> usize {
-        self.slots.push(Mutex::new((
-            if self.dir.is_some() {
-                Slot::File(Vec::new())
-            } else {
-                Slot::Memory(Vec::new())
-            },
-            None,
-        )));
+        self.slots.push(Mutex::new(if self.file.is_some() {
+            Slot::File(Vec::new())
+        } else {
+            Slot::Memory(Vec::new())
+        }));
         self.slots.len() - 1
     }
 
-    fn path(&self, key: usize) -> PathBuf {
-        self.dir
-            .as_ref()
-            .map(|d| d.join(format!("{}-{key}", self.name)))
-            .unwrap_or_default()
+    fn err(&self, e: std::io::Error) -> Error {
+        Error::io(self.path.clone().unwrap_or_default(), e)
     }
 
     /// Appends a block to list `key`.
     pub fn append(&self, key: usize, block: Vec<u8>) -> Result<()> {
         self.raw_bytes
             .fetch_add(block.len() as u64, Ordering::Relaxed);
-        let mut guard = self.slots[key].lock().unwrap_or_else(|p| p.into_inner());
-        let (slot, file) = &mut *guard;
-        match slot {
-            Slot::Memory(v) => {
-                self.stored_bytes
-                    .fetch_add(block.len() as u64, Ordering::Relaxed);
+        let Some(file) = &self.file else {
+            self.stored_bytes
+                .fetch_add(block.len() as u64, Ordering::Relaxed);
+            let mut slot = self.slots[key].lock().unwrap_or_else(|p| p.into_inner());
+            if let Slot::Memory(v) = &mut *slot {
                 v.push(block);
             }
-            Slot::File(index) => {
-                let path = self.path(key);
-                let packed = zstd::bulk::compress(&block, 1).map_err(|e| Error::io(&path, e))?;
-                if file.is_none() {
-                    *file = Some(
-                        OpenOptions::new()
-                            .read(true)
-                            .write(true)
-                            .create(true)
-                            .truncate(true)
-                            .open(&path)
-                            .map_err(|e| Error::io(&path, e))?,
-                    );
-                }
-                let f = file.as_mut().expect("opened above");
-                let at = f.seek(SeekFrom::End(0)).map_err(|e| Error::io(&path, e))?;
-                f.write_all(&packed).map_err(|e| Error::io(&path, e))?;
-                self.stored_bytes
-                    .fetch_add(packed.len() as u64, Ordering::Relaxed);
-                index.push((at, packed.len() as u64, block.len() as u64));
-            }
+            return Ok(());
+        };
+        let packed = zstd::bulk::compress(&block, 1).map_err(|e| self.err(e))?;
+        let at = {
+            let mut end = self.end.lock().unwrap_or_else(|p| p.into_inner());
+            let at = *end;
+            *end += packed.len() as u64;
+            at
+        };
+        write_at(file, &packed, at).map_err(|e| self.err(e))?;
+        self.stored_bytes
+            .fetch_add(packed.len() as u64, Ordering::Relaxed);
+        let mut slot = self.slots[key].lock().unwrap_or_else(|p| p.into_inner());
+        if let Slot::File(index) = &mut *slot {
+            index.push((at, packed.len() as u64, block.len() as u64));
         }
         Ok(())
     }
 
     /// The blocks of list `key`, in the order appended.
     pub fn read(&self, key: usize) -> Result<Vec<Vec<u8>>> {
-        let mut guard = self.slots[key].lock().unwrap_or_else(|p| p.into_inner());
-        let (slot, file) = &mut *guard;
-        match slot {
-            Slot::Memory(v) => Ok(v.clone()),
-            Slot::File(index) => {
-                let path = self.path(key);
-                let Some(f) = file.as_mut() else {
-                    return Ok(Vec::new());
-                };
+        let slot = self.slots[key].lock().unwrap_or_else(|p| p.into_inner());
+        match (&*slot, &self.file) {
+            (Slot::Memory(v), _) => Ok(v.clone()),
+            (Slot::File(index), Some(file)) => {
                 let mut out = Vec::with_capacity(index.len());
                 for &(at, len, raw) in index.iter() {
                     let mut buf = vec![0u8; len as usize];
-                    f.seek(SeekFrom::Start(at))
-                        .map_err(|e| Error::io(&path, e))?;
-                    f.read_exact(&mut buf).map_err(|e| Error::io(&path, e))?;
-                    out.push(
-                        zstd::bulk::decompress(&buf, raw as usize)
-                            .map_err(|e| Error::io(&path, e))?,
-                    );
+                    read_at(file, &mut buf, at).map_err(|e| self.err(e))?;
+                    out.push(zstd::bulk::decompress(&buf, raw as usize).map_err(|e| self.err(e))?);
                 }
                 Ok(out)
             }
+            (Slot::File(_), None) => Ok(Vec::new()),
         }
     }
 
-    /// Drops list `key`'s blocks (its file is truncated).
+    /// Forgets list `key`'s blocks (their bytes stay in the file until it goes).
     pub fn clear(&self, key: usize) -> Result<()> {
-        let mut guard = self.slots[key].lock().unwrap_or_else(|p| p.into_inner());
-        let (slot, file) = &mut *guard;
-        match slot {
+        let mut slot = self.slots[key].lock().unwrap_or_else(|p| p.into_inner());
+        match &mut *slot {
             Slot::Memory(v) => v.clear(),
-            Slot::File(index) => {
-                index.clear();
-                if let Some(f) = file.as_mut() {
-                    f.set_len(0).map_err(|e| Error::io(self.path(key), e))?;
-                }
-            }
+            Slot::File(index) => index.clear(),
         }
         Ok(())
     }
+}
+
+#[cfg(unix)]
+fn write_at(f: &File, buf: &[u8], at: u64) -> std::io::Result<()> {
+    use std::os::unix::fs::FileExt;
+    f.write_all_at(buf, at)
+}
+
+#[cfg(unix)]
+fn read_at(f: &File, buf: &mut [u8], at: u64) -> std::io::Result<()> {
+    use std::os::unix::fs::FileExt;
+    f.read_exact_at(buf, at)
+}
+
+#[cfg(not(unix))]
+fn write_at(f: &File, buf: &[u8], at: u64) -> std::io::Result<()> {
+    use std::os::windows::fs::FileExt;
+    let mut done = 0;
+    while done < buf.len() {
+        done += f.seek_write(&buf[done..], at + done as u64)?;
+    }
+    Ok(())
+}
+
+#[cfg(not(unix))]
+fn read_at(f: &File, buf: &mut [u8], at: u64) -> std::io::Result<()> {
+    use std::os::windows::fs::FileExt;
+    let mut done = 0;
+    while done < buf.len() {
+        let n = f.seek_read(&mut buf[done..], at + done as u64)?;
+        if n == 0 {
+            return Err(std::io::ErrorKind::UnexpectedEof.into());
+        }
+        done += n;
+    }
+    Ok(())
 }
 
 /// Little-endian encoding helpers for blocks.
