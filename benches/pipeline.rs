@@ -66,13 +66,13 @@ fn steps(c: &mut Criterion) {
             b.iter(|| {
                 let r = range::estimate(&pts, &graph);
                 let s = range::mean_neighbor_distance(&pts, &graph);
-                let bw = BandwidthSum::accumulate(&r, &graph, (0..n).into_par_iter()).bandwidth();
+                let bw = BandwidthSum::accumulate(&r, &graph, (0..n).into_par_iter()).bandwidth(K);
                 (r, s, bw)
             })
         });
         let ranges = range::estimate(&pts, &graph);
         let spacing = range::mean_neighbor_distance(&pts, &graph);
-        let bw = BandwidthSum::accumulate(&ranges, &graph, (0..n).into_par_iter()).bandwidth();
+        let bw = BandwidthSum::accumulate(&ranges, &graph, (0..n).into_par_iter()).bandwidth(K);
         let ms = MeanShift {
             kernel: Kernel::Gaussian,
             bandwidth: bw,
@@ -99,14 +99,18 @@ fn steps(c: &mut Criterion) {
             curvature: bw.curvature,
         };
         g.bench_function(BenchmarkId::new("step4_trilateral", K), |b| {
-            b.iter(|| tri.apply(&pts, &ranges, &normals, &graph, &regions, &spacing))
+            b.iter(|| {
+                tri.apply(
+                    &pts, &ranges, &normals, &graph, &regions, &spacing, &spacing,
+                )
+            })
         });
         let settings = Settings::explicit(Params::default(), K, 1, 0.0);
         g.bench_function(BenchmarkId::new("whole_pass", K), |b| {
             b.iter(|| {
                 let mut r = Region::new(pts.clone(), ids.clone(), n, None, K);
                 r.estimate_range();
-                let bw = settings.bandwidth(r.bandwidth_terms().bandwidth());
+                let bw = settings.bandwidth(r.bandwidth_terms().bandwidth(K));
                 r.filter_pass(&settings, bw, true);
                 r.positions
             })

@@ -54,7 +54,7 @@ fn run_region(
         region.estimate_range();
         let bw = match given {
             Some(b) => b[pass],
-            None => settings.bandwidth(region.bandwidth_terms().bandwidth()),
+            None => settings.bandwidth(region.bandwidth_terms().bandwidth(settings.k)),
         };
         region.filter_pass(settings, bw, pass + 1 == settings.iterations);
         used.push(bw);

@@ -30,8 +30,24 @@ fn trilateral_step_halves_a_noisy_planes_error_whatever_the_normal_signs() {
         .enumerate()
         .map(|(i, &n)| if i % 2 == 0 { geom::scale(n, -1.0) } else { n })
         .collect();
-    let (base, _) = tri.apply(&case.noisy, &ranges, &normals, &graph, &regions, &spacing);
-    let (flip, _) = tri.apply(&case.noisy, &ranges, &mixed, &graph, &regions, &spacing);
+    let (base, _) = tri.apply(
+        &case.noisy,
+        &ranges,
+        &normals,
+        &graph,
+        &regions,
+        &spacing,
+        &spacing,
+    );
+    let (flip, _) = tri.apply(
+        &case.noisy,
+        &ranges,
+        &mixed,
+        &graph,
+        &regions,
+        &spacing,
+        &spacing,
+    );
     assert_eq!(base, flip, "the result must not depend on normal signs");
     let before = common::rms(case.noisy.iter().map(|p| p[2]));
     let after = common::rms(base.iter().map(|p| p[2]));
@@ -83,4 +99,8 @@ fn a_noisy_cube_keeps_its_edges_under_meanshift() {
     let mut sizes: Vec<usize> = sizes.into_values().collect();
     sizes.sort_unstable_by(|a, b| b.cmp(a));
     eprintln!("largest segments: {:?}", &sizes[..sizes.len().min(8)]);
+    let n = labels.len();
+    let six: usize = sizes.iter().take(6).sum();
+    assert!(six > n * 85 / 100, "six faces hold only {six} of {n} points");
+    assert!(sizes.get(6).copied().unwrap_or(0) < n / 100, "a seventh large segment: {sizes:?}");
 }

@@ -43,12 +43,13 @@ impl Trilateral {
         nb: &[u32],
         in_region: &[bool],
         spacing: f64,
+        offset_unit: f64,
     ) -> f64 {
-        if spacing <= 0.0 {
+        let sd = self.spatial * spacing;
+        let sh = self.offset * offset_unit;
+        if sd <= 0.0 || sh <= 0.0 {
             return 0.0;
         }
-        let sd = self.spatial * spacing;
-        let sh = self.offset * spacing;
         let (inv_d, inv_h) = (0.5 / (sd * sd), 0.5 / (sh * sh));
         let inv_c = if self.curvature.is_finite() {
             0.5 / (self.curvature * self.curvature)
@@ -66,7 +67,7 @@ impl Trilateral {
             let t = geom::dot(n, d);
             let dh = hi - ranges[j as usize].h;
             // Eq. 14: spatial × offset × curvature Gaussians, as one exp.
-            let g = (-(geom::norm2(d) * inv_d + t * t * inv_h + dh * dh * inv_c)).exp();
+            let g = geom::exp_weight(-(geom::norm2(d) * inv_d + t * t * inv_h + dh * dh * inv_c));
             num += g * t;
             den += g;
         }
@@ -88,6 +89,7 @@ impl Trilateral {
         graph: &KnnGraph,
         regions: &InfluenceRegions,
         spacing: &[f64],
+        offset_unit: &[f64],
     ) -> (Vec<Vec3>, Vec<f64>) {
         (0..positions.len())
             .into_par_iter()
@@ -101,6 +103,7 @@ impl Trilateral {
                     graph.of(i),
                     regions.of(i),
                     spacing[i],
+                    offset_unit[i],
                 );
                 (geom::add(positions[i], geom::scale(n, w)), w)
             })

@@ -58,6 +58,49 @@ pub fn aligned(n: Vec3, reference: Vec3) -> Vec3 {
     }
 }
 
+/// `exp(x)` for the kernel weights, `x <= 0`, to a relative error below
+/// 1e-11: range reduction `x = k ln 2 + r` and a degree-10 Taylor
+/// polynomial of `e^r` on `|r| <= ln 2 / 2`. The kernels evaluate hundreds of
+/// exponentials per point per pass and libm's `exp` is a call that does not
+/// vectorise; this is plain IEEE arithmetic, so it gives the same bits on
+/// every machine. Below `-708` (where `e^x` is subnormal) and for NaN it
+/// returns 0.
+#[inline]
+pub fn exp_weight(x: f64) -> f64 {
+    const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52
+                                                // Branch-free (selects, not jumps) so that loops over it vectorise.
+    let valid = x >= -708.0; // false for NaN too: a weight of nothing
+    let x = x.clamp(-708.0, 0.0);
+    // Round x / ln 2 to the nearest integer k by adding 1.5 · 2^52: k then
+    // sits in the low bits of `shifted`, so no float-to-int conversion
+    // (which does not vectorise) is needed to build 2^k.
+    let shifted = x * std::f64::consts::LOG2_E + ROUND;
+    let k = shifted - ROUND;
+    let k_int = shifted.to_bits().wrapping_sub(ROUND.to_bits()) as i64;
+    let r = (x - k * LN2_HI) - k * LN2_LO;
+    // Horner form of sum r^j / j!, j = 0..=10.
+    let mut p = 1.0 / 3_628_800.0;
+    p = p * r + 1.0 / 362_880.0;
+    p = p * r + 1.0 / 40_320.0;
+    p = p * r + 1.0 / 5_040.0;
+    p = p * r + 1.0 / 720.0;
+    p = p * r + 1.0 / 120.0;
+    p = p * r + 1.0 / 24.0;
+    p = p * r + 1.0 / 6.0;
+    p = p * r + 0.5;
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    // k >= -1022 here, so 2^k is a normal number.
+    let v = p * f64::from_bits(((k_int + 1023) as u64) << 52);
+    if valid {
+        v
+    } else {
+        0.0
+    }
+}
+
 /// A symmetric 3×3 matrix stored as its upper triangle
 /// `[a00, a01, a02, a11, a12, a22]`.
 pub type Sym3 = [f64; 6];
@@ -253,6 +296,21 @@ mod tests {
             }
             check(a);
         }
+    }
+
+    #[test]
+    fn exp_weight_matches_std_exp() {
+        let mut worst = 0.0f64;
+        for i in 0..200_000 {
+            let x = -(i as f64) * 708.0 / 200_000.0;
+            let rel = (exp_weight(x) - x.exp()).abs() / x.exp();
+            worst = worst.max(rel);
+        }
+        assert!(worst < 1e-11, "worst relative error {worst}");
+        assert_eq!(exp_weight(0.0), 1.0);
+        assert_eq!(exp_weight(-1000.0), 0.0);
+        assert_eq!(exp_weight(f64::NEG_INFINITY), 0.0);
+        assert_eq!(exp_weight(f64::NAN), 0.0);
     }
 
     #[test]

@@ -36,9 +36,9 @@ pub struct MeanShift {
 }
 
 impl MeanShift {
-    /// The local mode of point `i`. `scratch` is reused between calls.
+    /// The local mode of point `i`.
     pub fn mode_of(&self, positions: &[Vec3], ranges: &[Range], i: usize, nb: &[u32]) -> Mode {
-        self.mode_with(positions, ranges, i, nb, &mut Vec::new())
+        self.mode_with(positions, ranges, i, nb, &mut Candidates::default())
     }
 
     fn mode_with(
@@ -47,59 +47,100 @@ impl MeanShift {
         ranges: &[Range],
         i: usize,
         nb: &[u32],
-        candidates: &mut Vec<(Vec3, Range)>,
+        c: &mut Candidates,
     ) -> Mode {
-        // The candidates N_k(i) ∪ {i}, gathered once: positions relative to
-        // v_i (so that far-from-origin coordinates keep their digits).
-        let o = positions[i];
-        candidates.clear();
-        candidates.push(([0.0; 3], ranges[i]));
-        candidates.extend(
-            nb.iter()
-                .map(|&j| (geom::sub(positions[j as usize], o), ranges[j as usize])),
-        );
+        c.gather(ranges, i, nb);
+        match self.kernel {
+            Kernel::Gaussian => {
+                self.shift(positions, i, nb, c, |rho2| geom::exp_weight(-0.5 * rho2))
+            }
+            Kernel::Epanechnikov => {
+                self.shift(
+                    positions,
+                    i,
+                    nb,
+                    c,
+                    |rho2| if rho2 < 1.0 { 1.0 } else { 0.0 },
+                )
+            }
+        }
+    }
+
+    /// The mean-shift iteration for one point with kernel profile `g`.
+    #[inline(always)]
+    fn shift(
+        &self,
+        positions: &[Vec3],
+        i: usize,
+        nb: &[u32],
+        c: &mut Candidates,
+        g: impl Fn(f64) -> f64,
+    ) -> Mode {
         let (inv_n2, inv_h2) = (
             1.0 / (self.bandwidth.normal * self.bandwidth.normal),
             1.0 / (self.bandwidth.curvature * self.bandwidth.curvature),
         );
-        let mut m = ranges[i];
-        let mut x = [0.0; 3];
+        let mut m = Range {
+            n: [c.nx[0], c.ny[0], c.nz[0]],
+            h: c.h[0],
+        };
         let mut steps = 0;
         let eps2 = self.epsilon * self.epsilon;
         while steps < self.max_steps {
-            // Eq. 2: weights at the current mean-shift point M.
-            let (mut sw, mut sx, mut sn, mut sh) = (0.0, [0.0; 3], [0.0; 3], 0.0);
-            for (q, rq) in candidates.iter() {
-                let nq = geom::aligned(rq.n, m.n);
-                let dh = m.h - rq.h;
-                let rho2 = geom::dist2(m.n, nq) * inv_n2 + dh * dh * inv_h2;
-                let w = self.kernel.weight(rho2);
+            // Eq. 2: weights at the current mean-shift point M, for every
+            // candidate at once. For unit normals, |M_n - (±n_q)|² =
+            // 2 - 2 |M_n · n_q| with the sign that aligns n_q to M_n.
+            c.weigh(m, inv_n2, inv_h2, &g);
+            let (mut sw, mut sn, mut sh) = (0.0, [0.0; 3], 0.0);
+            for j in 0..c.len() {
+                let (w, ws) = (c.w[j], c.ws[j]);
                 sw += w;
-                sx = geom::add(sx, geom::scale(*q, w));
-                sn = geom::add(sn, geom::scale(nq, w));
-                sh += w * rq.h;
+                sn[0] += ws * c.nx[j];
+                sn[1] += ws * c.ny[j];
+                sn[2] += ws * c.nz[j];
+                sh += w * c.h[j];
             }
             if sw <= 0.0 {
                 break; // No candidate in the window: M stays where it is.
             }
-            // Eq. 3: M := M + M_v, i.e. M := the weighted mean, every
-            // component with the same weights; the normal is re-normalised
-            // and keeps M's sign.
+            // Eq. 3: M := M + M_v, i.e. M := the weighted mean; the normal
+            // is re-normalised and keeps M's sign.
             let next = Range {
                 n: geom::normalized(sn).map_or(m.n, |n| geom::aligned(n, m.n)),
                 h: sh / sw,
             };
-            x = geom::scale(sx, 1.0 / sw);
             let dh = next.h - m.h;
             let shift2 = geom::dist2(next.n, m.n) * inv_n2 + dh * dh * inv_h2;
+            c.last = m;
             m = next;
             steps += 1;
             if shift2 < eps2 {
                 break;
             }
         }
+        // The spatial part of M moves with the same weights as the range
+        // part: it is the candidates' mean under the weights of the last
+        // step (taken at the M before the last update).
+        let o = positions[i];
+        let x = if steps == 0 {
+            o
+        } else {
+            c.weigh(c.last, inv_n2, inv_h2, &g);
+            let (mut sw, mut sx) = (c.w[0], [0.0; 3]);
+            for (slot, &j) in nb.iter().enumerate() {
+                let w = c.w[slot + 1];
+                let d = geom::sub(positions[j as usize], o);
+                sw += w;
+                sx = geom::add(sx, geom::scale(d, w));
+            }
+            if sw > 0.0 {
+                geom::add(o, geom::scale(sx, 1.0 / sw))
+            } else {
+                o
+            }
+        };
         Mode {
-            x: geom::add(o, x),
+            x,
             range: m,
             steps: steps as u32,
         }
@@ -109,10 +150,63 @@ impl MeanShift {
     pub fn modes(&self, positions: &[Vec3], ranges: &[Range], graph: &KnnGraph) -> Vec<Mode> {
         (0..positions.len())
             .into_par_iter()
-            .map_init(Vec::new, |buf, i| {
+            .map_init(Candidates::default, |buf, i| {
                 self.mode_with(positions, ranges, i, graph.of(i), buf)
             })
             .collect()
+    }
+}
+
+/// The candidates `N_k(i) ∪ {i}` of one mean shift, their range parts in
+/// columns so that the weights of all candidates are computed in one
+/// vectorisable loop.
+#[derive(Default)]
+struct Candidates {
+    nx: Vec<f64>,
+    ny: Vec<f64>,
+    nz: Vec<f64>,
+    h: Vec<f64>,
+    /// Weight of each candidate at the current step, and the same with the
+    /// sign that aligns its normal to `M`'s.
+    w: Vec<f64>,
+    ws: Vec<f64>,
+    /// `M` before the last update.
+    last: Range,
+}
+
+impl Candidates {
+    fn len(&self) -> usize {
+        self.h.len()
+    }
+
+    fn gather(&mut self, ranges: &[Range], i: usize, nb: &[u32]) {
+        for v in [&mut self.nx, &mut self.ny, &mut self.nz, &mut self.h] {
+            v.clear();
+        }
+        for q in std::iter::once(i).chain(nb.iter().map(|&j| j as usize)) {
+            let r = &ranges[q];
+            self.nx.push(r.n[0]);
+            self.ny.push(r.n[1]);
+            self.nz.push(r.n[2]);
+            self.h.push(r.h);
+        }
+        self.w.resize(self.h.len(), 0.0);
+        self.ws.resize(self.h.len(), 0.0);
+    }
+
+    #[inline(always)]
+    fn weigh(&mut self, m: Range, inv_n2: f64, inv_h2: f64, g: &impl Fn(f64) -> f64) {
+        let n = self.h.len();
+        let (nx, ny, nz, h) = (&self.nx[..n], &self.ny[..n], &self.nz[..n], &self.h[..n]);
+        let (w, ws) = (&mut self.w[..n], &mut self.ws[..n]);
+        for j in 0..n {
+            let d = m.n[0] * nx[j] + m.n[1] * ny[j] + m.n[2] * nz[j];
+            let dh = m.h - h[j];
+            let rho2 = (2.0 - 2.0 * d.abs()).max(0.0) * inv_n2 + dh * dh * inv_h2;
+            let wj = g(rho2);
+            w[j] = wj;
+            ws[j] = if d < 0.0 { -wj } else { wj };
+        }
     }
 }
 

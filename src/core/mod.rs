@@ -340,6 +340,11 @@ impl Region {
                 p.sigma_curvature * bandwidth.curvature
             },
         };
+        // s_h never narrower than the input's noise: a kernel narrower than
+        // the noise would keep each point near the neighbours that share
+        // its noise, and preserve the noise as if it were a feature.
+        let floor = s.noise.map_or(0.0, |e| e.sigma);
+        let offset_unit: Vec<f64> = self.spacing.iter().map(|&sp| sp.max(floor)).collect();
         let (next, w) = tri.apply(
             &self.positions,
             &self.ranges,
@@ -347,6 +352,7 @@ impl Region {
             &self.graph,
             &regions,
             &self.spacing,
+            &offset_unit,
         );
         stats.displacement_rms =
             (w.iter().map(|w| w * w).sum::<f64>() / w.len().max(1) as f64).sqrt();
@@ -521,7 +527,7 @@ pub fn denoise(
         let t = Instant::now();
         progress.begin("range", n as u64);
         region.estimate_range();
-        let automatic = region.bandwidth_terms().bandwidth();
+        let automatic = region.bandwidth_terms().bandwidth(settings.k);
         progress.end("range");
         let range_seconds = t.elapsed().as_secs_f64();
         progress.begin("filter", n as u64);

@@ -35,6 +35,16 @@ fn tree_coords(p: Vec3) -> Vec3 {
     ]
 }
 
+/// Up to this k a plain k-NN query is the faster one; above it, a radius
+/// query around a guessed radius (measured on fandisk, 100 000 points,
+/// k = 70, one thread: 0.61 s for k-NN queries, 0.30 s for radius queries).
+const SORTED_QUERY_MAX: usize = 24;
+
+/// The radius query asks for this factor times the previous squared k-NN
+/// radius (about 14 % farther): few enough extra points to be cheap, enough
+/// that the fallback to a k-NN query is rare (4 % on fandisk at k = 70).
+const RADIUS_MARGIN: f64 = 1.3;
+
 /// The k-nearest-neighbour graph of a region: `k` local indices per point.
 #[derive(Clone, Debug)]
 pub struct KnnGraph {
@@ -84,9 +94,13 @@ pub struct NeighborIndex<'a> {
     tree: Option<ImmutableKdTree<f64, 3>>,
 }
 
+/// Per-thread query state: kiddo's scratch, a candidate buffer, and the
+/// squared k-NN radius of the previous query (a guess for the next one:
+/// queries come in spatial order).
 type Scratch = (
     kiddo::QueryScratch<kiddo::Eytzinger, f64, 3>,
     Vec<(f64, u64, u32)>,
+    f64,
 );
 
 impl<'a> NeighborIndex<'a> {
@@ -104,7 +118,7 @@ impl<'a> NeighborIndex<'a> {
             Some(t) => t.create_scratch::<SquaredEuclidean<f64>>(),
             None => Default::default(),
         };
-        (s, Vec::new())
+        (s, Vec::new(), 0.0)
     }
 
     /// Writes `N_k(i)` into `out` (length k, k < number of points) and
@@ -113,30 +127,80 @@ impl<'a> NeighborIndex<'a> {
         let k = out.len();
         let Some(tree) = &self.tree else { return 0.0 };
         let n = self.rotated.len();
-        let (scratch, cand) = scratch;
+        let (scratch, cand, guess) = scratch;
         let q = &self.rotated[i];
         let ids = self.ids;
+        let by_key =
+            |a: &(f64, u64, u32), b: &(f64, u64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+        // First try: every point within a little more than the previous
+        // query's k-NN radius. kiddo collects a radius query without keeping
+        // it ordered, which for large k is twice as fast as a k-NN query. If
+        // at least k other points are inside, their k smallest by (distance,
+        // id) are exactly N_k(i): every point outside is farther than all of
+        // them, and every point tied with the k-th is inside too.
+        if k > SORTED_QUERY_MAX && *guess > 0.0 {
+            let found = tree
+                .query(q)
+                .within::<SquaredEuclidean<f64>>(*guess * RADIUS_MARGIN)
+                .unsorted()
+                .execute();
+            cand.clear();
+            cand.extend(
+                found
+                    .iter()
+                    .filter(|r| r.item as usize != i)
+                    .map(|r| (r.distance, ids[r.item as usize], r.item)),
+            );
+            if cand.len() >= k {
+                if cand.len() > k {
+                    cand.select_nth_unstable_by(k - 1, by_key);
+                }
+                let first = &mut cand[..k];
+                first.sort_unstable_by(by_key);
+                for (slot, c) in out.iter_mut().zip(first.iter()) {
+                    *slot = c.2;
+                }
+                *guess = first[k - 1].0;
+                return first[k - 1].0;
+            }
+        }
         // Ask for the point itself, its k neighbours and one more: if the
         // last two are equidistant there may be more points at that distance
         // than the query returned, and a radius query collects them all.
         let ask = NonZeroUsize::new((k + 2).min(n)).unwrap_or(NonZeroUsize::MIN);
-        let found = tree
-            .query(q)
-            .nearest_n::<SquaredEuclidean<f64>>(ask)
-            .with_scratch(scratch)
-            .execute();
-        cand.clear();
-        cand.extend(
-            found
-                .iter()
-                .filter(|r| r.item as usize != i)
-                .map(|r| (r.distance, ids[r.item as usize], r.item)),
-        );
         let by_distance_then_id =
             |a: &(f64, u64, u32), b: &(f64, u64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
-        // kiddo returns them by distance: only runs of equal distances
-        // need ordering by id.
-        if cand.windows(2).any(|w| w[0].0 == w[1].0) {
+        cand.clear();
+        if ask.get() <= SORTED_QUERY_MAX {
+            let found = tree
+                .query(q)
+                .nearest_n::<SquaredEuclidean<f64>>(ask)
+                .with_scratch(scratch)
+                .execute();
+            cand.extend(
+                found
+                    .iter()
+                    .filter(|r| r.item as usize != i)
+                    .map(|r| (r.distance, ids[r.item as usize], r.item)),
+            );
+            // kiddo returns them by distance: only runs of equal distances
+            // need ordering by id.
+            if cand.windows(2).any(|w| w[0].0 == w[1].0) {
+                cand.sort_unstable_by(by_distance_then_id);
+            }
+        } else {
+            let found = tree
+                .query(q)
+                .nearest_n::<SquaredEuclidean<f64>>(ask)
+                .unsorted()
+                .with_scratch(scratch)
+                .execute();
+            cand.extend(
+                found
+                    .iter()
+                    .filter(|r| r.item as usize != i)
+                    .map(|r| (r.distance, ids[r.item as usize], r.item)),
+            );
             cand.sort_unstable_by(by_distance_then_id);
         }
         if cand.len() > k && cand[k].0 == cand[k - 1].0 {
@@ -156,6 +220,7 @@ impl<'a> NeighborIndex<'a> {
         for (slot, c) in out.iter_mut().zip(cand.iter()) {
             *slot = c.2;
         }
+        *guess = cand[k - 1].0;
         cand[k - 1].0
     }
 
@@ -225,7 +290,8 @@ mod tests {
         }
         // Global ids in a scrambled order, so tie-breaking by id is visible.
         let ids: Vec<u64> = (0..pts.len() as u64).map(|i| (i * 37) % 101).collect();
-        for k in [1, 4, 6, 12] {
+        // k above SORTED_QUERY_MAX takes the radius-query path.
+        for k in [1, 4, 6, 12, 25, 30, 40, 83] {
             let g = KnnGraph::build(&pts, &ids, k);
             for i in 0..pts.len() {
                 assert_eq!(g.of(i), &brute(&pts, &ids, i, k)[..], "k={k} i={i}");

@@ -16,6 +16,7 @@
 use super::geom::{self, Vec3};
 use super::neighbors::{KnnGraph, NeighborIndex};
 use super::range;
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// Noise level and spacing of a cloud, in its length unit.
@@ -44,7 +45,7 @@ impl NoiseEstimate {
 
 /// The sample is every `stride`-th point by global index; its size is about
 /// this many points whatever the cloud's size.
-pub const SAMPLE_TARGET: u64 = 20_000;
+pub const SAMPLE_TARGET: u64 = 4_096;
 
 /// Stride of the index-defined sample of a cloud of `n_total` points.
 pub fn sample_stride(n_total: u64) -> u64 {
@@ -118,7 +119,7 @@ pub fn estimate(
     loop {
         let graph = index.graph_of(&sample, k);
         let (mut sig, mut sp): (Vec<f64>, Vec<f64>) = sample
-            .iter()
+            .par_iter()
             .enumerate()
             .map(|(row, &i)| sample_terms(positions, &graph, row, i as usize))
             .unzip();
@@ -135,14 +136,33 @@ pub fn estimate(
     }
 }
 
+/// Smallest automatic k: twice the paper's 12. With the bandwidth scaled to
+/// the neighbourhood (see `range::BandwidthSum::bandwidth`), 24 neighbours
+/// give better normals than 12 even at low noise (fandisk, σ = 0.2 %: normal
+/// error 5.5° against 8.6°).
+pub const MIN_AUTO_K: usize = 24;
+/// Largest automatic k.
+pub const MAX_AUTO_K: usize = 128;
+
 /// The automatic neighbourhood size and pass count for a noise-to-spacing
 /// ratio, calibrated on the generator's cases (see the README's table).
 pub fn choose_k_and_iterations(e: &NoiseEstimate) -> (usize, usize) {
     let ratio = e.ratio();
-    // A neighbourhood radius of about 3σ, and never below the paper's k = 12.
-    let k = (std::f64::consts::PI * (3.0 * ratio).powi(2)).ceil() as usize;
-    let k = k.clamp(12, 64);
-    let iterations = if ratio < 0.5 { 2 } else { 3 };
+    // A neighbourhood radius of about 3.5σ (k = π (3.5 σ/s)² points on the
+    // surface), never below MIN_AUTO_K; capped for cost. Above the
+    // cap, noise of more than ~3 spacings is not fully averaged out. Below
+    // the floor, the neighbourhood is too small for stable normals.
+    let k = (std::f64::consts::PI * (3.5 * ratio).powi(2)).round() as usize;
+    let k = k.clamp(MIN_AUTO_K, MAX_AUTO_K);
+    // More passes as the noise grows: each pass averages over the
+    // neighbourhood again, reaching further.
+    let iterations = if ratio < 0.5 {
+        2
+    } else if ratio < 2.0 {
+        3
+    } else {
+        4
+    };
     (k, iterations)
 }
 

@@ -39,7 +39,7 @@ impl Kernel {
     #[inline]
     pub fn weight(self, rho2: f64) -> f64 {
         match self {
-            Kernel::Gaussian => (-0.5 * rho2).exp(),
+            Kernel::Gaussian => super::geom::exp_weight(-0.5 * rho2),
             Kernel::Epanechnikov => {
                 if rho2 < 1.0 {
                     1.0
@@ -104,12 +104,12 @@ impl Default for Params {
             h_normal: None,
             h_curvature: None,
             max_shift_steps: 20,
-            shift_epsilon: 1e-3,
+            shift_epsilon: 1e-2,
             clustering: Clustering::Pairwise,
             mode_radius: 2.0,
             sigma_spatial: 1.0,
-            sigma_offset: 1.0,
-            sigma_curvature: 1.0,
+            sigma_offset: 1.5,
+            sigma_curvature: 2.0,
         }
     }
 }

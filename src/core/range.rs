@@ -10,7 +10,7 @@ use rayon::prelude::*;
 
 /// The range part of a generalised point: an unsigned unit normal and the
 /// surface variation.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Range {
     /// Unit normal, sign arbitrary.
     pub n: Vec3,
@@ -121,6 +121,10 @@ pub fn mean_neighbor_distance(positions: &[Vec3], graph: &KnnGraph) -> Vec<f64> 
 /// bandwidth is the same whichever way the cloud is split into tiles.
 const FIXED_POINT: f64 = (1u64 << 40) as f64;
 
+/// The neighbourhood size the paper's automatic bandwidth rule is
+/// calibrated at.
+pub const PAPER_K: usize = 12;
+
 /// The per-point terms of the automatic bandwidth (Step 1 of the paper):
 /// `L∞^i`, the largest difference of the range vector to a spatial
 /// neighbour, per component, summed exactly over the points selected.
@@ -156,6 +160,10 @@ impl BandwidthSum {
             .reduce(BandwidthSum::default, BandwidthSum::merge)
     }
 
+    fn normal_scale(&self, k: usize) -> f64 {
+        (PAPER_K as f64 / k.max(1) as f64).sqrt().min(1.0)
+    }
+
     /// The sum of two partial sums (associative and commutative).
     pub fn merge(self, other: BandwidthSum) -> BandwidthSum {
         BandwidthSum {
@@ -165,9 +173,18 @@ impl BandwidthSum {
         }
     }
 
-    /// `h^r` = the mean of `L∞^i`, floored so that a perfectly flat or
-    /// perfectly uniform cloud does not divide by zero.
-    pub fn bandwidth(&self) -> Bandwidth {
+    /// `h^r` = the mean of `L∞^i` for a neighbourhood of `k` points, floored
+    /// so that a perfectly flat or perfectly uniform cloud does not divide
+    /// by zero.
+    ///
+    /// The largest normal difference over a neighbourhood grows with the
+    /// neighbourhood's radius, that is with `√k`; the paper calibrated the
+    /// rule at k = 12 (Sect. 3.3 and Fig. 9 use k = 10–30). For larger k the
+    /// normal bandwidth is scaled by `√(12 / k)` so that it keeps the width
+    /// the paper's neighbourhood would give. On the fandisk cases (README)
+    /// the unscaled rule at k = 64 gives a bandwidth about twice too wide:
+    /// the mean shift stops telling the two sides of an edge apart.
+    pub fn bandwidth(&self, k: usize) -> Bandwidth {
         let mean = |s: u128| {
             if self.count == 0 {
                 0.0
@@ -176,7 +193,7 @@ impl BandwidthSum {
             }
         };
         Bandwidth {
-            normal: mean(self.normal).max(1e-3),
+            normal: (self.normal_scale(k) * mean(self.normal)).max(1e-3),
             curvature: mean(self.curvature).max(1e-4),
         }
     }
