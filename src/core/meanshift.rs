@@ -85,6 +85,7 @@ impl MeanShift {
             h: c.h[0],
         };
         let mut steps = 0;
+        let mut empty_window = false;
         let eps2 = self.epsilon * self.epsilon;
         while steps < self.max_steps {
             // Eq. 2: weights at the current mean-shift point M, for every
@@ -101,6 +102,7 @@ impl MeanShift {
                 sh += w * c.h[j];
             }
             if sw <= 0.0 {
+                empty_window = true;
                 break; // No candidate in the window: M stays where it is.
             }
             // Eq. 3: M := M + M_v, i.e. M := the weighted mean; the normal
@@ -120,12 +122,15 @@ impl MeanShift {
         }
         // The spatial part of M moves with the same weights as the range
         // part: it is the candidates' mean under the weights of the last
-        // step (taken at the M before the last update).
+        // step (taken at the M before the last update), which `c.w` still
+        // holds unless the loop ended on an empty window.
         let o = positions[i];
         let x = if steps == 0 {
             o
         } else {
-            c.weigh(c.last, inv_n2, inv_h2, &g);
+            if empty_window {
+                c.weigh(c.last, inv_n2, inv_h2, &g);
+            }
             let (mut sw, mut sx) = (c.w[0], [0.0; 3]);
             for (slot, &j) in nb.iter().enumerate() {
                 let w = c.w[slot + 1];

@@ -155,14 +155,9 @@ pub fn choose_k_and_iterations(e: &NoiseEstimate) -> (usize, usize) {
     let k = (std::f64::consts::PI * (3.5 * ratio).powi(2)).round() as usize;
     let k = k.clamp(MIN_AUTO_K, MAX_AUTO_K);
     // More passes as the noise grows: each pass averages over the
-    // neighbourhood again, reaching further.
-    let iterations = if ratio < 0.5 {
-        2
-    } else if ratio < 2.0 {
-        3
-    } else {
-        4
-    };
+    // neighbourhood again, reaching further. 2 passes up to noise of about
+    // 1.5 spacings, 3 to 2.5, then 4.
+    let iterations = ((1.0 + ratio).round() as usize).clamp(2, 4);
     (k, iterations)
 }
 
