@@ -40,19 +40,19 @@ struct DenoiseArgs {
     /// Filter: the paper's method or one of its comparisons.
     #[arg(long, value_enum, default_value = "meanshift")]
     method: Method,
-    /// Neighbourhood size k [default: chosen from the estimated noise level, 12 to 64].
+    /// Neighbourhood size k [default: chosen from the estimated noise-to-spacing ratio r: π (3.5 r)², 24 to 128].
     #[arg(long)]
     k: Option<usize>,
-    /// Passes of the four steps [default: chosen from the estimated noise level].
+    /// Passes of the four steps [default: from the noise-to-spacing ratio r: round(1 + r), 2 to 4].
     #[arg(long)]
     iterations: Option<usize>,
     /// Mean-shift kernel.
     #[arg(long, value_enum, default_value = "gaussian")]
     kernel: Kernel,
-    /// Normal range bandwidth h_n (unitless, differences of unit normals) [default: the paper's automatic rule].
+    /// Normal range bandwidth h_n (unitless, differences of unit normals) [default: per pass, the paper's automatic rule scaled by √(12/k)].
     #[arg(long)]
     h_normal: Option<f64>,
-    /// Curvature range bandwidth h_H (unitless surface variation) [default: the paper's automatic rule].
+    /// Curvature range bandwidth h_H (unitless surface variation) [default: per pass, the paper's automatic rule].
     #[arg(long)]
     h_curvature: Option<f64>,
     /// Mode clustering: pairwise test or the paper's octree cells.
@@ -64,7 +64,7 @@ struct DenoiseArgs {
     /// Spatial kernel width s_d, in units of local point spacing.
     #[arg(long, default_value_t = Params::default().sigma_spatial)]
     sigma_spatial: f64,
-    /// Normal-offset kernel width s_h, in units of local point spacing.
+    /// Normal-offset kernel width s_h, in units of local point spacing (never below the estimated noise σ).
     #[arg(long, default_value_t = Params::default().sigma_offset)]
     sigma_offset: f64,
     /// Curvature kernel width s_H, in units of the curvature bandwidth h_H.
@@ -94,6 +94,19 @@ struct DenoiseArgs {
     /// Add the distance each point moved ("displacement").
     #[arg(long)]
     write_displacement: bool,
+    /// Memory budget for the program's own memory (e.g. 1G, 512M); inputs
+    /// larger than fits in it are processed out of core, in tiles.
+    #[arg(long, value_name = "SIZE", default_value = "1G", value_parser = msdenoise::ooc::file::parse_size)]
+    memory: u64,
+    /// Directory for the out-of-core temp files [default: next to the output].
+    #[arg(long, value_name = "DIR")]
+    tmp_dir: Option<PathBuf>,
+    /// Interior points per tile, forced (implies --out-of-core).
+    #[arg(long, value_name = "N")]
+    tile_points: Option<u64>,
+    /// Always use the out-of-core (tiled) engine; same result, bounded memory.
+    #[arg(long)]
+    out_of_core: bool,
 }
 
 impl DenoiseArgs {
@@ -146,6 +159,28 @@ fn denoise(args: &DenoiseArgs) -> Result<()> {
     }
     // Fail on an unknown output format before the work, not after.
     io::Format::from_path(&args.output)?;
+    if args.out_of_core
+        || args.tile_points.is_some()
+        || msdenoise::ooc::file::needs_tiling(&args.input, args.memory, args.k)?
+    {
+        use msdenoise::ooc::{file, Options};
+        let job = file::FileJob {
+            input: &args.input,
+            output: &args.output,
+            params,
+            options: Options {
+                memory: args.memory,
+                tile_points: args.tile_points,
+                spill_dir: args.tmp_dir.clone(),
+            },
+            quiet: args.quiet,
+            report: args.report.as_deref(),
+            write_segment: args.write_segment,
+            write_normal: args.write_normal,
+            write_displacement: args.write_displacement,
+        };
+        return Ok(file::denoise_file(&job)?);
+    }
     let set = io::read(&args.input)?;
     let read_seconds = start.elapsed().as_secs_f64();
     let progress = TerminalProgress::new(args.quiet);

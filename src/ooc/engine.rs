@@ -287,21 +287,63 @@ fn hop(ok: &[bool], graph: &KnnGraph) -> Vec<bool> {
         .collect()
 }
 
-/// Whether `p` is in the closed box.
-#[inline]
-fn inside(b: &Aabb, p: &Vec3) -> bool {
-    (0..3).all(|a| p[a] >= b.min[a] && p[a] <= b.max[a])
-}
-
 fn intersects(a: &Aabb, b: &Aabb) -> bool {
     (0..3).all(|i| a.min[i] <= b.max[i] && b.min[i] <= a.max[i])
 }
 
-/// The k-NN ball test of the core, with its rounding margin.
-#[inline]
-fn ball_inside(b: &Aabb, p: Vec3, radius2: f64) -> bool {
-    let r = radius2.sqrt() * (1.0 + 1e-9) + 1e-12;
-    b.contains_ball(p, r)
+/// The loaded box of stored regions: every row's completeness is decided
+/// when the region is built and written into its radius (infinite = not
+/// complete), so the core's box test only has to pass finite radii.
+const UNBOUNDED: Aabb = Aabb {
+    min: [-f64::MAX; 3],
+    max: [f64::MAX; 3],
+};
+
+/// A set inside which every point of the cloud was loaded.
+#[derive(Clone, Copy, Debug)]
+enum Shape {
+    /// A closed box (sides may be unbounded where it reaches past the cloud).
+    Box(Aabb),
+    /// A closed ball: centre, radius.
+    Ball(Vec3, f64),
+}
+
+/// Relative slack on k-NN radii in containment tests: the tree's distances
+/// are of rotated coordinates whose rotation is rounded, so they may differ
+/// from true distances in the last 7 digits.
+const RADIUS_SLACK: f64 = 1e-6;
+
+impl Shape {
+    /// Whether point `q` is in the set (so it was loaded).
+    #[inline]
+    fn holds(&self, q: &Vec3) -> bool {
+        match self {
+            Shape::Box(b) => (0..3).all(|a| q[a] >= b.min[a] && q[a] <= b.max[a]),
+            Shape::Ball(c, r) => geom::dist2(*q, *c) <= r * r,
+        }
+    }
+
+    /// Whether the k-NN ball (squared radius `r2`) of `p` lies in the set,
+    /// with slack: then `p`'s neighbours among the loaded points are its
+    /// neighbours in the whole cloud.
+    #[inline]
+    fn contains_ball(&self, p: Vec3, r2: f64) -> bool {
+        let r = r2.sqrt() * (1.0 + RADIUS_SLACK) + 1e-12;
+        match self {
+            Shape::Box(b) => b.contains_ball(p, r),
+            Shape::Ball(c, big) => geom::norm(geom::sub(p, *c)) + r <= big * (1.0 - 1e-12),
+        }
+    }
+
+    fn bbox(&self) -> Aabb {
+        match self {
+            Shape::Box(b) => *b,
+            Shape::Ball(c, r) => Aabb {
+                min: [c[0] - r, c[1] - r, c[2] - r],
+                max: [c[0] + r, c[1] + r, c[2] + r],
+            },
+        }
+    }
 }
 
 /// Bytes of one binned point: id and local xyz.
@@ -607,16 +649,17 @@ impl Engine<'_> {
         out
     }
 
-    /// Appends the points inside `b` to (ids, pos), skipping tile `skip_tile`
-    /// and the ids in `skip`.
-    fn load_box(
+    /// Appends the points inside `shape` to (ids, pos), skipping tile
+    /// `skip_tile` and the ids in `skip`.
+    fn load_shape(
         &self,
-        b: &Aabb,
+        shape: &Shape,
         skip_tile: Option<usize>,
         skip: Option<&HashSet<u64>>,
         ids: &mut Vec<u64>,
         pos: &mut Vec<Vec3>,
     ) -> Result<()> {
+        let b = shape.bbox();
         for t in 0..self.plan.tiles.len() {
             if Some(t) == skip_tile {
                 continue;
@@ -624,12 +667,12 @@ impl Engine<'_> {
             let Some(tb) = &self.bins.bounds[t] else {
                 continue;
             };
-            if !intersects(tb, b) {
+            if !intersects(tb, &b) {
                 continue;
             }
             let (ti, tp) = self.bins.read(t)?;
             for (id, p) in ti.into_iter().zip(tp) {
-                if inside(b, &p) && !skip.is_some_and(|s| s.contains(&id)) {
+                if shape.holds(&p) && !skip.is_some_and(|s| s.contains(&id)) {
                     ids.push(id);
                     pos.push(p);
                 }
@@ -663,40 +706,71 @@ impl Engine<'_> {
             let this = &*self;
             prefetch(
                 nt,
-                |t| this.bins.read(t),
-                |t, (ids, pos)| {
-                    let mut pending: Vec<(u64, Vec3)> = ids
+                |t| {
+                    let (ids, pos) = this.bins.read(t)?;
+                    let samples: Vec<(u64, Vec3)> = ids
                         .iter()
                         .zip(&pos)
                         .filter(|(&id, _)| id % stride == 0)
                         .map(|(&id, &p)| (id, p))
                         .collect();
-                    let mut w = 2.0 * this.radius_estimate(t, kk);
-                    while !pending.is_empty() {
-                        let core_box =
-                            Aabb::of(pending.iter().map(|x| x.1)).expect("finite points");
-                        let loaded = this.expand(&core_box, w);
-                        let skip: HashSet<u64> = pending.iter().map(|x| x.0).collect();
-                        let mut li: Vec<u64> = pending.iter().map(|x| x.0).collect();
-                        let mut lp: Vec<Vec3> = pending.iter().map(|x| x.1).collect();
-                        this.load_box(&loaded, None, Some(&skip), &mut li, &mut lp)?;
-                        let index = NeighborIndex::new(&lp, &li);
-                        let rows: Vec<u32> = (0..pending.len() as u32).collect();
-                        let graph = index.graph_of(&rows, kk);
-                        let mut failed = Vec::new();
-                        let mut max_r2 = 0.0f64;
-                        for (row, item) in pending.iter().enumerate() {
-                            if graph.k == kk && ball_inside(&loaded, lp[row], graph.radius2[row]) {
-                                let (s, d) = noise::sample_terms(&lp, &graph, row, row);
+                    if samples.is_empty() {
+                        return Ok((samples, Vec::new(), Vec::new(), None));
+                    }
+                    let w = 2.0 * this.radius_estimate(t, kk);
+                    let shape = Shape::Box(this.expand(&this.bins.bounds[t].expect("points"), w));
+                    let (mut li, mut lp) = (ids, pos);
+                    this.load_shape(&shape, Some(t), None, &mut li, &mut lp)?;
+                    Ok((samples, li, lp, Some(shape)))
+                },
+                |_, (samples, li, lp, shape)| {
+                    let Some(shape) = shape else { return Ok(()) };
+                    // Local index of each sample in the loaded points.
+                    let at: HashMap<u64, u32> = samples.iter().map(|x| x.0).zip(0u32..).collect();
+                    let mut rows = vec![0u32; samples.len()];
+                    for (j, id) in li.iter().enumerate() {
+                        if let Some(&r) = at.get(id) {
+                            rows[r as usize] = j as u32;
+                        }
+                    }
+                    let index = NeighborIndex::new(&lp, &li);
+                    let graph = index.graph_of(&rows, kk);
+                    let mut failed = Vec::new();
+                    for (row, &i) in rows.iter().enumerate() {
+                        if graph.k == kk && shape.contains_ball(lp[i as usize], graph.radius2[row])
+                        {
+                            let (s, d) = noise::sample_terms(&lp, &graph, row, i as usize);
+                            sig.push(s);
+                            sp.push(d);
+                        } else {
+                            let r = if graph.k == kk {
+                                graph.radius2[row].sqrt()
+                            } else {
+                                0.0
+                            };
+                            failed.push((samples[row], r));
+                        }
+                    }
+                    drop(index);
+                    drop(lp);
+                    // Each failed sample alone, in a ball around it: an
+                    // outlier's ball crosses little of the surface.
+                    for (item, r) in failed {
+                        let mut radius = (r * (1.0 + 1e-6)).max(2.0 * this.radius_estimate(0, kk));
+                        loop {
+                            let shape = Shape::Ball(item.1, radius);
+                            let (mut li, mut lp) = (vec![item.0], vec![item.1]);
+                            let skip: HashSet<u64> = [item.0].into_iter().collect();
+                            this.load_shape(&shape, None, Some(&skip), &mut li, &mut lp)?;
+                            let graph = NeighborIndex::new(&lp, &li).graph_of(&[0], kk);
+                            if graph.k == kk && shape.contains_ball(lp[0], graph.radius2[0]) {
+                                let (s, d) = noise::sample_terms(&lp, &graph, 0, 0);
                                 sig.push(s);
                                 sp.push(d);
-                            } else {
-                                max_r2 = max_r2.max(graph.radius2[row]);
-                                failed.push(*item);
+                                break;
                             }
+                            radius = (2.0 * radius).max(this.diagonal() * 1e-9);
                         }
-                        pending = failed;
-                        w = (2.0 * w).max(w + max_r2.sqrt());
                     }
                     Ok(())
                 },
@@ -739,78 +813,184 @@ impl Engine<'_> {
         Ok(s)
     }
 
+    /// The diagonal of the cloud's bounds.
+    fn diagonal(&self) -> f64 {
+        geom::norm(self.scan.local_max).max(f64::MIN_POSITIVE)
+    }
+
+    /// A region over the loaded points (`li`, `lp`; the first `n_int` are
+    /// the interior) that are complete within `shape`: the k-NN rows of the
+    /// points within [`HOPS`] hops of the interior, found breadth first;
+    /// points one hop further are kept as inputs with rows marked
+    /// incomplete, the rest of the loaded points are dropped. Returns the
+    /// state (interior first, passing interior points only) and the interior
+    /// points that failed, with their k-NN radius here (an upper bound of
+    /// their true one).
+    fn region_from(
+        &self,
+        li: &[u64],
+        lp: &[Vec3],
+        n_int: usize,
+        shape: &Shape,
+        k_eff: usize,
+    ) -> (Option<RegionState>, Vec<((u64, Vec3), f64)>) {
+        let index = NeighborIndex::new(lp, li);
+        let n = lp.len();
+        // Position of each loaded point in the region (u32::MAX: not in it).
+        let mut slot = vec![u32::MAX; n];
+        let mut members: Vec<u32> = (0..n_int as u32).collect();
+        for (i, s) in slot.iter_mut().enumerate().take(n_int) {
+            *s = i as u32;
+        }
+        let mut rows: Vec<u32> = Vec::new(); // neighbour rows, by member
+        let mut radius2: Vec<f64> = Vec::new();
+        let mut exact: Vec<bool> = Vec::new();
+        let mut k_got = k_eff;
+        let mut level_start = 0usize;
+        for _level in 0..=HOPS {
+            let queries: Vec<u32> = members[level_start..].to_vec();
+            level_start = members.len();
+            if queries.is_empty() {
+                break;
+            }
+            let g = index.graph_of(&queries, k_eff);
+            k_got = g.k;
+            for (row, &q) in queries.iter().enumerate() {
+                let r2 = g.radius2[row];
+                let ok = g.k == k_eff && shape.contains_ball(lp[q as usize], r2);
+                exact.push(ok);
+                radius2.push(r2);
+                for &j in g.of(row) {
+                    if slot[j as usize] == u32::MAX {
+                        slot[j as usize] = members.len() as u32;
+                        members.push(j);
+                    }
+                    rows.push(j);
+                }
+            }
+        }
+        drop(index);
+        let k = k_got;
+        let queried = exact.len();
+        // The outer ring: inputs only.
+        for m in queried..members.len() {
+            exact.push(false);
+            radius2.push(f64::INFINITY);
+            rows.extend(std::iter::repeat_n(members[m], k));
+        }
+        let mut need = exact.clone();
+        let graph_local = |rows: &[u32]| KnnGraph {
+            k,
+            neighbors: rows.iter().map(|&j| slot[j as usize]).collect(),
+            radius2: Vec::new(),
+        };
+        let hop_graph = graph_local(&rows);
+        for _ in 0..HOPS {
+            need = hop(&need, &hop_graph);
+        }
+        let failed: Vec<((u64, Vec3), f64)> = (0..n_int)
+            .filter(|&i| !need[i])
+            .map(|i| {
+                let r = if k == k_eff && radius2[i].is_finite() {
+                    radius2[i].sqrt()
+                } else {
+                    0.0
+                };
+                ((li[i], lp[i]), r)
+            })
+            .collect();
+        let passed = n_int - failed.len();
+        if passed == 0 {
+            return (None, failed);
+        }
+        // Rows the region may not trust get an infinite radius: the core
+        // then marks them incomplete (its loaded box is unbounded here).
+        let radius2: Vec<f64> = radius2
+            .iter()
+            .zip(&exact)
+            .map(|(&r, &ok)| if ok { r } else { f64::INFINITY })
+            .collect();
+        let graph = KnnGraph {
+            k,
+            neighbors: hop_graph.neighbors,
+            radius2,
+        };
+        let ids: Vec<u64> = members.iter().map(|&m| li[m as usize]).collect();
+        let pos: Vec<Vec3> = members.iter().map(|&m| lp[m as usize]).collect();
+        let state = if failed.is_empty() {
+            RegionState {
+                ids,
+                pos0: pos,
+                n_interior: n_int,
+                loaded: UNBOUNDED,
+                graph,
+            }
+        } else {
+            let mut order: Vec<u32> = (0..n_int as u32).filter(|&i| need[i as usize]).collect();
+            order.extend((0..n_int as u32).filter(|&i| !need[i as usize]));
+            order.extend(n_int as u32..members.len() as u32);
+            permute(ids, pos, graph, &order, passed, UNBOUNDED)
+        };
+        (Some(state), failed)
+    }
+
     /// Builds the regions of tile `t` (the tile, then fallback regions for
     /// what it could not finish), calling `done` on each.
     fn build_tile(
         &self,
         t: usize,
-        ids: Vec<u64>,
-        pos: Vec<Vec3>,
+        li: Vec<u64>,
+        lp: Vec<Vec3>,
+        n_int: usize,
+        shape: Shape,
         k: usize,
         stats: &mut (u64, usize, u64),
         done: &mut dyn FnMut(RegionState) -> Result<()>,
     ) -> Result<()> {
         let k_eff = self.k_eff(k);
-        let mut w = (HOPS + 1) as f64 * 1.25 * self.radius_estimate(t, k_eff);
-        let mut interior: Vec<(u64, Vec3)> = ids.into_iter().zip(pos).collect();
-        let mut first = true;
-        while !interior.is_empty() {
-            let core_box = if first {
-                self.bins.bounds[t].expect("a tile with points has bounds")
-            } else {
-                Aabb::of(interior.iter().map(|x| x.1)).expect("finite points")
-            };
-            let loaded = self.expand(&core_box, w);
-            let mut li: Vec<u64> = interior.iter().map(|x| x.0).collect();
-            let mut lp: Vec<Vec3> = interior.iter().map(|x| x.1).collect();
-            if first {
-                self.load_box(&loaded, Some(t), None, &mut li, &mut lp)?;
-            } else {
+        let (state, mut failed) = self.region_from(&li, &lp, n_int, &shape, k_eff);
+        drop((li, lp));
+        if let Some(st) = state {
+            stats.2 += st.ids.len() as u64;
+            done(st)?;
+        }
+        // The rest: grouped by grid cell, each group in a ball around it
+        // wide enough for its points' own k-NN balls plus the hops.
+        let reach = HOPS as f64 * 1.25 * self.radius_estimate(t, k_eff);
+        let mut round = 0u32;
+        while !failed.is_empty() {
+            stats.0 += failed.len() as u64;
+            let mut groups: HashMap<usize, Vec<((u64, Vec3), f64)>> = HashMap::new();
+            for f in failed.drain(..) {
+                let c = self.scan.grid.index(self.scan.grid.cell_of(f.0 .1));
+                groups.entry(c).or_default().push(f);
+            }
+            let mut keys: Vec<usize> = groups.keys().copied().collect();
+            keys.sort_unstable();
+            for key in keys {
+                let group = &groups[&key];
+                let b = Aabb::of(group.iter().map(|f| f.0 .1)).expect("finite points");
+                let c = [0, 1, 2].map(|a| 0.5 * (b.min[a] + b.max[a]));
+                let spread = group
+                    .iter()
+                    .map(|f| geom::norm(geom::sub(f.0 .1, c)) + f.1)
+                    .fold(0.0f64, f64::max);
+                let radius = (spread + reach) * 2f64.powi(round as i32);
+                let shape = Shape::Ball(c, radius.max(self.diagonal() * 1e-9));
+                let mut li: Vec<u64> = group.iter().map(|f| f.0 .0).collect();
+                let mut lp: Vec<Vec3> = group.iter().map(|f| f.0 .1).collect();
                 let skip: HashSet<u64> = li.iter().copied().collect();
-                self.load_box(&loaded, None, Some(&skip), &mut li, &mut lp)?;
+                self.load_shape(&shape, None, Some(&skip), &mut li, &mut lp)?;
+                let n = group.len();
+                let (state, again) = self.region_from(&li, &lp, n, &shape, k_eff);
+                stats.1 += 1;
+                if let Some(st) = state {
+                    stats.2 += st.ids.len() as u64;
+                    done(st)?;
+                }
+                failed.extend(again);
             }
-            let graph = NeighborIndex::new(&lp, &li).graph(k_eff);
-            let k_ok = graph.k == k_eff;
-            let valid0: Vec<bool> = (0..lp.len())
-                .into_par_iter()
-                .map(|i| k_ok && ball_inside(&loaded, lp[i], graph.radius2[i]))
-                .collect();
-            let mut need = valid0;
-            for _ in 0..HOPS {
-                need = hop(&need, &graph);
-            }
-            let n_int = interior.len();
-            let failed: Vec<usize> = (0..n_int).filter(|&i| !need[i]).collect();
-            stats.2 += lp.len() as u64;
-            if failed.is_empty() {
-                done(RegionState {
-                    ids: li,
-                    pos0: lp,
-                    n_interior: n_int,
-                    loaded,
-                    graph,
-                })?;
-                return Ok(());
-            }
-            // Keep the finished part (reordered so its interior comes first)
-            // and try the rest again, wider.
-            let max_r2 = failed
-                .iter()
-                .map(|&i| if k_ok { graph.radius2[i] } else { 0.0 })
-                .fold(0.0f64, f64::max);
-            let next: Vec<(u64, Vec3)> = failed.iter().map(|&i| (li[i], lp[i])).collect();
-            let passed = n_int - failed.len();
-            if passed > 0 {
-                let mut order: Vec<u32> = (0..n_int as u32).filter(|&i| need[i as usize]).collect();
-                order.extend(failed.iter().map(|&i| i as u32));
-                order.extend(n_int as u32..lp.len() as u32);
-                done(permute(li, lp, graph, &order, passed, loaded))?;
-            }
-            stats.0 += next.len() as u64;
-            stats.1 += 1;
-            interior = next;
-            w = (2.0 * w).max(w + max_r2.sqrt());
-            first = false;
+            round += 1;
         }
         Ok(())
     }
@@ -870,9 +1050,17 @@ impl Engine<'_> {
             let sum = &mut sum;
             prefetch(
                 this.plan.tiles.len(),
-                |t| this.bins.read(t),
-                |t, (ids, pos)| {
-                    this.build_tile(t, ids, pos, settings.k, stats, &mut |st| {
+                |t| {
+                    let (mut li, mut lp) = this.bins.read(t)?;
+                    let n_int = li.len();
+                    let w =
+                        (HOPS + 1) as f64 * 1.25 * this.radius_estimate(t, this.k_eff(settings.k));
+                    let shape = Shape::Box(this.expand(&this.bins.bounds[t].expect("points"), w));
+                    this.load_shape(&shape, Some(t), None, &mut li, &mut lp)?;
+                    Ok((li, lp, n_int, shape))
+                },
+                |t, (li, lp, n_int, shape)| {
+                    this.build_tile(t, li, lp, n_int, shape, settings.k, stats, &mut |st| {
                         let mut r = st.region();
                         for i in 0..st.n_interior {
                             cur_s[st.ids[i] as usize] = st.pos0[i];

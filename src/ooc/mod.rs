@@ -14,8 +14,10 @@
 //! Temp files live in a [`spill::TempDir`] removed on drop.
 
 pub mod engine;
+pub mod file;
 pub mod las;
 pub mod plan;
+pub mod progress;
 pub mod scan;
 pub mod source;
 pub mod spill;
