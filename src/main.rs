@@ -157,8 +157,15 @@ fn denoise(args: &DenoiseArgs) -> Result<()> {
             args.output.display()
         );
     }
-    // Fail on an unknown output format before the work, not after.
+    // Fail on an unknown output format or impossible request before the
+    // work, not after.
     io::Format::from_path(&args.output)?;
+    if args.write_segment && args.method != Method::MeanShift {
+        bail!("--write-segment needs --method meanshift (the other methods make no segments)");
+    }
+    if args.write_segment && args.iterations == Some(0) {
+        bail!("--write-segment needs at least one pass (--iterations 1 or more): zero iterations make no segments");
+    }
     if args.out_of_core
         || args.tile_points.is_some()
         || msdenoise::ooc::file::needs_tiling(&args.input, args.memory, args.k)?
@@ -195,6 +202,9 @@ fn denoise(args: &DenoiseArgs) -> Result<()> {
             .collect()
     });
     if args.write_segment && result.labels.is_none() {
+        if result.report.settings.iterations == 0 {
+            bail!("--write-segment needs at least one pass (--iterations 1 or more): zero iterations make no segments");
+        }
         bail!("--write-segment needs --method meanshift (the other methods make no segments)");
     }
     let extras = ExtraFields {
@@ -252,15 +262,19 @@ fn same_file(a: &Path, b: &Path) -> bool {
 fn info(input: &Path) -> Result<()> {
     let set = io::read(input)?;
     let format = io::Format::from_path(input)?;
-    println!("file:    {}", input.display());
-    println!("format:  {format:?}");
-    println!("points:  {}", set.len());
+    let mut text = String::new();
+    use std::fmt::Write as _;
+    let _ = writeln!(text, "file:    {}", input.display());
+    let _ = writeln!(text, "format:  {format:?}");
+    let _ = writeln!(text, "points:  {}", set.len());
     match core::Aabb::of(set.positions().iter().copied()) {
         Some(b) => {
-            println!("bounds:  min {:?}", b.min);
-            println!("         max {:?}", b.max);
+            let _ = writeln!(text, "bounds:  min {:?}", b.min);
+            let _ = writeln!(text, "         max {:?}", b.max);
         }
-        None => println!("bounds:  (no finite point)"),
+        None => {
+            let _ = writeln!(text, "bounds:  (no finite point)");
+        }
     }
     let non_finite = set
         .positions()
@@ -268,16 +282,27 @@ fn info(input: &Path) -> Result<()> {
         .filter(|p| !p.iter().all(|v| v.is_finite()))
         .count();
     if non_finite > 0 {
-        println!("non-finite points: {non_finite}");
+        let _ = writeln!(text, "non-finite points: {non_finite}");
     }
     if let Some(e) = core::estimate_noise(set.positions()) {
-        println!(
+        let _ = writeln!(
+            text,
             "spacing: {:.6e} (median in-plane spacing, {} samples, k = {})",
             e.spacing, e.samples, e.k
         );
-        println!("noise:   {:.6e} ({:.3} × spacing)", e.sigma, e.ratio());
+        let _ = writeln!(
+            text,
+            "noise:   {:.6e} ({:.3} × spacing)",
+            e.sigma,
+            e.ratio()
+        );
         let (k, it) = core::noise::choose_k_and_iterations(&e);
-        println!("auto:    k = {k}, iterations = {it}");
+        let _ = writeln!(text, "auto:    k = {k}, iterations = {it}");
     }
-    Ok(())
+    // A reader that went away (`msdenoise info x | head -1`) is not an error.
+    use std::io::Write as _;
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => other.context("could not write to standard output"),
+    }
 }
