@@ -12,8 +12,10 @@
 //! - [`io`]: PLY, XYZ and LAS/LAZ readers and writers that keep every
 //!   attribute.
 //! - [`progress`]: indicatif progress for the terminal.
+//! - [`cleanup`]: temporary paths removed on interruption.
 //! - [`error`]: typed errors.
 
+pub mod cleanup;
 pub mod core;
 pub mod error;
 pub mod io;

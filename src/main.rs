@@ -131,6 +131,14 @@ impl DenoiseArgs {
 
 fn main() {
     let cli = Cli::parse();
+    // Ctrl-C or SIGTERM: remove temporary outputs and spill files, leave the
+    // input and any existing output untouched, exit 130 (the shell's code
+    // for SIGINT).
+    let _ = ctrlc::set_handler(|| {
+        msdenoise::cleanup::remove_all();
+        eprintln!("msdenoise: interrupted; temporary files removed");
+        std::process::exit(130);
+    });
     let result = match cli.command {
         Command::Denoise(args) => denoise(&args),
         Command::Info { input } => info(&input),

@@ -520,6 +520,7 @@ struct TempFile {
     path: PathBuf,
     file: File,
     committed: bool,
+    _registered: crate::cleanup::Registered,
 }
 
 impl TempFile {
@@ -552,6 +553,7 @@ impl TempFile {
             .open(&path)
             .map_err(|e| Error::io(target, e))?;
         Ok(TempFile {
+            _registered: crate::cleanup::register(path.clone()),
             path,
             file,
             committed: false,

@@ -155,7 +155,7 @@ fn to_raw(v: f64, scale: f64, add: f64) -> Option<i32> {
 }
 
 /// Removes a temp file unless disarmed.
-struct Remove(Option<PathBuf>);
+struct Remove(Option<PathBuf>, crate::cleanup::Registered);
 impl Drop for Remove {
     fn drop(&mut self) {
         if let Some(p) = self.0.take() {
@@ -183,7 +183,7 @@ pub fn write_patched(input: &LasMap, output: &Path, positions: &[Vec3]) -> Resul
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "output.las".into());
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let guard = Remove(Some(tmp.clone()));
+    let guard = Remove(Some(tmp.clone()), crate::cleanup::register(tmp.clone()));
     std::fs::copy(&input.path, &tmp).map_err(|e| Error::io(&tmp, e))?;
     let file = OpenOptions::new()
         .read(true)

@@ -12,6 +12,7 @@ use std::sync::Mutex;
 /// dropped — on success, on error and on panic unwinding alike.
 pub struct TempDir {
     path: PathBuf,
+    _registered: crate::cleanup::Registered,
 }
 
 impl TempDir {
@@ -25,7 +26,10 @@ impl TempDir {
         );
         let path = base.join(name);
         std::fs::create_dir_all(&path).map_err(|e| Error::io(&path, e))?;
-        Ok(TempDir { path })
+        Ok(TempDir {
+            _registered: crate::cleanup::register(path.clone()),
+            path,
+        })
     }
 
     /// The directory.
