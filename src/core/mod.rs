@@ -137,6 +137,11 @@ pub struct StepSeconds {
 /// All `i` where `ok[i]` holds and `ok[j]` holds for every `j ∈ N_k(i)`:
 /// one hop of dependency.
 fn hop(ok: &[bool], graph: &KnnGraph) -> Vec<bool> {
+    // The whole cloud in memory is complete everywhere: skip the k reads
+    // per point.
+    if ok.par_iter().all(|&v| v) {
+        return ok.to_vec();
+    }
     (0..ok.len())
         .into_par_iter()
         .map(|i| ok[i] && graph.of(i).iter().all(|&j| ok[j as usize]))
