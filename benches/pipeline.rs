@@ -30,9 +30,10 @@ fn cloud(n: usize) -> (Vec<[f64; 3]>, Vec<u64>) {
     (pts, ids)
 }
 
-fn bare_knn(pts: &[[f64; 3]]) -> f64 {
+/// Tree build and a k-NN query per point, nothing else.
+fn bare_knn(pts: &[[f64; 3]], k: usize) -> f64 {
     let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(pts).unwrap();
-    let k1 = NonZeroUsize::new(K + 1).unwrap();
+    let k1 = NonZeroUsize::new(k + 1).unwrap();
     pts.par_iter()
         .map_init(
             || tree.create_scratch::<SquaredEuclidean<f64>>(),
@@ -42,7 +43,7 @@ fn bare_knn(pts: &[[f64; 3]]) -> f64 {
                     .nearest_n::<SquaredEuclidean<f64>>(k1)
                     .with_scratch(s)
                     .execute();
-                r[K].distance
+                r[k].distance
             },
         )
         .sum()
@@ -55,12 +56,16 @@ fn steps(c: &mut Criterion) {
         g.throughput(Throughput::Elements(n as u64));
         g.sample_size(if n > 200_000 { 10 } else { 20 });
 
-        g.bench_function(BenchmarkId::new("knn_bare_kiddo", K), |b| {
-            b.iter(|| bare_knn(&pts))
-        });
-        g.bench_function(BenchmarkId::new("step1_knn_graph", K), |b| {
-            b.iter(|| KnnGraph::build(&pts, &ids, K))
-        });
+        // k = 12: the paper's; k = 70: the default at noise 1.35 × spacing,
+        // where the graph uses radius queries (see neighbors.rs).
+        for k in [K, 70] {
+            g.bench_function(BenchmarkId::new("knn_bare_kiddo", k), |b| {
+                b.iter(|| bare_knn(&pts, k))
+            });
+            g.bench_function(BenchmarkId::new("step1_knn_graph", k), |b| {
+                b.iter(|| KnnGraph::build(&pts, &ids, k))
+            });
+        }
         let graph = KnnGraph::build(&pts, &ids, K);
         g.bench_function(BenchmarkId::new("step1_range", K), |b| {
             b.iter(|| {

@@ -7,7 +7,7 @@
 //! are a property of the cloud alone.
 
 use super::geom::Vec3;
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use kiddo::{ImmutableKdTree, QueryResultItem, SquaredEuclidean};
 use rayon::prelude::*;
 use std::num::NonZeroUsize;
 
@@ -37,7 +37,8 @@ fn tree_coords(p: Vec3) -> Vec3 {
 
 /// Up to this k a plain k-NN query is the faster one; above it, a radius
 /// query around a guessed radius (measured on fandisk, 100 000 points,
-/// k = 70, one thread: 0.61 s for k-NN queries, 0.30 s for radius queries).
+/// k = 70, one thread: 0.61 s for k-NN queries, 0.30 s for radius queries;
+/// `benches/pipeline.rs`, `knn_bare_kiddo/70` against `step1_knn_graph/70`).
 const SORTED_QUERY_MAX: usize = 24;
 
 /// The radius query asks for this factor times the previous squared k-NN
@@ -126,24 +127,12 @@ impl<'a> NeighborIndex<'a> {
     fn query(&self, i: usize, out: &mut [u32], scratch: &mut Scratch) -> f64 {
         let k = out.len();
         let Some(tree) = &self.tree else { return 0.0 };
-        let n = self.rotated.len();
         let (scratch, cand, guess) = scratch;
         let q = &self.rotated[i];
         let ids = self.ids;
-        let by_key =
-            |a: &(f64, u64, u32), b: &(f64, u64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
-        // First try: every point within a little more than the previous
-        // query's k-NN radius. kiddo collects a radius query without keeping
-        // it ordered, which for large k is twice as fast as a k-NN query. If
-        // at least k other points are inside, their k smallest by (distance,
-        // id) are exactly N_k(i): every point outside is farther than all of
-        // them, and every point tied with the k-th is inside too.
-        if k > SORTED_QUERY_MAX && *guess > 0.0 {
-            let found = tree
-                .query(q)
-                .within::<SquaredEuclidean<f64>>(*guess * RADIUS_MARGIN)
-                .unsorted()
-                .execute();
+        // Candidates as (squared distance, global id, local index), the
+        // point itself left out.
+        let collect = |cand: &mut Vec<(f64, u64, u32)>, found: &[QueryResultItem<(), u32, f64>]| {
             cand.clear();
             cand.extend(
                 found
@@ -151,57 +140,47 @@ impl<'a> NeighborIndex<'a> {
                     .filter(|r| r.item as usize != i)
                     .map(|r| (r.distance, ids[r.item as usize], r.item)),
             );
+        };
+        let by_key =
+            |a: &(f64, u64, u32), b: &(f64, u64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+
+        // For large k, first try every point within a little more than the
+        // previous query's k-NN radius: kiddo collects a radius query
+        // without keeping it ordered, twice as fast as a k-NN query. If at
+        // least k other points are inside, their k smallest by (distance,
+        // id) are exactly N_k(i): every point outside is farther than all
+        // of them, and every point tied with the k-th is inside too.
+        if k > SORTED_QUERY_MAX && *guess > 0.0 {
+            let found = tree
+                .query(q)
+                .within::<SquaredEuclidean<f64>>(*guess * RADIUS_MARGIN)
+                .unsorted()
+                .execute();
+            collect(cand, &found);
             if cand.len() >= k {
                 if cand.len() > k {
                     cand.select_nth_unstable_by(k - 1, by_key);
                 }
-                let first = &mut cand[..k];
-                first.sort_unstable_by(by_key);
-                for (slot, c) in out.iter_mut().zip(first.iter()) {
-                    *slot = c.2;
-                }
-                *guess = first[k - 1].0;
-                return first[k - 1].0;
+                cand.truncate(k);
+                cand.sort_unstable_by(by_key);
+                return self.emit(cand, out, guess);
             }
         }
-        // Ask for the point itself, its k neighbours and one more: if the
-        // last two are equidistant there may be more points at that distance
-        // than the query returned, and a radius query collects them all.
-        let ask = NonZeroUsize::new((k + 2).min(n)).unwrap_or(NonZeroUsize::MIN);
-        let by_distance_then_id =
-            |a: &(f64, u64, u32), b: &(f64, u64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
-        cand.clear();
-        if ask.get() <= SORTED_QUERY_MAX {
-            let found = tree
-                .query(q)
-                .nearest_n::<SquaredEuclidean<f64>>(ask)
-                .with_scratch(scratch)
-                .execute();
-            cand.extend(
-                found
-                    .iter()
-                    .filter(|r| r.item as usize != i)
-                    .map(|r| (r.distance, ids[r.item as usize], r.item)),
-            );
-            // kiddo returns them by distance: only runs of equal distances
-            // need ordering by id.
-            if cand.windows(2).any(|w| w[0].0 == w[1].0) {
-                cand.sort_unstable_by(by_distance_then_id);
-            }
-        } else {
-            let found = tree
-                .query(q)
-                .nearest_n::<SquaredEuclidean<f64>>(ask)
-                .unsorted()
-                .with_scratch(scratch)
-                .execute();
-            cand.extend(
-                found
-                    .iter()
-                    .filter(|r| r.item as usize != i)
-                    .map(|r| (r.distance, ids[r.item as usize], r.item)),
-            );
-            cand.sort_unstable_by(by_distance_then_id);
+        // A k-NN query for the point itself, its k neighbours and one more:
+        // if the last two are equidistant there may be more points at that
+        // distance than the query returned, and a radius query collects
+        // them all.
+        let ask = NonZeroUsize::new((k + 2).min(self.rotated.len())).unwrap_or(NonZeroUsize::MIN);
+        let found = tree
+            .query(q)
+            .nearest_n::<SquaredEuclidean<f64>>(ask)
+            .with_scratch(scratch)
+            .execute();
+        collect(cand, &found);
+        // kiddo returns them by distance: only runs of equal distances need
+        // ordering by id.
+        if cand.windows(2).any(|w| w[0].0 == w[1].0) {
+            cand.sort_unstable_by(by_key);
         }
         if cand.len() > k && cand[k].0 == cand[k - 1].0 {
             let cutoff = cand[k - 1].0;
@@ -209,19 +188,20 @@ impl<'a> NeighborIndex<'a> {
                 .query(q)
                 .within::<SquaredEuclidean<f64>>(cutoff)
                 .execute();
-            cand.clear();
-            cand.extend(
-                all.iter()
-                    .filter(|r| r.item as usize != i)
-                    .map(|r| (r.distance, ids[r.item as usize], r.item)),
-            );
-            cand.sort_unstable_by(by_distance_then_id);
+            collect(cand, &all);
+            cand.sort_unstable_by(by_key);
         }
-        for (slot, c) in out.iter_mut().zip(cand.iter()) {
+        self.emit(cand, out, guess)
+    }
+
+    /// Writes the first `out.len()` candidates' local indices; their k-th
+    /// squared distance is the next query's guess and the return value.
+    fn emit(&self, cand: &[(f64, u64, u32)], out: &mut [u32], guess: &mut f64) -> f64 {
+        for (slot, c) in out.iter_mut().zip(cand) {
             *slot = c.2;
         }
-        *guess = cand[k - 1].0;
-        cand[k - 1].0
+        *guess = cand[out.len() - 1].0;
+        *guess
     }
 
     /// `N_k(i)` for every point.
