@@ -111,6 +111,8 @@ pub struct OocReport {
     pub grid_cell: f64,
     pub tile_target: u64,
     pub tiles: usize,
+    /// Bins the points were spilled into (tiles cut before k was known).
+    pub bins: usize,
     /// Tiles as (cell box lo, hi, points).
     pub plan: Vec<([usize; 3], [usize; 3], u64)>,
     /// Regions processed per sweep (tiles and fallback regions).
@@ -300,12 +302,14 @@ const UNBOUNDED: Aabb = Aabb {
 };
 
 /// A set inside which every point of the cloud was loaded.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 enum Shape {
     /// A closed box (sides may be unbounded where it reaches past the cloud).
     Box(Aabb),
     /// A closed ball: centre, radius.
     Ball(Vec3, f64),
+    /// Every point in any of the parts.
+    Union(Vec<Shape>),
 }
 
 /// Relative slack on k-NN radii in containment tests: the tree's distances
@@ -320,6 +324,7 @@ impl Shape {
         match self {
             Shape::Box(b) => (0..3).all(|a| q[a] >= b.min[a] && q[a] <= b.max[a]),
             Shape::Ball(c, r) => geom::dist2(*q, *c) <= r * r,
+            Shape::Union(parts) => parts.iter().any(|s| s.holds(q)),
         }
     }
 
@@ -332,6 +337,8 @@ impl Shape {
         match self {
             Shape::Box(b) => b.contains_ball(p, r),
             Shape::Ball(c, big) => geom::norm(geom::sub(p, *c)) + r <= big * (1.0 - 1e-12),
+            // Conservative: the ball inside one part.
+            Shape::Union(parts) => parts.iter().any(|s| s.contains_ball(p, r2)),
         }
     }
 
@@ -342,6 +349,17 @@ impl Shape {
                 min: [c[0] - r, c[1] - r, c[2] - r],
                 max: [c[0] + r, c[1] + r, c[2] + r],
             },
+            Shape::Union(parts) => parts
+                .iter()
+                .map(Shape::bbox)
+                .reduce(|a, b| Aabb {
+                    min: [0, 1, 2].map(|i| a.min[i].min(b.min[i])),
+                    max: [0, 1, 2].map(|i| a.max[i].max(b.max[i])),
+                })
+                .unwrap_or(Aabb {
+                    min: [0.0; 3],
+                    max: [-1.0; 3],
+                }),
         }
     }
 }
@@ -378,12 +396,16 @@ struct Engine<'a> {
     params: &'a Params,
     options: &'a Options,
     scan: Scan,
+    /// The tiles the bins were cut for.
+    bin_plan: Plan,
+    /// The processing tiles (the bins' plan until k is known).
     plan: Plan,
     bins: Bins,
     temp: Option<TempDir>,
     report: OocReport,
     /// Spacing estimate per tile from the grid, times the calibration.
     tile_spacing: Vec<f64>,
+    bin_spacing: Vec<f64>,
 }
 
 /// Runs the tiled engine on `source`.
@@ -411,14 +433,13 @@ pub fn run(
         seconds_scan: t.elapsed().as_secs_f64(),
         ..Default::default()
     };
-    let k_plan = params.k.unwrap_or(64);
+    // Bins are cut before k is known (it may come from the noise estimate
+    // over them): small, for the largest automatic k; the processing tiles
+    // are cut again once k is known, each reading the bins it overlaps.
     let target = options
         .tile_points
-        .unwrap_or_else(|| tile_points_for(options.memory, k_plan));
+        .unwrap_or_else(|| tile_points_for(options.memory, params.k.unwrap_or(64)));
     let plan = Plan::new(&scan.grid, target);
-    report.tile_target = plan.target;
-    report.tiles = plan.tiles.len();
-    report.plan = plan.tiles.iter().map(|t| (t.lo, t.hi, t.points)).collect();
 
     let t = Instant::now();
     let bins = bin(source, &scan, &plan, temp.as_ref(), options.memory)?;
@@ -432,16 +453,18 @@ pub fn run(
         .stored_bytes
         .load(std::sync::atomic::Ordering::Relaxed);
 
-    let tile_spacing = spacing_guesses(&scan, &plan);
+    let bin_spacing = spacing_guesses(&scan, &plan);
     let mut e = Engine {
         params,
         options,
         scan,
+        bin_plan: plan.clone(),
         plan,
         bins,
         temp,
         report,
-        tile_spacing,
+        tile_spacing: bin_spacing.clone(),
+        bin_spacing,
     };
     e.sample_memory();
     e.run(source, progress)
@@ -485,6 +508,34 @@ fn spacing_guesses(scan: &Scan, plan: &Plan) -> Vec<f64> {
             g.cell
         })
         .collect()
+}
+
+fn bbox_union(a: &Aabb, b: &Aabb) -> Aabb {
+    Aabb {
+        min: [0, 1, 2].map(|i| a.min[i].min(b.min[i])),
+        max: [0, 1, 2].map(|i| a.max[i].max(b.max[i])),
+    }
+}
+
+/// Whether `inner` lies in `outer`.
+fn covers(outer: &Aabb, inner: &Aabb) -> bool {
+    (0..3).all(|a| outer.min[a] <= inner.min[a] && inner.max[a] <= outer.max[a])
+}
+
+/// The bounds of the failing points' balls widened by `reach`.
+fn failed_bbox(groups: &HashMap<[i64; 3], Vec<((u64, Vec3), f64)>>, grow: f64, reach: f64) -> Aabb {
+    let mut b = Aabb {
+        min: [f64::INFINITY; 3],
+        max: [f64::NEG_INFINITY; 3],
+    };
+    for &((_, p), r) in groups.values().flatten() {
+        for a in 0..3 {
+            let w = r * grow * (1.0 + 1e-5) + reach + 1e-9;
+            b.min[a] = b.min[a].min(p[a] - w);
+            b.max[a] = b.max[a].max(p[a] + w);
+        }
+    }
+    b
 }
 
 /// The result for a source without a finite point: the core's early return.
@@ -649,19 +700,22 @@ impl Engine<'_> {
         out
     }
 
-    /// Appends the points inside `shape` to (ids, pos), skipping tile
-    /// `skip_tile` and the ids in `skip`.
+    /// Appends the points inside `shape` to (ids, pos), skipping bin
+    /// `skip_bin`, the points of processing tile `skip_tile` and the ids in
+    /// `skip`.
     fn load_shape(
         &self,
         shape: &Shape,
+        skip_bin: Option<usize>,
         skip_tile: Option<usize>,
         skip: Option<&HashSet<u64>>,
         ids: &mut Vec<u64>,
         pos: &mut Vec<Vec3>,
     ) -> Result<()> {
         let b = shape.bbox();
-        for t in 0..self.plan.tiles.len() {
-            if Some(t) == skip_tile {
+        let g = &self.scan.grid;
+        for t in 0..self.bin_plan.tiles.len() {
+            if Some(t) == skip_bin {
                 continue;
             }
             let Some(tb) = &self.bins.bounds[t] else {
@@ -672,7 +726,11 @@ impl Engine<'_> {
             }
             let (ti, tp) = self.bins.read(t)?;
             for (id, p) in ti.into_iter().zip(tp) {
-                if shape.holds(&p) && !skip.is_some_and(|s| s.contains(&id)) {
+                if shape.holds(&p)
+                    && !skip.is_some_and(|s| s.contains(&id))
+                    && !skip_tile
+                        .is_some_and(|st| self.plan.cell_tile[g.index(g.cell_of(p))] as usize == st)
+                {
                     ids.push(id);
                     pos.push(p);
                 }
@@ -681,9 +739,35 @@ impl Engine<'_> {
         Ok(())
     }
 
-    /// Estimated k-NN radius in tile `t`.
+    /// The interior points of processing tile `t`: those of the bins it
+    /// overlaps whose cell is the tile's.
+    fn read_tile(&self, t: usize) -> Result<(Vec<u64>, Vec<Vec3>)> {
+        let tile = &self.plan.tiles[t];
+        let g = &self.scan.grid;
+        let (mut ids, mut pos) = (Vec::new(), Vec::new());
+        for (b, bt) in self.bin_plan.tiles.iter().enumerate() {
+            if !(0..3).all(|a| bt.lo[a] < tile.hi[a] && tile.lo[a] < bt.hi[a]) {
+                continue;
+            }
+            let (bi, bp) = self.bins.read(b)?;
+            for (id, p) in bi.into_iter().zip(bp) {
+                if self.plan.cell_tile[g.index(g.cell_of(p))] as usize == t {
+                    ids.push(id);
+                    pos.push(p);
+                }
+            }
+        }
+        Ok((ids, pos))
+    }
+
+    /// Estimated k-NN radius in processing tile `t`.
     fn radius_estimate(&self, t: usize, k: usize) -> f64 {
-        let r = self.tile_spacing[t] * (k.max(1) as f64 / std::f64::consts::PI).sqrt();
+        self.radius_for(self.tile_spacing[t], k)
+    }
+
+    /// Estimated k-NN radius at a spacing.
+    fn radius_for(&self, spacing: f64, k: usize) -> f64 {
+        let r = spacing * (k.max(1) as f64 / std::f64::consts::PI).sqrt();
         r.max(self.scan.grid.cell * 1e-6).max(f64::MIN_POSITIVE)
     }
 
@@ -702,7 +786,7 @@ impl Engine<'_> {
             let kk = self.k_eff(k);
             let mut sig = Vec::new();
             let mut sp = Vec::new();
-            let nt = self.plan.tiles.len();
+            let nt = self.bin_plan.tiles.len();
             let this = &*self;
             prefetch(
                 nt,
@@ -717,10 +801,10 @@ impl Engine<'_> {
                     if samples.is_empty() {
                         return Ok((samples, Vec::new(), Vec::new(), None));
                     }
-                    let w = 2.0 * this.radius_estimate(t, kk);
+                    let w = 2.0 * this.radius_for(this.bin_spacing[t], kk);
                     let shape = Shape::Box(this.expand(&this.bins.bounds[t].expect("points"), w));
                     let (mut li, mut lp) = (ids, pos);
-                    this.load_shape(&shape, Some(t), None, &mut li, &mut lp)?;
+                    this.load_shape(&shape, Some(t), None, None, &mut li, &mut lp)?;
                     Ok((samples, li, lp, Some(shape)))
                 },
                 |_, (samples, li, lp, shape)| {
@@ -756,12 +840,13 @@ impl Engine<'_> {
                     // Each failed sample alone, in a ball around it: an
                     // outlier's ball crosses little of the surface.
                     for (item, r) in failed {
-                        let mut radius = (r * (1.0 + 1e-6)).max(2.0 * this.radius_estimate(0, kk));
+                        let mut radius =
+                            (r * (1.0 + 1e-6)).max(2.0 * this.radius_for(this.bin_spacing[0], kk));
                         loop {
                             let shape = Shape::Ball(item.1, radius);
                             let (mut li, mut lp) = (vec![item.0], vec![item.1]);
                             let skip: HashSet<u64> = [item.0].into_iter().collect();
-                            this.load_shape(&shape, None, Some(&skip), &mut li, &mut lp)?;
+                            this.load_shape(&shape, None, None, Some(&skip), &mut li, &mut lp)?;
                             let graph = NeighborIndex::new(&lp, &li).graph_of(&[0], kk);
                             if graph.k == kk && shape.contains_ball(lp[0], graph.radius2[0]) {
                                 let (s, d) = noise::sample_terms(&lp, &graph, 0, 0);
@@ -833,7 +918,8 @@ impl Engine<'_> {
         n_int: usize,
         shape: &Shape,
         k_eff: usize,
-    ) -> (Option<RegionState>, Vec<((u64, Vec3), f64)>) {
+        cap: f64,
+    ) -> (Option<RegionState>, Vec<((u64, Vec3), f64)>, Option<Aabb>) {
         let index = NeighborIndex::new(lp, li);
         let n = lp.len();
         // Position of each loaded point in the region (u32::MAX: not in it).
@@ -888,6 +974,54 @@ impl Engine<'_> {
         for _ in 0..HOPS {
             need = hop(&need, &hop_graph);
         }
+        // What the failing points lack: the k-NN balls of the incomplete
+        // rows within HOPS hops of them (radii here bound the true ones).
+        let mut lacking: Option<Aabb> = None;
+        let mut unknown = false;
+        {
+            let mut level = vec![u8::MAX; members.len()];
+            let mut frontier: Vec<usize> = (0..n_int).filter(|&i| !need[i]).collect();
+            for &i in &frontier {
+                level[i] = 0;
+            }
+            for l in 0..=HOPS {
+                let mut next = Vec::new();
+                for &m in &frontier {
+                    if !exact[m] {
+                        if k != k_eff || !radius2[m].is_finite() {
+                            unknown = true;
+                        } else {
+                            // The radius here is only an upper bound, loose
+                            // for rows that saw few points: grow by at most
+                            // `cap` per round.
+                            let r = radius2[m].sqrt().min(cap) * (1.0 + 4.0 * RADIUS_SLACK) + 1e-9;
+                            let p = lp[members[m] as usize];
+                            let b = Aabb {
+                                min: p.map(|v| v - r),
+                                max: p.map(|v| v + r),
+                            };
+                            lacking = Some(match lacking {
+                                None => b,
+                                Some(a) => Aabb {
+                                    min: [0, 1, 2].map(|i| a.min[i].min(b.min[i])),
+                                    max: [0, 1, 2].map(|i| a.max[i].max(b.max[i])),
+                                },
+                            });
+                        }
+                    }
+                    if l < HOPS {
+                        for &j in hop_graph.of(m) {
+                            if level[j as usize] == u8::MAX {
+                                level[j as usize] = (l + 1) as u8;
+                                next.push(j as usize);
+                            }
+                        }
+                    }
+                }
+                frontier = next;
+            }
+        }
+        let lacking = if unknown { None } else { lacking };
         let failed: Vec<((u64, Vec3), f64)> = (0..n_int)
             .filter(|&i| !need[i])
             .map(|i| {
@@ -901,7 +1035,7 @@ impl Engine<'_> {
             .collect();
         let passed = n_int - failed.len();
         if passed == 0 {
-            return (None, failed);
+            return (None, failed, lacking);
         }
         // Rows the region may not trust get an infinite radius: the core
         // then marks them incomplete (its loaded box is unbounded here).
@@ -931,7 +1065,36 @@ impl Engine<'_> {
             order.extend(n_int as u32..members.len() as u32);
             permute(ids, pos, graph, &order, passed, UNBOUNDED)
         };
-        (Some(state), failed)
+        (Some(state), failed, lacking)
+    }
+
+    /// The exact k-NN of a point from the loaded points inside the ball of
+    /// radius `r` (an upper bound of its k-NN radius) around it: the ball
+    /// as a shape and the box of the neighbours, or `None` if the ball did
+    /// not hold them.
+    fn true_neighbours(
+        &self,
+        id: u64,
+        p: Vec3,
+        r: f64,
+        k_eff: usize,
+        ui: &[u64],
+        up: &[Vec3],
+    ) -> Option<(Shape, Aabb)> {
+        let ball = Shape::Ball(p, r * (1.0 + 4.0 * RADIUS_SLACK) + 1e-9);
+        let (mut li, mut lp) = (vec![id], vec![p]);
+        for (q, x) in ui.iter().zip(up) {
+            if *q != id && ball.holds(x) {
+                li.push(*q);
+                lp.push(*x);
+            }
+        }
+        let g = NeighborIndex::new(&lp, &li).graph_of(&[0], k_eff);
+        if g.k != k_eff || !ball.contains_ball(p, g.radius2[0]) {
+            return None;
+        }
+        let nb = Aabb::of(g.of(0).iter().map(|&j| lp[j as usize]).chain([p]))?;
+        Some((ball, nb))
     }
 
     /// Builds the regions of tile `t` (the tile, then fallback regions for
@@ -948,49 +1111,129 @@ impl Engine<'_> {
         done: &mut dyn FnMut(RegionState) -> Result<()>,
     ) -> Result<()> {
         let k_eff = self.k_eff(k);
-        let (state, mut failed) = self.region_from(&li, &lp, n_int, &shape, k_eff);
+        let (state, failed, _) = self.region_from(&li, &lp, n_int, &shape, k_eff, f64::INFINITY);
         drop((li, lp));
         if let Some(st) = state {
             stats.2 += st.ids.len() as u64;
             done(st)?;
         }
-        // The rest: grouped by grid cell, each group in a ball around it
-        // wide enough for its points' own k-NN balls plus the hops.
+        if failed.is_empty() {
+            return Ok(());
+        }
+        stats.0 += failed.len() as u64;
+        // The rest, grouped by cubes a few reaches wide (an isolated outlier
+        // gets its own group), each in a region made of its points' own
+        // k-NN balls and a box around their true neighbours; a group that
+        // still fails grows by exactly the balls its incomplete rows lack.
         let reach = HOPS as f64 * 1.25 * self.radius_estimate(t, k_eff);
-        let mut round = 0u32;
-        while !failed.is_empty() {
-            stats.0 += failed.len() as u64;
-            let mut groups: HashMap<usize, Vec<((u64, Vec3), f64)>> = HashMap::new();
-            for f in failed.drain(..) {
-                let c = self.scan.grid.index(self.scan.grid.cell_of(f.0 .1));
-                groups.entry(c).or_default().push(f);
+        let cube = 4.0 * reach.max(self.diagonal() * 1e-9);
+        let mut groups: HashMap<[i64; 3], Vec<((u64, Vec3), f64)>> = HashMap::new();
+        for f in failed {
+            let key = f.0 .1.map(|v| (v / cube).floor() as i64);
+            groups.entry(key).or_default().push(f);
+        }
+        let mut keys: Vec<[i64; 3]> = groups.keys().copied().collect();
+        keys.sort_unstable();
+        let union = failed_bbox(&groups, 1.0, reach);
+        let (mut ui, mut up) = (Vec::new(), Vec::new());
+        self.load_shape(&Shape::Box(union), None, None, None, &mut ui, &mut up)?;
+        let widen = |b: Aabb, w: f64| Aabb {
+            min: b.min.map(|v| v - w),
+            max: b.max.map(|v| v + w),
+        };
+        let mut pending: Vec<(Vec<((u64, Vec3), f64)>, Shape)> = keys
+            .iter()
+            .map(|key| {
+                let group = groups.remove(key).unwrap_or_default();
+                let mut parts = Vec::new();
+                let mut near: Option<Aabb> = None;
+                for &((id, p), r) in &group {
+                    let b = match (r > 0.0)
+                        .then(|| self.true_neighbours(id, p, r, k_eff, &ui, &up))
+                        .flatten()
+                    {
+                        Some((ball, nb)) => {
+                            parts.push(ball);
+                            widen(nb, reach)
+                        }
+                        None => widen(Aabb { min: p, max: p }, r + reach),
+                    };
+                    near = Some(near.map_or(b, |a| bbox_union(&a, &b)));
+                }
+                if let Some(b) = near {
+                    parts.push(Shape::Box(b));
+                }
+                (group, Shape::Union(parts))
+            })
+            .collect();
+        let mut round: i32 = 0;
+        while !pending.is_empty() {
+            // Every point of every shape must be in what was read.
+            let all = pending
+                .iter()
+                .map(|(_, s)| s.bbox())
+                .reduce(|a, b| bbox_union(&a, &b))
+                .expect("non-empty");
+            if round > 0 || !covers(&union, &all) {
+                ui.clear();
+                up.clear();
+                self.load_shape(&Shape::Box(all), None, None, None, &mut ui, &mut up)?;
             }
-            let mut keys: Vec<usize> = groups.keys().copied().collect();
-            keys.sort_unstable();
-            for key in keys {
-                let group = &groups[&key];
-                let b = Aabb::of(group.iter().map(|f| f.0 .1)).expect("finite points");
-                let c = [0, 1, 2].map(|a| 0.5 * (b.min[a] + b.max[a]));
-                let spread = group
-                    .iter()
-                    .map(|f| geom::norm(geom::sub(f.0 .1, c)) + f.1)
-                    .fold(0.0f64, f64::max);
-                let radius = (spread + reach) * 2f64.powi(round as i32);
-                let shape = Shape::Ball(c, radius.max(self.diagonal() * 1e-9));
+            let mut next = Vec::new();
+            for (group, shape) in pending {
                 let mut li: Vec<u64> = group.iter().map(|f| f.0 .0).collect();
                 let mut lp: Vec<Vec3> = group.iter().map(|f| f.0 .1).collect();
                 let skip: HashSet<u64> = li.iter().copied().collect();
-                self.load_shape(&shape, None, Some(&skip), &mut li, &mut lp)?;
+                for (id, p) in ui.iter().zip(&up) {
+                    if shape.holds(p) && !skip.contains(id) {
+                        li.push(*id);
+                        lp.push(*p);
+                    }
+                }
                 let n = group.len();
-                let (state, again) = self.region_from(&li, &lp, n, &shape, k_eff);
+                let (state, again, lacking) =
+                    self.region_from(&li, &lp, n, &shape, k_eff, reach * 2f64.powi(round));
                 stats.1 += 1;
+                if std::env::var_os("MSDENOISE_DEBUG_OOC").is_some() {
+                    let bb = shape.bbox();
+                    eprintln!(
+                        "fallback t={t} round={round} group={n} loaded={} kept={} failed={} extent={:?} r={:?}",
+                        li.len(),
+                        state.as_ref().map_or(0, |s| s.ids.len()),
+                        again.len(),
+                        [0, 1, 2].map(|a| (bb.max[a] - bb.min[a]).round()),
+                        group.iter().map(|f| f.1.round()).take(3).collect::<Vec<_>>()
+                    );
+                }
                 if let Some(st) = state {
                     stats.2 += st.ids.len() as u64;
                     done(st)?;
                 }
-                failed.extend(again);
+                if again.is_empty() {
+                    continue;
+                }
+                let b = shape.bbox();
+                let grown = match lacking {
+                    Some(l) => Shape::Union(vec![shape, Shape::Box(l)]),
+                    // No radius to go by (too few points): twice as wide.
+                    None => {
+                        let w = [0, 1, 2]
+                            .map(|a| b.max[a] - b.min[a])
+                            .into_iter()
+                            .fold(self.diagonal() * 1e-9, f64::max);
+                        Shape::Box(widen(b, w))
+                    }
+                };
+                next.push((again, grown));
             }
+            pending = next;
             round += 1;
+            if round > 64 {
+                return Err(Error::InvalidParameter {
+                    name: "out-of-core",
+                    what: format!("internal: tile {t}: fallback regions do not converge"),
+                });
+            }
         }
         Ok(())
     }
@@ -1001,6 +1244,21 @@ impl Engine<'_> {
         let settings = self.resolve()?;
         self.report.seconds_noise = t.elapsed().as_secs_f64();
         self.sample_memory();
+        // The processing tiles, for the k now known.
+        if self.options.tile_points.is_none() {
+            let target = tile_points_for(self.options.memory, self.k_eff(settings.k).max(1));
+            self.plan = Plan::new(&self.scan.grid, target);
+            self.tile_spacing = spacing_guesses(&self.scan, &self.plan);
+        }
+        self.report.tile_target = self.plan.target;
+        self.report.tiles = self.plan.tiles.len();
+        self.report.bins = self.bin_plan.tiles.len();
+        self.report.plan = self
+            .plan
+            .tiles
+            .iter()
+            .map(|t| (t.lo, t.hi, t.points))
+            .collect();
         // Calibrate the grid's spacing guesses by the measured median spacing.
         if let Some(e) = &settings.noise {
             let mut guesses: Vec<f64> = self.tile_spacing.clone();
@@ -1051,12 +1309,15 @@ impl Engine<'_> {
             prefetch(
                 this.plan.tiles.len(),
                 |t| {
-                    let (mut li, mut lp) = this.bins.read(t)?;
+                    let (mut li, mut lp) = this.read_tile(t)?;
                     let n_int = li.len();
+                    let Some(bounds) = Aabb::of(lp.iter().copied()) else {
+                        return Ok((li, lp, 0, Shape::Box(UNBOUNDED)));
+                    };
                     let w =
                         (HOPS + 1) as f64 * 1.25 * this.radius_estimate(t, this.k_eff(settings.k));
-                    let shape = Shape::Box(this.expand(&this.bins.bounds[t].expect("points"), w));
-                    this.load_shape(&shape, Some(t), None, &mut li, &mut lp)?;
+                    let shape = Shape::Box(this.expand(&bounds, w));
+                    this.load_shape(&shape, None, Some(t), None, &mut li, &mut lp)?;
                     Ok((li, lp, n_int, shape))
                 },
                 |t, (li, lp, n_int, shape)| {
