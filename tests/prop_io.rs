@@ -598,16 +598,12 @@ fn regression_files(prefixes: &[&str]) -> Vec<PathBuf> {
     v
 }
 
-/// Every reader crash input under `tests/fixtures/regressions/` (named
-/// `ply-*`, `xyz-*`, `las-*`, with the extension it was read with; see the
-/// README there) is an error that names the file: never a panic, an abort
-/// on a huge allocation or a signal. Each is read by `msdenoise info` in
-/// its own process, since an allocation failure aborts the process.
-#[test]
-fn reader_fuzz_regressions() {
-    let files = regression_files(&["ply-", "xyz-", "las-"]);
+/// Runs `msdenoise info` on each file, in its own process (an allocation
+/// failure aborts the process), and lists those that do not end in an
+/// error naming the file (exit code 1).
+fn replay_readers(files: &[PathBuf]) -> Vec<String> {
     let mut failures = Vec::new();
-    for path in &files {
+    for path in files {
         let name = path.file_name().unwrap().to_string_lossy().into_owned();
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_msdenoise"))
             .arg("info")
@@ -629,6 +625,21 @@ fn reader_fuzz_regressions() {
             failures.push(format!("{name}: the error does not name the file: {first}"));
         }
     }
+    failures
+}
+
+/// Every reader crash input under `tests/fixtures/regressions/` (named
+/// `ply-*`, `xyz-*`, `las-*`, with the extension it was read with; see the
+/// README there) is an error that names the file: never a panic, an abort
+/// on a huge allocation or a signal. Inputs named `-oom-` are left to
+/// `reader_fuzz_regressions_heavy`.
+#[test]
+fn reader_fuzz_regressions() {
+    let files: Vec<PathBuf> = regression_files(&["ply-", "xyz-", "las-"])
+        .into_iter()
+        .filter(|p| !p.to_string_lossy().contains("-oom-"))
+        .collect();
+    let failures = replay_readers(&files);
     assert!(
         failures.is_empty(),
         "{} of {} inputs fail:\n{}",
@@ -636,4 +647,18 @@ fn reader_fuzz_regressions() {
         files.len(),
         failures.join("\n")
     );
+}
+
+/// The `-oom-` reader inputs: each should be an error without allocating
+/// gigabytes (run with `--ignored`; the test cannot see the memory, only
+/// that the run ends in an error).
+#[test]
+#[ignore = "allocates gigabytes: run with --ignored"]
+fn reader_fuzz_regressions_heavy() {
+    let files: Vec<PathBuf> = regression_files(&["ply-", "xyz-", "las-"])
+        .into_iter()
+        .filter(|p| p.to_string_lossy().contains("-oom-"))
+        .collect();
+    let failures = replay_readers(&files);
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
