@@ -364,6 +364,11 @@ impl Shape {
     }
 }
 
+/// Whether `MSDENOISE_DEBUG_OOC` asks for diagnostics on stderr.
+fn debug() -> bool {
+    std::env::var_os("MSDENOISE_DEBUG_OOC").is_some()
+}
+
 /// Bytes of one binned point: id and local xyz.
 const RECORD: usize = 32;
 
@@ -1161,6 +1166,8 @@ impl Engine<'_> {
                     near = Some(near.map_or(b, |a| bbox_union(&a, &b)));
                 }
                 if let Some(b) = near {
+                    // Balls inside the box add nothing.
+                    parts.retain(|s| !covers(&b, &s.bbox()));
                     parts.push(Shape::Box(b));
                 }
                 (group, Shape::Union(parts))
@@ -1184,8 +1191,12 @@ impl Engine<'_> {
                 let mut li: Vec<u64> = group.iter().map(|f| f.0 .0).collect();
                 let mut lp: Vec<Vec3> = group.iter().map(|f| f.0 .1).collect();
                 let skip: HashSet<u64> = li.iter().copied().collect();
+                let sb = shape.bbox();
                 for (id, p) in ui.iter().zip(&up) {
-                    if shape.holds(p) && !skip.contains(id) {
+                    if (0..3).all(|a| p[a] >= sb.min[a] && p[a] <= sb.max[a])
+                        && shape.holds(p)
+                        && !skip.contains(id)
+                    {
                         li.push(*id);
                         lp.push(*p);
                     }
@@ -1194,7 +1205,7 @@ impl Engine<'_> {
                 let (state, again, lacking) =
                     self.region_from(&li, &lp, n, &shape, k_eff, reach * 2f64.powi(round));
                 stats.1 += 1;
-                if std::env::var_os("MSDENOISE_DEBUG_OOC").is_some() {
+                if debug() {
                     let bb = shape.bbox();
                     eprintln!(
                         "fallback t={t} round={round} group={n} loaded={} kept={} failed={} extent={:?} r={:?}",
@@ -1292,7 +1303,9 @@ impl Engine<'_> {
         } else {
             None
         };
-        let mut states = Blocks::new(dir.as_deref(), "regions", 0)?;
+        // Region states are written once and read every sweep, on the critical
+        // path: zstd's fast negative level.
+        let mut states = Blocks::new(dir.as_deref(), "regions", 0)?.with_level(-3);
 
         // Regions, and sweep 0: the first pass's bandwidth terms.
         let t = Instant::now();
@@ -1321,7 +1334,10 @@ impl Engine<'_> {
                     Ok((li, lp, n_int, shape))
                 },
                 |t, (li, lp, n_int, shape)| {
+                    let t0 = Instant::now();
+                    let mut inner = 0.0f64;
                     this.build_tile(t, li, lp, n_int, shape, settings.k, stats, &mut |st| {
+                        let t1 = Instant::now();
                         let mut r = st.region();
                         for i in 0..st.n_interior {
                             cur_s[st.ids[i] as usize] = st.pos0[i];
@@ -1337,8 +1353,27 @@ impl Engine<'_> {
                         }
                         progress.advance(st.n_interior as u64);
                         let key = states.add_key();
-                        states.append(key, st.encode())
-                    })
+                        let t2 = Instant::now();
+                        let res = states.append(key, st.encode());
+                        if debug() {
+                            eprintln!(
+                                "  state n={} s0 {:.3}s store {:.3}s",
+                                st.ids.len(),
+                                t2.duration_since(t1).as_secs_f64(),
+                                t2.elapsed().as_secs_f64()
+                            );
+                        }
+                        inner += t1.elapsed().as_secs_f64();
+                        res
+                    })?;
+                    if debug() {
+                        eprintln!(
+                            "tile {t}: build {:.3}s (of which s0+store {:.3}s)",
+                            t0.elapsed().as_secs_f64(),
+                            inner
+                        );
+                    }
+                    Ok(())
                 },
             )?;
         }

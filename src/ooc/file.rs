@@ -60,11 +60,12 @@ pub fn point_count_guess(path: &Path) -> Result<u64> {
     })
 }
 
-/// Whether the in-memory path would exceed `memory` on this input: the
-/// whole cloud's region (at k = 32) plus the file's own data in memory.
+/// Whether the in-memory path would exceed `memory` on this input. Its
+/// peak is about `200 + 12 k` bytes per point (measured: 460 MB for 1 M
+/// LAS points at k = 24), k = 32 when automatic.
 pub fn needs_tiling(path: &Path, memory: u64, k: Option<usize>) -> Result<bool> {
     let n = point_count_guess(path)?;
-    let per_point = engine::bytes_per_point(k.unwrap_or(32)) + 64;
+    let per_point = 200 + 12 * k.unwrap_or(32) as u64;
     Ok(n.saturating_mul(per_point) > memory)
 }
 

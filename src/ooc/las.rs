@@ -155,7 +155,11 @@ fn to_raw(v: f64, scale: f64, add: f64) -> Option<i32> {
 }
 
 /// Removes a temp file unless disarmed.
-struct Remove(Option<PathBuf>, crate::cleanup::Registered);
+/// (The registration keeps the path in the Ctrl-C handler's list while alive.)
+struct Remove(
+    Option<PathBuf>,
+    #[allow(dead_code)] crate::cleanup::Registered,
+);
 impl Drop for Remove {
     fn drop(&mut self) {
         if let Some(p) = self.0.take() {

@@ -2,14 +2,61 @@
 //! for clouds larger than memory.
 //!
 //! Pipeline, one module per stage:
-//! - [`scan`]: count, bounds (the local origin) and a coarse density grid;
-//! - [`plan`]: tiles cut from the grid to fit the memory budget;
-//! - [`engine`]: bin (points to tile bins, spilled as zstd blocks), the noise
-//!   estimate over tiles, regions (tile + halo, k-NN graph, fallback regions
-//!   for what a halo could not cover), one sweep per pass with the global
-//!   bandwidth, the cross-tile merge of segment labels;
+//! - [`scan`]: count, bounds (the local origin, the same as in memory) and a
+//!   coarse density grid (about 2^18 cells; flat axes get few cells);
+//! - [`plan`]: tiles cut from the grid by recursive bisection at the count
+//!   median, to a target number of points; deterministic (grid + target);
+//! - [`engine`]: *bin* (each finite point to its bin, buffered, spilled as
+//!   zstd level-1 blocks), the *noise estimate* over bins (each sample's
+//!   k0-neighbourhood from a region where it is complete), *regions* (a
+//!   processing tile, its halo, the k-NN graph; failing points finished in
+//!   fallback regions), one *sweep* per pass with the global bandwidth, the
+//!   cross-tile *label merge*, and *finalize*;
 //! - [`las`]: memory-mapped LAS input and the in-place patch of X, Y, Z into
-//!   a copy of the input.
+//!   a copy of the input; [`file`]: the CLI's file-to-file driver;
+//! - [`spill`], [`store`]: temp directory (removed on drop), block lists,
+//!   per-point arrays (anonymous or file-backed maps).
+//!
+//! # Decisions
+//!
+//! - **Per-pass global bandwidth: spill, don't recompute.** Each region's
+//!   k-NN graph is built once and stored (zstd); the current positions of all
+//!   points live in a per-point array (file-backed out of core). A sweep
+//!   rebuilds each region from its stored graph and the current positions,
+//!   which are exact for every point, so the halo needs the reach of one pass
+//!   ([`engine::HOPS`] = 5 hops: range, mode, influence region, then range and
+//!   bandwidth terms of the next pass), not of all passes, and the k-NN search
+//!   runs once, as in memory. Recomputing instead would cost a k-NN search
+//!   and all earlier passes per pass.
+//! - **Completeness is decided by the engine, not the core's box test.** A
+//!   region keeps only the points within HOPS hops of its interior (plus one
+//!   ring of inputs); a row is trusted when its k-NN ball lies in the set the
+//!   points were loaded from (a box, a ball, or a union). Untrusted rows get an
+//!   infinite radius and the region an unbounded box, so the core's own hop
+//!   propagation marks exactly them and what depends on them incomplete.
+//! - **Outliers.** Interior points a tile cannot finish are grouped in small
+//!   cubes; each group gets a region made of its points' own k-NN balls and a
+//!   box around their true neighbours; a group that still fails grows by the
+//!   k-NN balls its incomplete rows lack (capped per round). So an isolated
+//!   point 100 m above the ground costs one extra region around it, not a
+//!   wider halo for every tile.
+//! - **Two plans.** Bins are cut before k is known (k may come from the noise
+//!   estimate, which runs over the bins), for the largest automatic k; the
+//!   processing tiles are cut again for the k found and read the bins they
+//!   overlap.
+//! - **Labels.** Union-find over region labels: each halo point contributes a
+//!   pair (its label in this region, its owner region's label), smallest
+//!   label as root (see [`engine`]).
+//! - **Memory.** Anonymous memory holds: bin buffers (1/8 of the budget), up
+//!   to three regions (one loading, one queued in a bounded crossbeam
+//!   channel, one computing), the label union-find. The per-point arrays
+//!   (positions ×2, normals, labels: 80 bytes a point) and the input are
+//!   file-backed maps, released with `madvise(DONTNEED)` after each sweep or
+//!   scan; they are page cache, written back and dropped under pressure.
+//! - **Not yet bounded:** PLY/XYZ input and non-LAS output go through
+//!   [`crate::io::read`]/[`crate::io::write`], which hold the set in memory;
+//!   LAZ input is decoded once into a file-backed array, LAZ output uses
+//!   `io::write`.
 //!
 //! Temp files live in a [`spill::TempDir`] removed on drop.
 

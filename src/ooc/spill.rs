@@ -80,6 +80,7 @@ pub struct Blocks {
     file: Option<File>,
     end: Mutex<u64>,
     slots: Vec<Mutex<Slot>>,
+    level: i32,
     /// Raw and stored bytes written.
     pub raw_bytes: AtomicU64,
     pub stored_bytes: AtomicU64,
@@ -106,6 +107,7 @@ impl Blocks {
             file,
             end: Mutex::new(0),
             slots: Vec::new(),
+            level: 1,
             raw_bytes: AtomicU64::new(0),
             stored_bytes: AtomicU64::new(0),
         };
@@ -113,6 +115,12 @@ impl Blocks {
             b.add_key();
         }
         Ok(b)
+    }
+
+    /// The zstd level (default 1; negative levels are faster still).
+    pub fn with_level(mut self, level: i32) -> Blocks {
+        self.level = level;
+        self
     }
 
     /// Number of lists.
@@ -147,7 +155,7 @@ impl Blocks {
             }
             return Ok(());
         };
-        let packed = zstd::bulk::compress(&block, 1).map_err(|e| self.err(e))?;
+        let packed = zstd::bulk::compress(&block, self.level).map_err(|e| self.err(e))?;
         let at = {
             let mut end = self.end.lock().unwrap_or_else(|p| p.into_inner());
             let at = *end;

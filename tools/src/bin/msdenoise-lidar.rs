@@ -29,8 +29,9 @@ struct Args {
     /// Vertical scanner noise (m, standard deviation).
     #[arg(long, default_value_t = 0.05)]
     noise: f64,
-    /// One point in this many is an isolated outlier.
-    #[arg(long, default_value_t = 20_000)]
+    /// One point in this many is an isolated outlier (most a few metres off
+    /// the surface, a fifth 30–150 m up: birds).
+    #[arg(long, default_value_t = 100_000)]
     outlier_every: u64,
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -209,10 +210,13 @@ fn main() -> Result<()> {
         py += 0.3 * a.noise * gauss(key ^ 23);
         if a.outlier_every > 0 && mix(key ^ 31) % a.outlier_every == 0 {
             class = 7;
-            z += if uni(key ^ 32) < 0.7 {
-                40.0 + 150.0 * uni(key ^ 33)
+            let u = uni(key ^ 32);
+            z += if u < 0.2 {
+                30.0 + 120.0 * uni(key ^ 33)
+            } else if u < 0.6 {
+                2.0 + 13.0 * uni(key ^ 35)
             } else {
-                -(5.0 + 20.0 * uni(key ^ 34))
+                -(2.0 + 18.0 * uni(key ^ 34))
             };
         }
         let p = Point {

@@ -1,0 +1,65 @@
+#!/usr/bin/env bash
+# Out-of-core benchmark: synthetic airborne LiDAR scenes (msdenoise-lidar) of
+# 1 M, 10 M and 100 M points through `msdenoise denoise --out-of-core` under
+# /usr/bin/time -v; prints points/s, peak RSS (anonymous and file-backed, from
+# the run's report), temp disk use and halo overhead; then one run under
+# `prlimit --data=` set to the budget plus a margin, and (optionally) the
+# in-memory path on the same input for the throughput ratio.
+#
+# Usage: tools/bench_ooc.sh [WORKDIR] [SIZES...]   (default: /tmp/msdenoise-bench 1000000 10000000 100000000)
+# Env:   MEMORY=1G (budget)  MARGIN_MB=256 (prlimit margin)  INMEM=1 (also run in memory up to 10 M)
+set -euo pipefail
+here="$(cd "$(dirname "$0")/.." && pwd)"
+work="${1:-/tmp/msdenoise-bench}"; shift || true
+sizes=("${@:-1000000 10000000 100000000}")
+read -r -a sizes <<<"${sizes[*]}"
+memory="${MEMORY:-1G}"
+margin_mb="${MARGIN_MB:-256}"
+mkdir -p "$work"
+(cd "$here" && cargo build --release -q --bin msdenoise && cargo build --release -q -p msdenoise-tools --bin msdenoise-lidar)
+bin="$here/target/release/msdenoise"
+gen="$here/target/release/msdenoise-lidar"
+
+bytes() { # 1G / 512M / 1024K / N -> bytes
+  local v="${1^^}"; case "$v" in
+    *G) echo $(( ${v%G} * 1024 * 1024 * 1024 ));; *M) echo $(( ${v%M} * 1024 * 1024 ));;
+    *K) echo $(( ${v%K} * 1024 ));; *) echo "$v";; esac; }
+
+field() { python3 -c "import json,sys; r=json.load(open(sys.argv[1])); print(eval(sys.argv[2]))" "$@"; }
+
+printf '%-10s %10s %12s %10s %10s %10s %10s %8s %s\n' points seconds points/s anonMiB fileMiB hwmMiB tempMiB halo% notes
+for n in "${sizes[@]}"; do
+  in="$work/scene-$n.las"
+  [ -s "$in" ] || "$gen" --points "$n" -o "$in"
+  out="$work/out-$n.las"; rep="$work/report-$n.json"; tv="$work/time-$n.txt"
+  /usr/bin/time -v "$bin" denoise "$in" -o "$out" --out-of-core --memory "$memory" -q --report "$rep" 2>"$tv"
+  secs=$(field "$rep" "r['seconds_wall']")
+  printf '%-10s %10.1f %12.0f %10.0f %10.0f %10.0f %10.0f %8.1f %s\n' "$n" "$secs" \
+    "$(field "$rep" "r['ooc']['points']/r['seconds_wall']")" \
+    "$(field "$rep" "r['ooc']['peak_rss_anon_bytes']/2**20")" \
+    "$(field "$rep" "r['ooc']['peak_rss_file_bytes']/2**20")" \
+    "$(awk '/Maximum resident/ {print $6/1024}' "$tv")" \
+    "$(field "$rep" "r['ooc']['temp_bytes_peak']/2**20")" \
+    "$(field "$rep" "100*r['ooc']['halo_overhead']")" \
+    "tiles=$(field "$rep" "r['ooc']['tiles']") reprocessed=$(field "$rep" "r['ooc']['reprocessed_points']")"
+  if [ "${INMEM:-0}" = 1 ] && [ "$n" -le 10000000 ]; then
+    /usr/bin/time -v "$bin" denoise "$in" -o "$work/mem-$n.las" -q --memory 64G --report "$work/mem-$n.json" 2>"$work/time-mem-$n.txt"
+    ms=$(field "$work/mem-$n.json" "r['seconds_wall']")
+    same=$(cmp -s "$out" "$work/mem-$n.las" && echo identical || echo DIFFERENT)
+    printf '%-10s %10.1f %12.0f %10s %10s %10.0f %10s %8s %s\n' "$n" "$ms" "$(python3 -c "print($n/$ms)")" - - \
+      "$(awk '/Maximum resident/ {print $6/1024}' "$work/time-mem-$n.txt")" - - "in memory; output $same"
+    rm -f "$work/mem-$n.las"
+  fi
+  rm -f "$out"
+done
+
+# The budget holds: the largest size again with the data segment limited.
+n="${sizes[-1]}"
+limit=$(( $(bytes "$memory") + margin_mb * 1024 * 1024 ))
+echo "prlimit --data=$limit (budget $memory + ${margin_mb} MiB), $n points:"
+if prlimit --data="$limit" "$bin" denoise "$work/scene-$n.las" -o "$work/out-limited.las" --out-of-core --memory "$memory" -q --report "$work/report-limited.json"; then
+  echo "  ok: $(field "$work/report-limited.json" "'%.1f s, anon peak %.0f MiB' % (r['seconds_wall'], r['ooc']['peak_rss_anon_bytes']/2**20)")"
+else
+  echo "  FAILED under the limit"
+fi
+rm -f "$work/out-limited.las"
