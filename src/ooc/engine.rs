@@ -472,7 +472,33 @@ pub fn run(
         bin_spacing,
     };
     e.sample_memory();
-    e.run(source, progress)
+    // Peak resident memory, sampled every 100 ms while the engine runs.
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let peak = (
+        std::sync::atomic::AtomicU64::new(0),
+        std::sync::atomic::AtomicU64::new(0),
+    );
+    let result = std::thread::scope(|s| {
+        s.spawn(|| {
+            use std::sync::atomic::Ordering::Relaxed;
+            while !stop.load(Relaxed) {
+                let (anon, file, _) = rss();
+                peak.0.fetch_max(anon, Relaxed);
+                peak.1.fetch_max(file, Relaxed);
+                std::thread::sleep(std::time::Duration::from_millis(100));
+            }
+        });
+        let r = e.run(source, progress);
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        r
+    });
+    result.map(|mut out| {
+        use std::sync::atomic::Ordering::Relaxed;
+        let r = &mut out.report;
+        r.peak_rss_anon_bytes = r.peak_rss_anon_bytes.max(peak.0.load(Relaxed));
+        r.peak_rss_file_bytes = r.peak_rss_file_bytes.max(peak.1.load(Relaxed));
+        out
+    })
 }
 
 /// A guess of the point spacing around each tile, from the grid: for the

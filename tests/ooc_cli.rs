@@ -1,0 +1,122 @@
+//! The CLI's out-of-core path: `--out-of-core` (and `--tile-points`) give the
+//! same output file as the in-memory path, byte for byte; temp files go away;
+//! the report carries the plan.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+fn msdenoise(args: &[&str]) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_msdenoise"))
+        .args(args)
+        .output()
+        .expect("msdenoise runs");
+    assert!(
+        out.status.success(),
+        "msdenoise {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn write_ply(path: &Path, pts: &[[f64; 3]]) {
+    let set = msdenoise::io::PointSet::from_positions(pts.to_vec());
+    msdenoise::io::write(path, &set, pts, &Default::default()).unwrap();
+}
+
+#[test]
+fn out_of_core_output_equals_in_memory_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
+    let case = common::sphere(30_000, 0.01, 17);
+    write_ply(Path::new(&d("in.ply")), &case.noisy);
+    std::fs::create_dir(d("tmp")).unwrap();
+    msdenoise(&[
+        "denoise",
+        &d("in.ply"),
+        "-o",
+        &d("mem.ply"),
+        "-q",
+        "--k",
+        "12",
+    ]);
+    msdenoise(&[
+        "denoise",
+        &d("in.ply"),
+        "-o",
+        &d("ooc.ply"),
+        "-q",
+        "--k",
+        "12",
+        "--tile-points",
+        "2000",
+        "--tmp-dir",
+        &d("tmp"),
+        "--report",
+        &d("report.json"),
+        "--write-segment",
+    ]);
+    msdenoise(&[
+        "denoise",
+        &d("in.ply"),
+        "-o",
+        &d("mem-seg.ply"),
+        "-q",
+        "--k",
+        "12",
+        "--write-segment",
+    ]);
+    assert_eq!(
+        std::fs::read(d("mem-seg.ply")).unwrap(),
+        std::fs::read(d("ooc.ply")).unwrap(),
+        "out-of-core output (with segments) differs from in-memory"
+    );
+    assert_eq!(
+        std::fs::read_dir(d("tmp")).unwrap().count(),
+        0,
+        "temp files left"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d("report.json")).unwrap()).unwrap();
+    assert_eq!(r["engine"], "out-of-core");
+    assert!(r["ooc"]["tiles"].as_u64().unwrap() > 5);
+    assert!(r["ooc"]["plan"].as_array().unwrap().len() > 5);
+
+    // The automatic choice keeps small inputs in memory; a budget too small
+    // for them takes the tiled engine, with the same result.
+    msdenoise(&[
+        "denoise",
+        &d("in.ply"),
+        "-o",
+        &d("small-budget.ply"),
+        "-q",
+        "--k",
+        "12",
+        "--memory",
+        "4M",
+        "--report",
+        &d("r2.json"),
+    ]);
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d("r2.json")).unwrap()).unwrap();
+    assert_eq!(r["engine"], "out-of-core");
+    assert_eq!(
+        std::fs::read(d("mem.ply")).unwrap(),
+        std::fs::read(d("small-budget.ply")).unwrap()
+    );
+}
+
+#[test]
+fn bad_memory_sizes_are_refused() {
+    let out = Command::new(env!("CARGO_BIN_EXE_msdenoise"))
+        .args(["denoise", "x.ply", "-o", "y.ply", "--memory", "lots"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a size"));
+    assert_eq!(msdenoise::ooc::file::parse_size("512M"), Ok(512 << 20));
+    assert_eq!(msdenoise::ooc::file::parse_size("1G"), Ok(1 << 30));
+    assert_eq!(msdenoise::ooc::file::parse_size("1.5k"), Ok(1536));
+    assert_eq!(msdenoise::ooc::file::parse_size("2GiB"), Ok(2 << 30));
+}
