@@ -46,6 +46,9 @@ const SORTED_QUERY_MAX: usize = 24;
 /// that the fallback to a k-NN query is rare (4 % on fandisk at k = 70).
 const RADIUS_MARGIN: f64 = 1.3;
 
+/// Relative margin for kiddo's rounding of squared distances (a few ulps).
+const SLACK: f64 = 1e-9;
+
 /// The k-nearest-neighbour graph of a region: `k` local indices per point.
 #[derive(Clone, Debug)]
 pub struct KnnGraph {
@@ -124,25 +127,44 @@ impl<'a> NeighborIndex<'a> {
 
     /// Writes `N_k(i)` into `out` (length k, k < number of points) and
     /// returns the squared k-NN radius.
+    ///
+    /// Distances are computed here, in one fixed order, not taken from
+    /// kiddo: its radius and k-NN queries may round the same distance
+    /// differently in the last bit, and the neighbourhood must not depend
+    /// on which query a tile happened to use. kiddo only proposes
+    /// candidates; a margin of `SLACK` covers its rounding.
     fn query(&self, i: usize, out: &mut [u32], scratch: &mut Scratch) -> f64 {
         let k = out.len();
         let Some(tree) = &self.tree else { return 0.0 };
         let (scratch, cand, guess) = scratch;
         let q = &self.rotated[i];
-        let ids = self.ids;
+        let (ids, pts) = (self.ids, &self.rotated);
         // Candidates as (squared distance, global id, local index), the
         // point itself left out.
         let collect = |cand: &mut Vec<(f64, u64, u32)>, found: &[QueryResultItem<(), u32, f64>]| {
             cand.clear();
-            cand.extend(
-                found
-                    .iter()
-                    .filter(|r| r.item as usize != i)
-                    .map(|r| (r.distance, ids[r.item as usize], r.item)),
-            );
+            cand.extend(found.iter().filter(|r| r.item as usize != i).map(|r| {
+                let p = &pts[r.item as usize];
+                let (dx, dy, dz) = (p[0] - q[0], p[1] - q[1], p[2] - q[2]);
+                (dx * dx + dy * dy + dz * dz, ids[r.item as usize], r.item)
+            }));
         };
         let by_key =
             |a: &(f64, u64, u32), b: &(f64, u64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+        // Sorts the candidates and keeps the first k if every point that
+        // could beat the k-th is surely among them: kiddo returned every
+        // point within `covered` (its own rounding aside).
+        let settle = |cand: &mut Vec<(f64, u64, u32)>, covered: f64| -> bool {
+            if cand.len() < k {
+                return false;
+            }
+            if cand.len() > k {
+                cand.select_nth_unstable_by(k - 1, by_key);
+                cand.truncate(k);
+            }
+            cand.sort_unstable_by(by_key);
+            cand[k - 1].0 < covered * (1.0 - SLACK)
+        };
 
         // For large k, first try every point within a little more than the
         // previous query's k-NN radius: kiddo collects a radius query
@@ -151,57 +173,69 @@ impl<'a> NeighborIndex<'a> {
         // id) are exactly N_k(i): every point outside is farther than all
         // of them, and every point tied with the k-th is inside too.
         if k > SORTED_QUERY_MAX && *guess > 0.0 {
+            let radius = *guess * RADIUS_MARGIN;
             let found = tree
                 .query(q)
-                .within::<SquaredEuclidean<f64>>(*guess * RADIUS_MARGIN)
+                .within::<SquaredEuclidean<f64>>(radius)
                 .unsorted()
                 .execute();
             collect(cand, &found);
-            if cand.len() >= k {
-                if cand.len() > k {
-                    cand.select_nth_unstable_by(k - 1, by_key);
-                }
-                cand.truncate(k);
-                cand.sort_unstable_by(by_key);
+            if settle(cand, radius) {
                 return self.emit(cand, out, guess);
             }
         }
-        // A k-NN query for the point itself, its k neighbours and one more:
-        // if the last two are equidistant there may be more points at that
-        // distance than the query returned, and a radius query collects
-        // them all.
-        let ask = NonZeroUsize::new((k + 2).min(self.rotated.len())).unwrap_or(NonZeroUsize::MIN);
+        // A k-NN query for the point itself, its k neighbours and one more.
+        // Every point not returned is at least as far as the farthest one
+        // returned; if the k-th is strictly nearer than that, it is exact.
+        let ask = NonZeroUsize::new((k + 2).min(pts.len())).unwrap_or(NonZeroUsize::MIN);
         let found = tree
             .query(q)
             .nearest_n::<SquaredEuclidean<f64>>(ask)
             .with_scratch(scratch)
             .execute();
         collect(cand, &found);
-        // kiddo returns them by distance: only runs of equal distances need
-        // ordering by id.
-        if cand.windows(2).any(|w| w[0].0 == w[1].0) {
-            cand.sort_unstable_by(by_key);
+        let farthest = cand.iter().fold(0.0f64, |m, c| m.max(c.0));
+        let all_returned = found.len() == pts.len();
+        if settle(
+            cand,
+            if all_returned {
+                f64::INFINITY
+            } else {
+                farthest
+            },
+        ) {
+            return self.emit(cand, out, guess);
         }
-        if cand.len() > k && cand[k].0 == cand[k - 1].0 {
-            let cutoff = cand[k - 1].0;
-            let all = tree
-                .query(q)
-                .within::<SquaredEuclidean<f64>>(cutoff)
-                .execute();
-            collect(cand, &all);
-            cand.sort_unstable_by(by_key);
+        // Ties (or near-ties) at the k-th distance: collect every point up
+        // to it, with margin, and order them by (distance, id).
+        let cutoff = cand[k.min(cand.len()) - 1].0;
+        let radius = cutoff * (1.0 + 4.0 * SLACK) + f64::MIN_POSITIVE;
+        let all = tree
+            .query(q)
+            .within::<SquaredEuclidean<f64>>(radius)
+            .unsorted()
+            .execute();
+        let mut wider = Vec::new();
+        collect(&mut wider, &all);
+        if wider.len() >= k {
+            *cand = wider;
+            settle(cand, f64::INFINITY);
         }
         self.emit(cand, out, guess)
     }
 
-    /// Writes the first `out.len()` candidates' local indices; their k-th
-    /// squared distance is the next query's guess and the return value.
+    /// Writes the first `out.len()` candidates' local indices (repeating the
+    /// last if there are fewer, which a consistent tree never gives); their
+    /// k-th squared distance is the next query's guess and the return value.
     fn emit(&self, cand: &[(f64, u64, u32)], out: &mut [u32], guess: &mut f64) -> f64 {
-        for (slot, c) in out.iter_mut().zip(cand) {
-            *slot = c.2;
+        let Some(last) = cand.get(out.len().min(cand.len()).wrapping_sub(1)).copied() else {
+            return 0.0;
+        };
+        for (idx, slot) in out.iter_mut().enumerate() {
+            *slot = cand.get(idx).unwrap_or(&last).2;
         }
-        *guess = cand[out.len() - 1].0;
-        *guess
+        *guess = last.0;
+        last.0
     }
 
     /// `N_k(i)` for every point.
@@ -272,6 +306,25 @@ mod tests {
         let ids: Vec<u64> = (0..pts.len() as u64).map(|i| (i * 37) % 101).collect();
         // k above SORTED_QUERY_MAX takes the radius-query path.
         for k in [1, 4, 6, 12, 25, 30, 40, 83] {
+            let g = KnnGraph::build(&pts, &ids, k);
+            for i in 0..pts.len() {
+                assert_eq!(g.of(i), &brute(&pts, &ids, i, k)[..], "k={k} i={i}");
+            }
+        }
+    }
+
+    #[test]
+    fn matches_brute_force_on_a_line_of_heavy_duplicates() {
+        // The fuzzer's case: ~300 points on x = y = z, most of them
+        // repeated, where the k-th distance is tied by many points.
+        let pts: Vec<Vec3> = (0..300)
+            .map(|i| {
+                let t = ((i * 7) % 23) as f64 * 0.125;
+                [t, t, t]
+            })
+            .collect();
+        let ids: Vec<u64> = (0..pts.len() as u64).rev().collect();
+        for k in [1, 5, 14, 20, 24, 25, 40, 100, 299] {
             let g = KnnGraph::build(&pts, &ids, k);
             for i in 0..pts.len() {
                 assert_eq!(g.of(i), &brute(&pts, &ids, i, k)[..], "k={k} i={i}");
