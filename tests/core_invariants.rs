@@ -243,3 +243,25 @@ fn awkward_inputs_are_results_not_errors() {
         .enumerate()
         .all(|(i, q)| i == 10 || i == 20 || q.iter().all(|v| v.is_finite())));
 }
+
+#[test]
+fn utm_sized_offsets_keep_millimetre_precision() {
+    // A 100 m patch of terrain-like noisy surface, at the origin and at
+    // UTM-like coordinates: the results must agree to well below 1 mm.
+    let case = common::plane(20_000, 0.002, 9);
+    let scaled: Vec<Vec3> = case.noisy.iter().map(|p| geom::scale(*p, 100.0)).collect();
+    let offset = [512_345.678, 5_412_345.678, 312.5];
+    let shifted: Vec<Vec3> = scaled.iter().map(|p| geom::add(*p, offset)).collect();
+    let a = core::denoise(&scaled, &Params::default(), &Silent).unwrap();
+    let b = core::denoise(&shifted, &Params::default(), &Silent).unwrap();
+    assert_eq!(a.report.settings.k, b.report.settings.k);
+    let mut worst = 0.0f64;
+    let mut moved = 0.0f64;
+    for i in 0..scaled.len() {
+        let back = geom::sub(b.positions[i], offset);
+        worst = worst.max(geom::norm(geom::sub(back, a.positions[i])));
+        moved = moved.max(geom::norm(geom::sub(a.positions[i], scaled[i])));
+    }
+    assert!(moved > 0.05, "the filter moved points by up to {moved} m");
+    assert!(worst < 1e-6, "results differ by up to {worst} m at UTM offsets");
+}
