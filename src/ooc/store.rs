@@ -17,6 +17,33 @@ pub unsafe trait Plain: Copy + Send + Sync + 'static {}
 unsafe impl Plain for u64 {}
 unsafe impl Plain for [f64; 3] {}
 
+/// Allocates the file's blocks now. A memory-mapped write to a block the
+/// file system cannot allocate (a full disk) is not an error but a SIGBUS
+/// that kills the process; reserving them first turns a full disk into an
+/// ordinary `ENOSPC` error here, before anything is mapped.
+fn reserve_blocks(f: &std::fs::File, len: u64) -> std::io::Result<()> {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::fd::AsRawFd;
+        let len =
+            libc::off_t::try_from(len).map_err(|_| std::io::Error::other("file too large"))?;
+        // SAFETY: a valid open file descriptor; posix_fallocate returns an
+        // error number instead of setting errno.
+        let rc = unsafe { libc::posix_fallocate(f.as_raw_fd(), 0, len) };
+        match rc {
+            0 => Ok(()),
+            // File systems without fallocate support: nothing to reserve.
+            libc::EOPNOTSUPP | libc::EINVAL => Ok(()),
+            e => Err(std::io::Error::from_raw_os_error(e)),
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = (f, len);
+        Ok(())
+    }
+}
+
 /// A fixed-length array of `T` in a memory map.
 pub struct Store<T: Plain> {
     map: MmapMut,
@@ -53,6 +80,7 @@ impl<T: Plain> Store<T> {
             .map_err(|e| Error::io(path, e))?;
         f.set_len(Self::bytes(len) as u64)
             .map_err(|e| Error::io(path, e))?;
+        reserve_blocks(&f, Self::bytes(len) as u64).map_err(|e| Error::io(path, e))?;
         // SAFETY: the file is ours, in our private temp directory.
         let map = unsafe { MmapMut::map_mut(&f) }.map_err(|e| Error::io(path, e))?;
         Ok(Store {
