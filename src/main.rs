@@ -144,7 +144,16 @@ fn main() {
         Command::Info { input } => info(&input),
     };
     if let Err(e) = result {
-        eprintln!("msdenoise: error: {e:#}");
+        // The library's errors already say their cause; print each further
+        // cause in the chain only if it adds something.
+        let mut msg = e.to_string();
+        for cause in e.chain().skip(1) {
+            let c = cause.to_string();
+            if !msg.contains(&c) {
+                msg = format!("{msg}: {c}");
+            }
+        }
+        eprintln!("msdenoise: error: {msg}");
         std::process::exit(1);
     }
 }
