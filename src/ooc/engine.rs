@@ -1143,7 +1143,6 @@ impl Engine<'_> {
     ) -> Result<()> {
         let k_eff = self.k_eff(k);
         let (state, failed, _) = self.region_from(&li, &lp, n_int, &shape, k_eff, f64::INFINITY);
-        drop((li, lp));
         if let Some(st) = state {
             stats.2 += st.ids.len() as u64;
             done(st)?;
@@ -1152,6 +1151,27 @@ impl Engine<'_> {
             return Ok(());
         }
         stats.0 += failed.len() as u64;
+        // The tile's loaded points serve every fallback load inside its box
+        // without reading the bins again.
+        let tile_box = match &shape {
+            Shape::Box(b) => Some(*b),
+            _ => None,
+        };
+        let tile_points = (li, lp);
+        let load = |b: &Aabb, ui: &mut Vec<u64>, up: &mut Vec<Vec3>| -> Result<()> {
+            match tile_box {
+                Some(tb) if covers(&tb, b) => {
+                    for (id, p) in tile_points.0.iter().zip(&tile_points.1) {
+                        if (0..3).all(|a| p[a] >= b.min[a] && p[a] <= b.max[a]) {
+                            ui.push(*id);
+                            up.push(*p);
+                        }
+                    }
+                    Ok(())
+                }
+                _ => self.load_shape(&Shape::Box(*b), None, None, None, ui, up),
+            }
+        };
         // The rest, grouped by cubes a few reaches wide (an isolated outlier
         // gets its own group), each in a region made of its points' own
         // k-NN balls and a box around their true neighbours; a group that
@@ -1167,7 +1187,7 @@ impl Engine<'_> {
         keys.sort_unstable();
         let union = failed_bbox(&groups, 1.0, reach);
         let (mut ui, mut up) = (Vec::new(), Vec::new());
-        self.load_shape(&Shape::Box(union), None, None, None, &mut ui, &mut up)?;
+        load(&union, &mut ui, &mut up)?;
         let widen = |b: Aabb, w: f64| Aabb {
             min: b.min.map(|v| v - w),
             max: b.max.map(|v| v + w),
@@ -1210,7 +1230,7 @@ impl Engine<'_> {
             if round > 0 || !covers(&union, &all) {
                 ui.clear();
                 up.clear();
-                self.load_shape(&Shape::Box(all), None, None, None, &mut ui, &mut up)?;
+                load(&all, &mut ui, &mut up)?;
             }
             let mut next = Vec::new();
             for (group, shape) in pending {
