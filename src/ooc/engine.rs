@@ -1539,8 +1539,8 @@ impl Engine<'_> {
                 }
                 a
             }
-            for block in pairs.read(0)? {
-                let mut r = codec::Reader::new(&block);
+            pairs.for_each_block(0, |block| {
+                let mut r = codec::Reader::new(block);
                 while !r.done() {
                     let id = r.u64();
                     let here = r.u64();
@@ -1549,10 +1549,10 @@ impl Engine<'_> {
                     if a != b {
                         let (lo, hi) = if a < b { (a, b) } else { (b, a) };
                         parent.insert(hi, lo);
-                        parent.entry(lo).or_insert(lo);
                     }
                 }
-            }
+                Ok(())
+            })?;
             pairs.clear(0)?;
             if !parent.is_empty() {
                 // Flatten once so the per-point lookups are single steps.

@@ -190,6 +190,32 @@ impl Blocks {
         }
     }
 
+    /// Calls `f` on each block of list `key` in order, one in memory at a time.
+    pub fn for_each_block(&self, key: usize, mut f: impl FnMut(&[u8]) -> Result<()>) -> Result<()> {
+        let index = {
+            let slot = self.slots[key].lock().unwrap_or_else(|p| p.into_inner());
+            match &*slot {
+                Slot::Memory(v) => {
+                    for b in v {
+                        f(b)?;
+                    }
+                    return Ok(());
+                }
+                Slot::File(index) => index.clone(),
+            }
+        };
+        let Some(file) = &self.file else {
+            return Ok(());
+        };
+        for (at, len, raw) in index {
+            let mut buf = vec![0u8; len as usize];
+            read_at(file, &mut buf, at).map_err(|e| self.err(e))?;
+            let block = zstd::bulk::decompress(&buf, raw as usize).map_err(|e| self.err(e))?;
+            f(&block)?;
+        }
+        Ok(())
+    }
+
     /// Forgets list `key`'s blocks (their bytes stay in the file until it goes).
     pub fn clear(&self, key: usize) -> Result<()> {
         let mut slot = self.slots[key].lock().unwrap_or_else(|p| p.into_inner());
