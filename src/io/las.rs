@@ -24,17 +24,40 @@
 //!
 //! Not kept: the LAS 1.3 "waveform data packets internal" bit and start of
 //! waveform data (the `las` crate does not write them).
+//!
+//! Corrupt files are an [`Error::Malformed`] naming the file and what is
+//! wrong, never a panic, an abort or a huge allocation. Before the `las` and
+//! `laz` crates see a file, `validate` checks what they would trust: point
+//! data against the file length (with overflow-checked arithmetic), every
+//! EVLR's length, the laszip VLR's items (known types, right sizes, summing
+//! to the record length), the chunk size, the chunk table's offset and
+//! chunk count, and, for layered LAZ (formats 6–10), the layer sizes of every
+//! chunk (the decoder allocates them). LAZ points are then decoded
+//! sequentially (the parallel decoder allocates by chunk-table entries,
+//! which cannot be checked without decoding the table), in batches of 65536
+//! (a lying point count allocates only what is decoded), and never past the
+//! start of the chunk table. The decoder still panics on some damaged data
+//! (assertions in `laz`): the panic is caught and reported as corrupt LAZ
+//! data. So that the caught panic is not printed, a wrapper around the
+//! previous panic hook is installed once, on the first LAZ read; it is
+//! silent only for a thread inside the decode and passes every other panic
+//! to the previous hook (safe with concurrent users, e.g. parallel tests).
 
 use super::column::{get_num, put_num, Col, ColumnData, Num, ScalarType};
 use super::{unfit_value, NewFields};
 use crate::{Error, Result};
+use ::las::LazParallelism;
 use ::las::{
     point::Format as PointFormat, Builder, Header, PointData, PointDataBuilder, Transform, Vector,
     Vlr,
 };
+use std::cell::Cell;
 use std::fs::File;
-use std::io::{BufReader, BufWriter, Seek, SeekFrom};
+use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom};
+use std::panic::AssertUnwindSafe;
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Once};
 
 const EB_USER: &str = "LASF_Spec";
 const EB_RECORD: u16 = 4;
@@ -435,7 +458,375 @@ fn las_err(path: &Path) -> impl Fn(::las::Error) -> Error + '_ {
     }
 }
 
+/// Reads `buf.len()` bytes at `off`; a read past the end of the file is an
+/// [`Error::Malformed`] naming `what`.
+fn read_at(path: &Path, file: &mut File, off: u64, buf: &mut [u8], what: &str) -> Result<()> {
+    file.seek(SeekFrom::Start(off))
+        .map_err(|e| Error::io(path, e))?;
+    file.read_exact(buf).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::UnexpectedEof {
+            Error::malformed(
+                path,
+                format!(
+                    "{what} at offset {off} ({} bytes) is cut off by the end of the file",
+                    buf.len()
+                ),
+            )
+        } else {
+            Error::io(path, e)
+        }
+    })
+}
+
+fn u16_at(b: &[u8], o: usize) -> u16 {
+    u16::from_le_bytes([b[o], b[o + 1]])
+}
+
+fn u32_at(b: &[u8], o: usize) -> u32 {
+    u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]])
+}
+
+fn u64_at(b: &[u8], o: usize) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[o..o + 8]);
+    u64::from_le_bytes(a)
+}
+
+/// The point count of a raw header (the LAS 1.4 field when the legacy one
+/// is 0, as the `las` crate does).
+fn raw_point_count(raw: &::las::raw::Header) -> u64 {
+    let legacy = u64::from(raw.number_of_point_records);
+    match raw.large_file {
+        Some(lf) if legacy == 0 => lf.number_of_point_records,
+        _ => legacy,
+    }
+}
+
+const LASZIP_USER: &[u8] = b"laszip encoded";
+const LASZIP_RECORD: u16 = 22204;
+/// The largest decompressed fixed-size LAZ chunk accepted when the chunk
+/// size exceeds the point count.
+const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// Checks what the `las` and `laz` crates trust before they allocate or
+/// index by it: the point data against the file length, every EVLR, and for
+/// LAZ the laszip VLR, the chunk table and (layered formats 6–10) the layer
+/// sizes of every chunk. Returns, for LAZ, the offset where the compressed
+/// point data ends (the chunk table): decoding is not allowed to read past
+/// it.
+fn validate(
+    path: &Path,
+    file: &mut File,
+    file_len: u64,
+    raw: &::las::raw::Header,
+) -> Result<Option<u64>> {
+    let bad = |what: String| Error::malformed(path, what);
+    let n = raw_point_count(raw);
+    let rec_len = u64::from(raw.point_data_record_length);
+    let off = u64::from(raw.offset_to_point_data);
+    let compressed = raw.point_data_record_format & 0x80 != 0;
+    let Some(end) = n.checked_mul(rec_len).and_then(|b| b.checked_add(off)) else {
+        return Err(bad(format!(
+            "header promises {n} points of {rec_len} bytes at offset {off}: more bytes than a \
+             file can hold"
+        )));
+    };
+    if off > file_len {
+        return Err(bad(format!(
+            "the point data offset {off} is beyond the end of the file ({file_len} bytes)"
+        )));
+    }
+    if !compressed && end > file_len {
+        return Err(bad(format!(
+            "header promises {n} points of {rec_len} bytes at offset {off}, but the file has only \
+             {file_len} bytes"
+        )));
+    }
+    // EVLRs: the `las` crate allocates the announced length of each.
+    if let Some(e) = raw.evlr {
+        let mut pos = e.start_of_first_evlr;
+        for i in 0..e.number_of_evlrs.max(1) {
+            if pos.checked_add(60).is_none_or(|h| h > file_len) {
+                return Err(bad(format!(
+                    "EVLR {i} starts at offset {pos}, beyond the end of the file ({file_len} bytes)"
+                )));
+            }
+            let mut h = [0u8; 60];
+            read_at(path, file, pos, &mut h, &format!("EVLR {i} header"))?;
+            let len = u64_at(&h, 20);
+            match pos.checked_add(60).and_then(|p| p.checked_add(len)) {
+                Some(e) if e <= file_len => pos = e,
+                _ => {
+                    return Err(bad(format!(
+                        "EVLR {i} at offset {pos} announces {len} bytes of data, but the file has \
+                         only {file_len} bytes"
+                    )))
+                }
+            }
+        }
+    }
+    if !compressed {
+        return Ok(None);
+    }
+    // The laszip VLR.
+    let mut pos = u64::from(raw.header_size);
+    let mut laszip = None;
+    for i in 0..raw.number_of_variable_length_records {
+        if pos.checked_add(54).is_none_or(|h| h > file_len) {
+            return Err(bad(format!(
+                "VLR {i} starts at offset {pos}, beyond the end of the file ({file_len} bytes)"
+            )));
+        }
+        let mut h = [0u8; 54];
+        read_at(path, file, pos, &mut h, &format!("VLR {i} header"))?;
+        let len = u64::from(u16_at(&h, 20));
+        let user_end = h[2..18].iter().position(|&b| b == 0).unwrap_or(16);
+        if &h[2..2 + user_end] == LASZIP_USER && u16_at(&h, 18) == LASZIP_RECORD {
+            let mut d = vec![0u8; len as usize];
+            read_at(path, file, pos + 54, &mut d, "the laszip VLR")?;
+            laszip = Some(d);
+        }
+        pos += 54 + len;
+    }
+    // Without it the `las` crate reports the missing VLR.
+    let Some(v) = laszip else { return Ok(None) };
+    if v.len() < 34 {
+        return Err(bad(format!(
+            "the laszip VLR has {} bytes, fewer than the 34 it needs",
+            v.len()
+        )));
+    }
+    let compressor = u16_at(&v, 0);
+    let chunk_size = u32_at(&v, 12);
+    let num_items = usize::from(u16_at(&v, 32));
+    if v.len() < 34 + 6 * num_items {
+        return Err(bad(format!(
+            "the laszip VLR lists {num_items} items but has room for {}",
+            (v.len() - 34) / 6
+        )));
+    }
+    if num_items == 0 {
+        return Err(bad("the laszip VLR lists no point items".to_string()));
+    }
+    let layered = compressor == 3;
+    let mut items_size = 0u64;
+    let mut layers = 0u64;
+    for i in 0..num_items {
+        let (ty, size) = (u16_at(&v, 34 + 6 * i), u16_at(&v, 36 + 6 * i));
+        // (fixed size, layer count in layered chunks)
+        let (fixed, n_layers) = match ty {
+            0 | 14 => (None, u64::from(size)),
+            6 => (Some(20), 0),
+            7 => (Some(8), 0),
+            8 => (Some(6), 0),
+            9 => (Some(29), 0),
+            10 => (Some(30), 9),
+            11 => (Some(6), 1),
+            12 => (Some(8), 2),
+            13 => (Some(29), 1),
+            _ => return Err(bad(format!("laszip VLR item {i}: unknown item type {ty}"))),
+        };
+        if size == 0 || fixed.is_some_and(|f| f != size) {
+            return Err(bad(format!(
+                "laszip VLR item {i} (type {ty}) has an invalid size of {size} bytes"
+            )));
+        }
+        if layered != (ty >= 10) {
+            return Err(bad(format!(
+                "laszip VLR item {i} (type {ty}) does not fit the compressor ({compressor})"
+            )));
+        }
+        items_size += u64::from(size);
+        layers += n_layers;
+    }
+    if items_size != rec_len {
+        return Err(bad(format!(
+            "the laszip VLR items describe {items_size}-byte points, but the header's point \
+             records are {rec_len} bytes"
+        )));
+    }
+    match compressor {
+        // Point-wise, one chunk, no chunk table.
+        1 => {
+            return Ok(Some(
+                raw.evlr
+                    .map_or(file_len, |e| e.start_of_first_evlr.min(file_len)),
+            ))
+        }
+        2 | 3 => {}
+        c => return Err(bad(format!("unsupported LAZ compressor {c}"))),
+    }
+    if chunk_size == 0 {
+        return Err(bad(
+            "the laszip VLR has a chunk size of 0 points".to_string()
+        ));
+    }
+    let variable = chunk_size == u32::MAX;
+    // A chunk size beyond the file's points and a gigabyte of decompressed
+    // data is no writer's: decoders (the parallel one) allocate a chunk.
+    let chunk_bytes = u64::from(chunk_size) * items_size;
+    if !variable && u64::from(chunk_size) > n && chunk_bytes > MAX_CHUNK_BYTES {
+        return Err(bad(format!(
+            "implausible LAZ chunk size of {chunk_size} points ({chunk_bytes} bytes decompressed) \
+             for a file of {n} points"
+        )));
+    }
+    // The chunk table: its offset is the first 8 bytes of the point data
+    // (or, if that was not written, the last 8 bytes of the file).
+    let mut b8 = [0u8; 8];
+    read_at(path, file, off, &mut b8, "the LAZ chunk table offset")?;
+    let mut table = i64::from_le_bytes(b8);
+    if table <= off as i64 {
+        if file_len >= 8 {
+            read_at(
+                path,
+                file,
+                file_len - 8,
+                &mut b8,
+                "the LAZ chunk table offset",
+            )?;
+        }
+        table = i64::from_le_bytes(b8);
+        if table <= off as i64 {
+            return Err(bad("the LAZ file has no chunk table".to_string()));
+        }
+    }
+    let table = table as u64;
+    if table.checked_add(8).is_none_or(|e| e > file_len) || table < off + 8 {
+        return Err(bad(format!(
+            "the LAZ chunk table offset {table} is outside the file ({file_len} bytes): the file \
+             is truncated or damaged"
+        )));
+    }
+    let mut t = [0u8; 8];
+    read_at(path, file, table, &mut t, "the LAZ chunk table")?;
+    let chunks = u64::from(u32_at(&t, 4));
+    let data = table - (off + 8);
+    if chunks.saturating_mul(items_size) > data {
+        return Err(bad(format!(
+            "the LAZ chunk table announces {chunks} chunks, but the {data} bytes of compressed \
+             point data hold at most {}",
+            data / items_size
+        )));
+    }
+    if n > 0 && chunks == 0 {
+        return Err(bad(format!(
+            "header promises {n} points, but the LAZ chunk table lists no chunks"
+        )));
+    }
+    if !variable && chunks.saturating_mul(u64::from(chunk_size)) < n {
+        return Err(bad(format!(
+            "header promises {n} points, but the LAZ chunk table lists {chunks} chunk(s) of \
+             {chunk_size} points: at most {}",
+            chunks * u64::from(chunk_size)
+        )));
+    }
+    if layered {
+        // Layered chunks delimit themselves: the first point raw, a point
+        // count, one size per layer, the layers. The decoder allocates each
+        // layer's size: check they are all in the data.
+        let head = items_size + 4 + 4 * layers;
+        let mut h = vec![0u8; head as usize];
+        let mut pos = off + 8;
+        let mut total = 0u64;
+        for k in 0..chunks {
+            if pos + head > table {
+                return Err(bad(format!(
+                    "LAZ chunk {k} of {chunks} at offset {pos} is cut off: the compressed point \
+                     data ends at offset {table} (truncated or damaged chunk)"
+                )));
+            }
+            read_at(path, file, pos, &mut h, &format!("LAZ chunk {k}"))?;
+            total += u64::from(u32_at(&h, items_size as usize));
+            let sizes: u64 = (0..layers as usize)
+                .map(|l| u64::from(u32_at(&h, items_size as usize + 4 + 4 * l)))
+                .sum();
+            if sizes > table - pos - head {
+                return Err(bad(format!(
+                    "LAZ chunk {k} of {chunks} at offset {pos} announces {sizes} bytes of layers, \
+                     but only {} bytes of compressed point data are left (truncated or damaged \
+                     chunk)",
+                    table - pos - head
+                )));
+            }
+            pos += head + sizes;
+        }
+        if total < n {
+            return Err(bad(format!(
+                "header promises {n} points, but the {chunks} LAZ chunks hold only {total}"
+            )));
+        }
+    }
+    Ok(Some(table))
+}
+
+/// A file whose reads end at `limit` (shared, so it can be set once the
+/// `las` reader owns the file).
+struct Limited {
+    inner: File,
+    pos: u64,
+    limit: Arc<AtomicU64>,
+}
+
+impl Read for Limited {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let limit = self.limit.load(Ordering::Relaxed);
+        let room = limit.saturating_sub(self.pos);
+        let m = (buf.len() as u64).min(room) as usize;
+        if m == 0 {
+            return Ok(0);
+        }
+        let k = self.inner.read(&mut buf[..m])?;
+        self.pos += k as u64;
+        Ok(k)
+    }
+}
+
+impl Seek for Limited {
+    fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
+        self.pos = self.inner.seek(to)?;
+        Ok(self.pos)
+    }
+}
+
+thread_local! {
+    static QUIET_PANICS: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Runs `f`, catching a panic. The default panic hook would print the
+/// message of a caught panic to stderr; a wrapper around the previous hook,
+/// installed once, stays silent for panics on a thread inside this function
+/// and passes every other panic (other threads, other times) to the
+/// previous hook unchanged, so concurrent users are not affected. (A hook
+/// set later by the application replaces it: the message is then printed,
+/// and the panic still caught.)
+fn catch_quietly<T>(f: impl FnOnce() -> T) -> std::thread::Result<T> {
+    static HOOK: Once = Once::new();
+    HOOK.call_once(|| {
+        let prev = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !QUIET_PANICS.with(Cell::get) {
+                prev(info)
+            }
+        }));
+    });
+    let was = QUIET_PANICS.with(|q| q.replace(true));
+    let r = std::panic::catch_unwind(AssertUnwindSafe(f));
+    QUIET_PANICS.with(|q| q.set(was));
+    r
+}
+
+/// Points decoded per batch from a LAZ file.
+const LAZ_BATCH: u64 = 1 << 16;
+
 /// Reads a LAS or LAZ file.
+///
+/// Corrupt files are an [`Error::Malformed`] (or [`Error::Las`]), never a
+/// panic or a huge allocation: [`validate`] checks the header, EVLRs, the
+/// laszip VLR, the chunk table and the layered chunks first; LAZ points are
+/// decoded sequentially in batches (so a lying point count allocates only
+/// what is decoded), no further than the end of the compressed data, and a
+/// panic of the decoder on damaged data is caught.
 pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, LasData)> {
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
     let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
@@ -443,32 +834,76 @@ pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, LasData)> {
     let raw = ::las::raw::Header::read_from(&mut buf).map_err(las_err(path))?;
     let n_evlrs = raw.evlr.map_or(0, |e| e.number_of_evlrs);
     let mut file = buf.into_inner();
+    let laz_end = validate(path, &mut file, file_len, &raw)?;
     file.seek(SeekFrom::Start(0))
         .map_err(|e| Error::io(path, e))?;
-    let mut reader = ::las::Reader::new(BufReader::new(file)).map_err(las_err(path))?;
-    let mut header = reader.header().clone();
-    let n = header.number_of_points();
-    if !header.point_format().is_compressed {
-        let need = u64::from(raw.offset_to_point_data)
-            .saturating_add(n.saturating_mul(u64::from(header.point_format().len())));
-        if need > file_len {
-            return Err(Error::malformed(
+    let limit = Arc::new(AtomicU64::new(u64::MAX));
+    let src = BufReader::new(Limited {
+        inner: file,
+        pos: 0,
+        limit: Arc::clone(&limit),
+    });
+    let n = raw_point_count(&raw);
+    let (points, mut header) = if let Some(end) = laz_end {
+        // Sequential decoding: the parallel decoder allocates by the chunk
+        // table's counts, which are not checked.
+        let options = ::las::ReaderOptions::default().with_laz_parallelism(LazParallelism::No);
+        let mut reader = catch_quietly(|| ::las::Reader::with_options(src, options))
+            .map_err(|_| Error::malformed(path, "corrupt LAZ chunk table"))?
+            .map_err(las_err(path))?;
+        limit.store(end, Ordering::Relaxed);
+        let header = reader.header().clone();
+        let rec_len = header.point_format().len() as usize;
+        let mut bytes: Vec<u8> = Vec::with_capacity(n.min(1 << 20) as usize * rec_len);
+        let mut batch = PointDataBuilder::new().for_header(&header).build();
+        let mut got = 0u64;
+        let corrupt = |got: u64, detail: String| {
+            Error::malformed(
                 path,
                 format!(
-                    "LAS file truncated: the header announces {n} points ({need} bytes) but the \
-                     file has {file_len} bytes"
+                    "corrupt LAZ data at point {got} of {n} (truncated or damaged chunk){detail}"
                 ),
-            ));
+            )
+        };
+        while got < n {
+            let want = LAZ_BATCH.min(n - got);
+            let k = match catch_quietly(|| reader.fill_points(want, &mut batch)) {
+                Ok(Ok(k)) => k,
+                Ok(Err(e)) => return Err(corrupt(got, format!(": {e}"))),
+                Err(e) => {
+                    let msg = e
+                        .downcast_ref::<&str>()
+                        .map(|s| s.to_string())
+                        .or_else(|| e.downcast_ref::<String>().cloned());
+                    return Err(corrupt(
+                        got,
+                        msg.map_or(String::new(), |m| format!(": {m}")),
+                    ));
+                }
+            };
+            if k == 0 {
+                break;
+            }
+            bytes.extend_from_slice(batch.raw_bytes());
+            got += k;
         }
-    }
-    let points = reader.read_all().map_err(las_err(path))?;
+        let points = PointDataBuilder::new()
+            .with_format(*header.point_format())
+            .with_transforms(*header.transforms())
+            .build_from_bytes(bytes)
+            .map_err(las_err(path))?;
+        (points, header)
+    } else {
+        let mut reader = ::las::Reader::new(src).map_err(las_err(path))?;
+        let points = reader.read_all().map_err(las_err(path))?;
+        (points, reader.header().clone())
+    };
     if points.len() as u64 != n {
         return Err(Error::malformed(
             path,
             format!("LAS header announces {n} points, read {}", points.len()),
         ));
     }
-    drop(reader);
     // The `las` crate reads only the first EVLR; read all of them.
     if n_evlrs > 1 {
         if let Some(e) = raw.evlr {
@@ -866,5 +1301,178 @@ impl std::fmt::Debug for LasData {
             .field("format", self.header.point_format())
             .field("points", &self.points.len())
             .finish()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A LAZ file of `n` points in point format `format` (1: point-wise
+    /// chunks, 6/7: layered chunks), 50000 points per chunk.
+    fn write_laz(path: &Path, format: u8, n: usize) {
+        let mut b = Builder::from((1, 4));
+        b.point_format = PointFormat::new(format).unwrap();
+        b.point_format.is_compressed = true;
+        let header = b.into_header().unwrap();
+        let mut w = ::las::Writer::from_path(path, header).unwrap();
+        for i in 0..n {
+            let rgb = matches!(format, 2 | 3 | 5 | 7 | 8 | 10);
+            let gps = !matches!(format, 0 | 2);
+            w.write_point(::las::Point {
+                x: (i % 1000) as f64 * 0.01,
+                y: (i / 1000) as f64 * 0.01,
+                z: ((i * 7919) % 100) as f64 * 0.01,
+                intensity: (i % 500) as u16,
+                gps_time: gps.then_some(i as f64 * 0.5),
+                nir: matches!(format, 8 | 10).then_some(i as u16),
+                color: rgb.then(|| ::las::Color::new(i as u16, 7, 9)),
+                ..Default::default()
+            })
+            .unwrap();
+        }
+        w.close().unwrap();
+    }
+
+    fn assert_clean_error(r: Result<(Vec<[f64; 3]>, LasData)>, path: &Path, at: u64) {
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        match r {
+            Err(e @ (Error::Malformed { .. } | Error::Io { .. } | Error::Las { .. })) => {
+                assert!(e.to_string().contains(&name), "cut at {at}: {e}")
+            }
+            Err(e) => panic!("cut at {at}: unexpected error {e:?}"),
+            Ok((p, _)) => panic!("cut at {at}: read {} points of a truncated file", p.len()),
+        }
+    }
+
+    /// Valid LAZ files of every size around the chunk boundaries read whole
+    /// (decoding stops at the chunk table without losing a point).
+    #[test]
+    fn laz_at_chunk_boundaries_reads() {
+        let dir = tempfile::tempdir().unwrap();
+        for format in [0u8, 1, 3, 6, 7, 8] {
+            for n in [0usize, 1, 2, 49_999, 50_000, 50_001, 100_000] {
+                let path = dir.path().join(format!("f{format}-{n}.laz"));
+                write_laz(&path, format, n);
+                let (pos, _) = read(&path).unwrap();
+                assert_eq!(pos.len(), n, "format {format}");
+                if n > 0 {
+                    let i = n - 1;
+                    let want = [
+                        (i % 1000) as f64 * 0.01,
+                        (i / 1000) as f64 * 0.01,
+                        ((i * 7919) % 100) as f64 * 0.01,
+                    ];
+                    for a in 0..3 {
+                        assert!((pos[i][a] - want[a]).abs() < 1e-6, "format {format}, n {n}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// LAS and LAZ files with a damaged header or VLRs (bytes overwritten
+    /// in the first 400) are read or an error naming the file, never a
+    /// panic.
+    #[test]
+    fn damaged_header_never_panics() {
+        let dir = tempfile::tempdir().unwrap();
+        for (format, ext) in [(1u8, "laz"), (6, "laz"), (1, "las"), (7, "las")] {
+            let full = dir.path().join(format!("full{format}.laz"));
+            write_laz(&full, format, 1000);
+            let mut bytes = std::fs::read(&full).unwrap();
+            if ext == "las" {
+                let (pos, data) = read(&full).unwrap();
+                let out = dir.path().join(format!("full{format}.las"));
+                let file = File::create(&out).unwrap();
+                let nf = NewFields {
+                    overrides: Vec::new(),
+                    appended: Vec::new(),
+                };
+                write_same(file, &out, &data, &pos, &nf, false).unwrap();
+                bytes = std::fs::read(&out).unwrap();
+            }
+            let bad = dir.path().join(format!("bad{format}.{ext}"));
+            let name = bad.file_name().unwrap().to_string_lossy().into_owned();
+            let mut seed = 0x2545_f491_4f6c_dd1du64;
+            for _ in 0..400 {
+                let mut b = bytes.clone();
+                for _ in 0..2 {
+                    seed ^= seed << 13;
+                    seed ^= seed >> 7;
+                    seed ^= seed << 17;
+                    let i = (seed % 400) as usize;
+                    b[i] = (seed >> 32) as u8;
+                }
+                std::fs::write(&bad, &b).unwrap();
+                if let Err(e) = read(&bad) {
+                    assert!(e.to_string().contains(&name), "{e}");
+                }
+            }
+        }
+    }
+
+    /// A LAZ file cut anywhere (header, VLRs, chunk table offset, inside a
+    /// chunk, inside the chunk table) is an error naming the file, never a
+    /// panic or a partial read.
+    #[test]
+    fn truncated_laz_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        for format in [1u8, 6, 7] {
+            let full = dir.path().join(format!("full{format}.laz"));
+            write_laz(&full, format, 120_000);
+            let (pos, _) = read(&full).unwrap();
+            assert_eq!(pos.len(), 120_000);
+            let bytes = std::fs::read(&full).unwrap();
+            let len = bytes.len() as u64;
+            let raw = ::las::raw::Header::read_from(&bytes[..]).unwrap();
+            let data = u64::from(raw.offset_to_point_data);
+            let mut cuts: Vec<u64> = vec![0, 10, 100, 226, data - 1, data, data + 4, data + 8];
+            cuts.extend([
+                data + 9,
+                data + 40,
+                data + 200,
+                len - 200,
+                len - 9,
+                len - 8,
+                len - 1,
+            ]);
+            cuts.extend((1..40).map(|k| len * k / 40));
+            let cut = dir.path().join(format!("cut{format}.laz"));
+            for at in cuts {
+                std::fs::write(&cut, &bytes[..at as usize]).unwrap();
+                assert_clean_error(read(&cut), &cut, at);
+            }
+        }
+    }
+
+    /// Damaged LAZ data (bytes overwritten anywhere) is read or an error
+    /// naming the file, never a panic (most of these make the decoder
+    /// panic: the panic is caught, and not printed).
+    #[test]
+    fn damaged_laz_never_panics() {
+        let dir = tempfile::tempdir().unwrap();
+        for format in [1u8, 6] {
+            let full = dir.path().join(format!("full{format}.laz"));
+            write_laz(&full, format, 60_000);
+            let bytes = std::fs::read(&full).unwrap();
+            let bad = dir.path().join(format!("bad{format}.laz"));
+            let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+            for _ in 0..200 {
+                let mut b = bytes.clone();
+                for _ in 0..3 {
+                    seed ^= seed << 13;
+                    seed ^= seed >> 7;
+                    seed ^= seed << 17;
+                    let i = (seed % b.len() as u64) as usize;
+                    b[i] = (seed >> 32) as u8;
+                }
+                std::fs::write(&bad, &b).unwrap();
+                if let Err(e) = read(&bad) {
+                    let name = bad.file_name().unwrap().to_string_lossy().into_owned();
+                    assert!(e.to_string().contains(&name), "{e}");
+                }
+            }
+        }
     }
 }

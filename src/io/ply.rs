@@ -668,7 +668,13 @@ fn read_ascii(path: &Path, bytes: &[u8], body: usize, data: &mut PlyData) -> Res
                     match (&prop.kind, col) {
                         (PropKind::Scalar(t, _), VCol::Pos(a)) => {
                             let (tok, line) = next(&prop.name, i)?;
-                            p[*a] = tok.parse().map_err(|_| bad(tok, line, *t, &prop.name))?;
+                            // By the declared type: a `float` is an f32, as in binary files.
+                            let v = if *t == ScalarType::F32 {
+                                tok.parse::<f32>().map(f64::from)
+                            } else {
+                                tok.parse::<f64>()
+                            };
+                            p[*a] = v.map_err(|_| bad(tok, line, *t, &prop.name))?;
                         }
                         (PropKind::Scalar(t, _), VCol::Scalar(c)) => {
                             let (tok, line) = next(&prop.name, i)?;
