@@ -649,11 +649,10 @@ fn reader_fuzz_regressions() {
     );
 }
 
-/// The `-oom-` reader inputs: each should be an error without allocating
-/// gigabytes (run with `--ignored`; the test cannot see the memory, only
-/// that the run ends in an error).
+/// The `-oom-` reader inputs: each must be an error, rejected from the
+/// header before anything is allocated (it once took gigabytes and
+/// seconds; now it is an early error).
 #[test]
-#[ignore = "allocates gigabytes: run with --ignored"]
 fn reader_fuzz_regressions_heavy() {
     let files: Vec<PathBuf> = regression_files(&["ply-", "xyz-", "las-"])
         .into_iter()

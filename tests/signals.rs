@@ -15,7 +15,7 @@ fn noisy_sphere(n: usize) -> Vec<[f64; 3]> {
     (0..n)
         .map(|_| {
             let z = 2.0 * u() - 1.0;
-            let phi = 6.283_185_307 * u();
+            let phi = std::f64::consts::TAU * u();
             let r = (1.0 - z * z).sqrt() * (1.0 + 0.003 * (u() - 0.5));
             [r * phi.cos(), r * phi.sin(), z]
         })

@@ -33,7 +33,9 @@ pub struct Trilateral {
 }
 
 impl Trilateral {
-    /// `w_i` of Eq. 13 for one point.
+    /// `w_i` of Eq. 13 for one point: its position and range, its normal,
+    /// `N_k(i)` with the flags of `Q_i`, and the two local units.
+    #[allow(clippy::too_many_arguments)]
     pub fn offset_of(
         &self,
         positions: &[Vec3],

@@ -66,6 +66,7 @@ pub fn aligned(n: Vec3, reference: Vec3) -> Vec3 {
 /// every machine. Below `-708` (where `e^x` is subnormal) and for NaN it
 /// returns 0.
 #[inline]
+#[allow(clippy::excessive_precision)] // ln 2 split exactly, as in fdlibm
 pub fn exp_weight(x: f64) -> f64 {
     const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
