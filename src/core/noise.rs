@@ -87,9 +87,12 @@ pub fn median(values: &mut [f64]) -> f64 {
 }
 
 /// First neighbourhood size of the estimate.
-pub const START_K: usize = 16;
+pub const START_K: usize = 32;
 /// Largest neighbourhood size the estimate grows to.
 pub const MAX_K: usize = 256;
+
+/// Tolerance of the estimate's neighbourhood size.
+const RETAKE_MARGIN: f64 = 1.05;
 
 /// The neighbourhood size at which a first estimate `e` is trusted, or a
 /// larger one to take it again at.
@@ -97,9 +100,11 @@ pub fn next_k(e: &NoiseEstimate) -> Option<usize> {
     if e.spacing <= 0.0 {
         return None;
     }
-    // R = s √(k/π) ≥ 4σ  ⇔  k ≥ π (4σ/s)².
-    let needed = (std::f64::consts::PI * (4.0 * e.ratio()).powi(2)).ceil() as usize;
-    (needed > e.k && e.k < MAX_K).then(|| needed.min(MAX_K))
+    // R = s √(k/π) ≥ 4σ  ⇔  k ≥ π (4σ/s)². The estimate grows with k; a
+    // shortfall of a few per cent is accepted, which saves the last rounds
+    // of creeping up to the fixed point.
+    let needed = std::f64::consts::PI * (4.0 * e.ratio()).powi(2);
+    (needed > e.k as f64 * RETAKE_MARGIN && e.k < MAX_K).then(|| (needed.ceil() as usize).min(MAX_K))
 }
 
 /// Estimates noise and spacing of a region whose points are all present
