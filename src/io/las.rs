@@ -827,12 +827,19 @@ const LAZ_BATCH: u64 = 1 << 16;
 /// decoded sequentially in batches (so a lying point count allocates only
 /// what is decoded), no further than the end of the compressed data, and a
 /// panic of the decoder on damaged data is caught.
-pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, LasData)> {
+/// Opens, validates and decodes a LAS/LAZ file in batches, handing each
+/// batch of points to `batch`; returns the header and the number of points
+/// the header announces. LAZ is decoded sequentially (the parallel decoder
+/// allocates by the chunk table's counts, which are not checked) with
+/// panics inside the decoder caught and reported as corrupt data.
+fn stream_points(
+    path: &Path,
+    batch: &mut dyn FnMut(&PointData) -> Result<()>,
+) -> Result<(Header, ::las::raw::Header, u64)> {
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
     let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
     let mut buf = BufReader::new(file);
     let raw = ::las::raw::Header::read_from(&mut buf).map_err(las_err(path))?;
-    let n_evlrs = raw.evlr.map_or(0, |e| e.number_of_evlrs);
     let mut file = buf.into_inner();
     let laz_end = validate(path, &mut file, file_len, &raw)?;
     file.seek(SeekFrom::Start(0))
@@ -844,60 +851,100 @@ pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, LasData)> {
         limit: Arc::clone(&limit),
     });
     let n = raw_point_count(&raw);
-    let (points, mut header) = if let Some(end) = laz_end {
-        // Sequential decoding: the parallel decoder allocates by the chunk
-        // table's counts, which are not checked.
+    let mut reader = if let Some(end) = laz_end {
         let options = ::las::ReaderOptions::default().with_laz_parallelism(LazParallelism::No);
-        let mut reader = catch_quietly(|| ::las::Reader::with_options(src, options))
+        let reader = catch_quietly(|| ::las::Reader::with_options(src, options))
             .map_err(|_| Error::malformed(path, "corrupt LAZ chunk table"))?
             .map_err(las_err(path))?;
         limit.store(end, Ordering::Relaxed);
-        let header = reader.header().clone();
-        let rec_len = header.point_format().len() as usize;
-        let mut bytes: Vec<u8> = Vec::with_capacity(n.min(1 << 20) as usize * rec_len);
-        let mut batch = PointDataBuilder::new().for_header(&header).build();
-        let mut got = 0u64;
-        let corrupt = |got: u64, detail: String| {
-            Error::malformed(
-                path,
-                format!(
-                    "corrupt LAZ data at point {got} of {n} (truncated or damaged chunk){detail}"
-                ),
-            )
-        };
-        while got < n {
-            let want = LAZ_BATCH.min(n - got);
-            let k = match catch_quietly(|| reader.fill_points(want, &mut batch)) {
-                Ok(Ok(k)) => k,
-                Ok(Err(e)) => return Err(corrupt(got, format!(": {e}"))),
-                Err(e) => {
-                    let msg = e
-                        .downcast_ref::<&str>()
-                        .map(|s| s.to_string())
-                        .or_else(|| e.downcast_ref::<String>().cloned());
-                    return Err(corrupt(
-                        got,
-                        msg.map_or(String::new(), |m| format!(": {m}")),
-                    ));
-                }
-            };
-            if k == 0 {
-                break;
-            }
-            bytes.extend_from_slice(batch.raw_bytes());
-            got += k;
-        }
-        let points = PointDataBuilder::new()
-            .with_format(*header.point_format())
-            .with_transforms(*header.transforms())
-            .build_from_bytes(bytes)
-            .map_err(las_err(path))?;
-        (points, header)
+        reader
     } else {
-        let mut reader = ::las::Reader::new(src).map_err(las_err(path))?;
-        let points = reader.read_all().map_err(las_err(path))?;
-        (points, reader.header().clone())
+        ::las::Reader::new(src).map_err(las_err(path))?
     };
+    let header = reader.header().clone();
+    let mut points = PointDataBuilder::new().for_header(&header).build();
+    let mut got = 0u64;
+    let corrupt = |got: u64, detail: String| {
+        Error::malformed(
+            path,
+            format!("corrupt LAZ data at point {got} of {n} (truncated or damaged chunk){detail}"),
+        )
+    };
+    while got < n {
+        let want = LAZ_BATCH.min(n - got);
+        let k = match catch_quietly(|| reader.fill_points(want, &mut points)) {
+            Ok(Ok(k)) => k,
+            Ok(Err(e)) if laz_end.is_some() => return Err(corrupt(got, format!(": {e}"))),
+            Ok(Err(e)) => return Err(las_err(path)(e)),
+            Err(e) => {
+                let msg = e
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| e.downcast_ref::<String>().cloned());
+                return Err(corrupt(
+                    got,
+                    msg.map_or(String::new(), |m| format!(": {m}")),
+                ));
+            }
+        };
+        if k == 0 {
+            break;
+        }
+        batch(&points)?;
+        got += k;
+    }
+    if got != n {
+        return Err(Error::malformed(
+            path,
+            format!("LAS header announces {n} points, read {got}"),
+        ));
+    }
+    Ok((header, raw, n))
+}
+
+/// The number of points a LAS/LAZ file's header announces, after the same
+/// validation as [`read`].
+pub fn point_count(path: &Path) -> Result<u64> {
+    let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    let raw = ::las::raw::Header::read_from(BufReader::new(&mut file)).map_err(las_err(path))?;
+    validate(path, &mut file, file_len, &raw)?;
+    Ok(raw_point_count(&raw))
+}
+
+/// Streams the positions of a LAS/LAZ file in batches, validated as
+/// [`read`] validates them (for the out-of-core engine, which never holds
+/// the whole file). Returns the number of points.
+pub fn for_each_position_batch(
+    path: &Path,
+    f: &mut dyn FnMut(&[[f64; 3]]) -> Result<()>,
+) -> Result<u64> {
+    let mut buf: Vec<[f64; 3]> = Vec::new();
+    let (_, _, n) = stream_points(path, &mut |pts| {
+        buf.clear();
+        buf.extend(
+            pts.x()
+                .zip(pts.y())
+                .zip(pts.z())
+                .map(|((x, y), z)| [x, y, z]),
+        );
+        f(&buf)
+    })?;
+    Ok(n)
+}
+
+pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, LasData)> {
+    let mut bytes: Vec<u8> = Vec::new();
+    let (mut header, raw, n) = stream_points(path, &mut |pts| {
+        bytes.extend_from_slice(pts.raw_bytes());
+        Ok(())
+    })?;
+    let n_evlrs = raw.evlr.map_or(0, |e| e.number_of_evlrs);
+    let points = PointDataBuilder::new()
+        .with_format(*header.point_format())
+        .with_transforms(*header.transforms())
+        .build_from_bytes(bytes)
+        .map_err(las_err(path))?;
     if points.len() as u64 != n {
         return Err(Error::malformed(
             path,

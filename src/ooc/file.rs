@@ -10,7 +10,7 @@
 
 use super::engine::{self, Options, Outcome};
 use super::las::{write_patched, LasMap};
-use super::source::{PointSource, Slice, CHUNK};
+use super::source::{PointSource, Slice};
 use super::store::Store;
 use crate::core::geom::{self, Vec3};
 use crate::core::Params;
@@ -76,30 +76,18 @@ struct Cached {
 
 impl Cached {
     fn laz(path: &Path, dir: &Path) -> Result<Cached> {
-        let las_err = |source| Error::Las {
-            path: path.to_path_buf(),
-            source,
-        };
-        let mut reader = ::las::Reader::from_path(path).map_err(las_err)?;
-        let n = reader.header().number_of_points() as usize;
+        // The header is read (and checked) by the streaming reader; the
+        // count sizes the store.
+        let n = crate::io::las::point_count(path)? as usize;
         let mut store = Store::<Vec3>::file(&dir.join("input-positions"), n)?;
         let out = store.as_mut_slice();
         let mut at = 0usize;
-        while at < n {
-            let pts = reader.read_points(CHUNK as u64).map_err(las_err)?;
-            if pts.is_empty() {
-                return Err(Error::malformed(
-                    path,
-                    format!("LAS header announces {n} points, read {at}"),
-                ));
-            }
-            for ((x, y), z) in pts.x().zip(pts.y()).zip(pts.z()) {
-                if at < n {
-                    out[at] = [x, y, z];
-                }
-                at += 1;
-            }
-        }
+        crate::io::las::for_each_position_batch(path, &mut |batch| {
+            let end = (at + batch.len()).min(n);
+            out[at..end].copy_from_slice(&batch[..end - at]);
+            at += batch.len();
+            Ok(())
+        })?;
         store.release(true);
         Ok(Cached { store })
     }
