@@ -187,10 +187,7 @@ pub fn write_patched(input: &LasMap, output: &Path, positions: &[Vec3]) -> Resul
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "output.las".into());
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let guard = Remove {
-        path: Some(tmp.clone()),
-        _registered: crate::cleanup::register(tmp.clone()),
-    };
+    let guard = Remove(Some(tmp.clone()), crate::cleanup::register(tmp.clone()));
     std::fs::copy(&input.path, &tmp).map_err(|e| Error::io(&tmp, e))?;
     let file = OpenOptions::new()
         .read(true)
@@ -289,6 +286,6 @@ pub fn write_patched(input: &LasMap, output: &Path, positions: &[Vec3]) -> Resul
     file.sync_all().map_err(|e| Error::io(&tmp, e))?;
     std::fs::rename(&tmp, output).map_err(|e| Error::io(output, e))?;
     let mut guard = guard;
-    guard.path = None;
+    guard.0 = None;
     Ok(())
 }
