@@ -41,6 +41,8 @@
 //! smallest as root. The root of a point's label is then the smallest id of
 //! its whole-cloud component.
 
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+
 use super::plan::Plan;
 use super::scan::{finite, Scan};
 use super::source::PointSource;
@@ -364,6 +366,10 @@ impl Shape {
     }
 }
 
+/// An interior point a region could not finish: (id, position) and its
+/// k-NN radius there (an upper bound of the true one; 0 if unknown).
+type Failed = ((u64, Vec3), f64);
+
 /// Whether `MSDENOISE_DEBUG_OOC` asks for diagnostics on stderr.
 fn debug() -> bool {
     std::env::var_os("MSDENOISE_DEBUG_OOC").is_some()
@@ -554,7 +560,7 @@ fn covers(outer: &Aabb, inner: &Aabb) -> bool {
 }
 
 /// The bounds of the failing points' balls widened by `reach`.
-fn failed_bbox(groups: &HashMap<[i64; 3], Vec<((u64, Vec3), f64)>>, grow: f64, reach: f64) -> Aabb {
+fn failed_bbox(groups: &HashMap<[i64; 3], Vec<Failed>>, grow: f64, reach: f64) -> Aabb {
     let mut b = Aabb {
         min: [f64::INFINITY; 3],
         max: [f64::NEG_INFINITY; 3],
@@ -759,8 +765,8 @@ impl Engine<'_> {
             for (id, p) in ti.into_iter().zip(tp) {
                 if shape.holds(&p)
                     && !skip.is_some_and(|s| s.contains(&id))
-                    && !skip_tile
-                        .is_some_and(|st| self.plan.cell_tile[g.index(g.cell_of(p))] as usize == st)
+                    && skip_tile
+                        .is_none_or(|st| self.plan.cell_tile[g.index(g.cell_of(p))] as usize != st)
                 {
                     ids.push(id);
                     pos.push(p);
@@ -950,7 +956,7 @@ impl Engine<'_> {
         shape: &Shape,
         k_eff: usize,
         cap: f64,
-    ) -> (Option<RegionState>, Vec<((u64, Vec3), f64)>, Option<Aabb>) {
+    ) -> (Option<RegionState>, Vec<Failed>, Option<Aabb>) {
         let index = NeighborIndex::new(lp, li);
         let n = lp.len();
         // Position of each loaded point in the region (u32::MAX: not in it).
@@ -1053,7 +1059,7 @@ impl Engine<'_> {
             }
         }
         let lacking = if unknown { None } else { lacking };
-        let failed: Vec<((u64, Vec3), f64)> = (0..n_int)
+        let failed: Vec<Failed> = (0..n_int)
             .filter(|&i| !need[i])
             .map(|i| {
                 let r = if k == k_eff && radius2[i].is_finite() {
@@ -1178,7 +1184,7 @@ impl Engine<'_> {
         // still fails grows by exactly the balls its incomplete rows lack.
         let reach = HOPS as f64 * 1.25 * self.radius_estimate(t, k_eff);
         let cube = 4.0 * reach.max(self.diagonal() * 1e-9);
-        let mut groups: HashMap<[i64; 3], Vec<((u64, Vec3), f64)>> = HashMap::new();
+        let mut groups: HashMap<[i64; 3], Vec<Failed>> = HashMap::new();
         for f in failed {
             let key = f.0 .1.map(|v| (v / cube).floor() as i64);
             groups.entry(key).or_default().push(f);
@@ -1192,7 +1198,7 @@ impl Engine<'_> {
             min: b.min.map(|v| v - w),
             max: b.max.map(|v| v + w),
         };
-        let mut pending: Vec<(Vec<((u64, Vec3), f64)>, Shape)> = keys
+        let mut pending: Vec<(Vec<Failed>, Shape)> = keys
             .iter()
             .map(|key| {
                 let group = groups.remove(key).unwrap_or_default();
