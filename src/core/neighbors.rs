@@ -15,15 +15,16 @@ use std::num::NonZeroUsize;
 /// x, y, z in turn and is 2–3× slower on axis-aligned flat terrain; a rotation
 /// restores its speed. It is the same for every region, so distances (and
 /// therefore neighbourhoods and ties) are the same in every tiling.
-const TREE_ROTATION: [[f64; 3]; 3] = {
-    // Rotation by the unit quaternion (0.9, 0.3, 0.2, 0.245)/|q|, rounded; the
-    // exact values do not matter, only that they are fixed.
-    [
-        [0.8397660, -0.2567757, 0.4782197],
-        [0.4679050, 0.7798630, -0.4157980],
-        [-0.2661710, 0.5708030, 0.7767237],
-    ]
-};
+const TREE_ROTATION: [[f64; 3]; 3] = [
+    // (1/3) [[2, -1, 2], [2, 2, -1], [-1, 2, 2]]: a rotation by 60° about
+    // (1, 1, 1), orthonormal to the last bit (its entries are thirds), so
+    // distances in tree coordinates equal true distances to ~1e-16 and the
+    // completeness test's margin covers them. It tilts every axis-aligned
+    // plane away from the axes.
+    [2.0 / 3.0, -1.0 / 3.0, 2.0 / 3.0],
+    [2.0 / 3.0, 2.0 / 3.0, -1.0 / 3.0],
+    [-1.0 / 3.0, 2.0 / 3.0, 2.0 / 3.0],
+];
 
 #[inline]
 fn tree_coords(p: Vec3) -> Vec3 {
