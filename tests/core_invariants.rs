@@ -263,5 +263,8 @@ fn utm_sized_offsets_keep_millimetre_precision() {
         moved = moved.max(geom::norm(geom::sub(a.positions[i], scaled[i])));
     }
     assert!(moved > 0.05, "the filter moved points by up to {moved} m");
-    assert!(worst < 1e-6, "results differ by up to {worst} m at UTM offsets");
+    assert!(
+        worst < 1e-6,
+        "results differ by up to {worst} m at UTM offsets"
+    );
 }

@@ -101,6 +101,12 @@ fn a_noisy_cube_keeps_its_edges_under_meanshift() {
     eprintln!("largest segments: {:?}", &sizes[..sizes.len().min(8)]);
     let n = labels.len();
     let six: usize = sizes.iter().take(6).sum();
-    assert!(six > n * 85 / 100, "six faces hold only {six} of {n} points");
-    assert!(sizes.get(6).copied().unwrap_or(0) < n / 100, "a seventh large segment: {sizes:?}");
+    assert!(
+        six > n * 85 / 100,
+        "six faces hold only {six} of {n} points"
+    );
+    assert!(
+        sizes.get(6).copied().unwrap_or(0) < n / 100,
+        "a seventh large segment: {sizes:?}"
+    );
 }

@@ -104,7 +104,8 @@ pub fn next_k(e: &NoiseEstimate) -> Option<usize> {
     // shortfall of a few per cent is accepted, which saves the last rounds
     // of creeping up to the fixed point.
     let needed = std::f64::consts::PI * (4.0 * e.ratio()).powi(2);
-    (needed > e.k as f64 * RETAKE_MARGIN && e.k < MAX_K).then(|| (needed.ceil() as usize).min(MAX_K))
+    (needed > e.k as f64 * RETAKE_MARGIN && e.k < MAX_K)
+        .then(|| (needed.ceil() as usize).min(MAX_K))
 }
 
 /// Estimates noise and spacing of a region whose points are all present
