@@ -1,20 +1,17 @@
 //! LAZ through the out-of-core engine: the same points as in memory, and a
 //! damaged file is an error there too.
 
+mod common;
+
 use msdenoise::io::{self, ExtraFields, PointSet};
 use std::process::Command;
 
+/// A noisy unit sphere away from the origin (LAS coordinates with an offset).
 fn cloud(n: usize) -> Vec<[f64; 3]> {
-    (0..n)
-        .map(|i| {
-            let t = i as f64 * 0.618_034;
-            let (u, v) = (t.fract(), (i as f64 / n as f64));
-            let z = 2.0 * v - 1.0;
-            let r = (1.0 - z * z).sqrt();
-            let a = std::f64::consts::TAU * u;
-            let e = 0.002 * ((i * 7919 % 1000) as f64 / 500.0 - 1.0);
-            [100.0 + (r + e) * a.cos(), 200.0 + (r + e) * a.sin(), z + e]
-        })
+    common::sphere(n, 0.002, 5)
+        .noisy
+        .into_iter()
+        .map(|p| [p[0] + 100.0, p[1] + 200.0, p[2]])
         .collect()
 }
 

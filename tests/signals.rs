@@ -1,25 +1,13 @@
 //! Ctrl-C and SIGTERM: exit code 130, no partial output, no temp files.
 
+mod common;
+
 use msdenoise::io::{self, ExtraFields, PointSet};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
 fn noisy_sphere(n: usize) -> Vec<[f64; 3]> {
-    let mut s = 0x1234_5678_9abc_def0u64;
-    let mut u = || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    };
-    (0..n)
-        .map(|_| {
-            let z = 2.0 * u() - 1.0;
-            let phi = std::f64::consts::TAU * u();
-            let r = (1.0 - z * z).sqrt() * (1.0 + 0.003 * (u() - 0.5));
-            [r * phi.cos(), r * phi.sin(), z]
-        })
-        .collect()
+    common::sphere(n, 0.003, 8).noisy
 }
 
 fn interrupt(signal: &str, extra: &[&str]) {
