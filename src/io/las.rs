@@ -646,14 +646,9 @@ fn validate(
         )));
     }
     match compressor {
-        // Point-wise, one chunk, no chunk table.
-        1 => {
-            return Ok(Some(
-                raw.evlr
-                    .map_or(file_len, |e| e.start_of_first_evlr.min(file_len)),
-            ))
-        }
-        2 | 3 => {}
+        // Point-wise LAZ has no chunks in LASzip, but the laz crate reads a
+        // chunk table for every compressor: check it the same way.
+        1..=3 => {}
         c => return Err(bad(format!("unsupported LAZ compressor {c}"))),
     }
     if chunk_size == 0 {
@@ -859,9 +854,21 @@ fn stream_points(
         limit.store(end, Ordering::Relaxed);
         reader
     } else {
-        ::las::Reader::new(src).map_err(las_err(path))?
+        // Never the parallel LAZ decoder, even if the las crate sees
+        // compressed data the validation above did not: it allocates by
+        // unchecked chunk-table counts.
+        let options = ::las::ReaderOptions::default().with_laz_parallelism(LazParallelism::No);
+        catch_quietly(|| ::las::Reader::with_options(src, options))
+            .map_err(|_| Error::malformed(path, "corrupt LAS header or VLRs"))?
+            .map_err(las_err(path))?
     };
     let header = reader.header().clone();
+    if laz_end.is_none() && header.point_format().is_compressed {
+        return Err(Error::malformed(
+            path,
+            "compressed point data without a valid laszip VLR",
+        ));
+    }
     let mut points = PointDataBuilder::new().for_header(&header).build();
     let mut got = 0u64;
     let corrupt = |got: u64, detail: String| {
