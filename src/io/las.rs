@@ -837,6 +837,14 @@ fn stream_points(
     let raw = ::las::raw::Header::read_from(&mut buf).map_err(las_err(path))?;
     let mut file = buf.into_inner();
     let laz_end = validate(path, &mut file, file_len, &raw)?;
+    // The las crate takes the high bits of the point format as "compressed"
+    // and then lets laz read a chunk table; only a validated one may be read.
+    if laz_end.is_none() && raw.point_data_record_format & 0xC0 != 0 {
+        return Err(Error::malformed(
+            path,
+            "compressed point data without a valid laszip VLR",
+        ));
+    }
     file.seek(SeekFrom::Start(0))
         .map_err(|e| Error::io(path, e))?;
     let limit = Arc::new(AtomicU64::new(u64::MAX));
