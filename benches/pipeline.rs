@@ -101,14 +101,11 @@ fn steps(c: &mut Criterion) {
         let tri = Trilateral {
             spatial: 1.0,
             offset: 1.0,
+            offset_floor: 0.0,
             curvature: bw.curvature,
         };
         g.bench_function(BenchmarkId::new("step4_trilateral", K), |b| {
-            b.iter(|| {
-                tri.apply(
-                    &pts, &ranges, &normals, &graph, &regions, &spacing, &spacing,
-                )
-            })
+            b.iter(|| tri.apply(&pts, &ranges, &normals, &graph, &regions, &spacing))
         });
         let settings = Settings::explicit(Params::default(), K, 1, 0.0);
         g.bench_function(BenchmarkId::new("whole_pass", K), |b| {

@@ -21,6 +21,7 @@ fn trilateral_step_halves_a_noisy_planes_error_whatever_the_normal_signs() {
     let tri = Trilateral {
         spatial: 1.0,
         offset: 1.0,
+        offset_floor: 0.0,
         curvature: f64::INFINITY,
     };
     let normals: Vec<_> = ranges.iter().map(|r| r.n).collect();
@@ -30,24 +31,8 @@ fn trilateral_step_halves_a_noisy_planes_error_whatever_the_normal_signs() {
         .enumerate()
         .map(|(i, &n)| if i % 2 == 0 { geom::scale(n, -1.0) } else { n })
         .collect();
-    let (base, _) = tri.apply(
-        &case.noisy,
-        &ranges,
-        &normals,
-        &graph,
-        &regions,
-        &spacing,
-        &spacing,
-    );
-    let (flip, _) = tri.apply(
-        &case.noisy,
-        &ranges,
-        &mixed,
-        &graph,
-        &regions,
-        &spacing,
-        &spacing,
-    );
+    let (base, _) = tri.apply(&case.noisy, &ranges, &normals, &graph, &regions, &spacing);
+    let (flip, _) = tri.apply(&case.noisy, &ranges, &mixed, &graph, &regions, &spacing);
     assert_eq!(base, flip, "the result must not depend on normal signs");
     let before = common::rms(case.noisy.iter().map(|p| p[2]));
     let after = common::rms(base.iter().map(|p| p[2]));

@@ -3,7 +3,9 @@
 //! mounts a 256 KiB tmpfs, which takes root (CI runs as root); elsewhere it
 //! says so and skips.
 
-use msdenoise::io::{self, ExtraFields, PointSet};
+mod common;
+
+use msdenoise::io;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -55,13 +57,7 @@ fn a_full_disk_is_an_error_with_nothing_left_behind() {
     };
     let input = work.path().join("in.ply");
     let pts = cloud(30_000); // ~720 KB as binary PLY: more than the disk holds
-    io::write(
-        &input,
-        &PointSet::from_positions(pts.clone()),
-        &pts,
-        &ExtraFields::default(),
-    )
-    .unwrap();
+    common::write_cloud(&input, &pts);
 
     // The output does not fit.
     let out = fs.0.join("out.ply");

@@ -74,13 +74,7 @@ fn damaged_laz_is_an_error_out_of_core_too() {
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("in.laz");
     let pts = cloud(20_000);
-    io::write(
-        &input,
-        &PointSet::from_positions(pts.clone()),
-        &pts,
-        &ExtraFields::default(),
-    )
-    .unwrap();
+    common::write_cloud(&input, &pts);
     let mut bytes = std::fs::read(&input).unwrap();
     let cut = bytes.len() * 2 / 3;
     bytes.truncate(cut);

@@ -2,7 +2,7 @@
 
 mod common;
 
-use msdenoise::io::{self, ExtraFields, PointSet};
+use msdenoise::io;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -14,13 +14,7 @@ fn interrupt(signal: &str, extra: &[&str]) {
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("in.ply");
     let pts = noisy_sphere(400_000);
-    io::write(
-        &input,
-        &PointSet::from_positions(pts.clone()),
-        &pts,
-        &ExtraFields::default(),
-    )
-    .unwrap();
+    common::write_cloud(&input, &pts);
     let output = dir.path().join("out.ply");
     let mut child = Command::new(env!("CARGO_BIN_EXE_msdenoise"))
         .args(["denoise", "-q", "--k", "48", "--iterations", "8"])

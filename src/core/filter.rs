@@ -28,13 +28,18 @@ pub struct Trilateral {
     pub spatial: f64,
     /// `s_h` per unit of local spacing.
     pub offset: f64,
+    /// The unit of `s_h` is never below this length (the estimated noise
+    /// σ; 0 for none): a kernel narrower than the noise would keep each
+    /// point near the neighbours that share its noise, and preserve the
+    /// noise as if it were a feature.
+    pub offset_floor: f64,
     /// `s_H`, absolute; `f64::INFINITY` disables the curvature kernel.
     pub curvature: f64,
 }
 
 impl Trilateral {
     /// `w_i` of Eq. 13 for one point: its position and range, its normal,
-    /// `N_k(i)` with the flags of `Q_i`, and the two local units.
+    /// `N_k(i)` with the flags of `Q_i`, and its local spacing.
     #[allow(clippy::too_many_arguments)]
     pub fn offset_of(
         &self,
@@ -45,10 +50,9 @@ impl Trilateral {
         nb: &[u32],
         in_region: &[bool],
         spacing: f64,
-        offset_unit: f64,
     ) -> f64 {
         let sd = self.spatial * spacing;
-        let sh = self.offset * offset_unit;
+        let sh = self.offset * spacing.max(self.offset_floor);
         if sd <= 0.0 || sh <= 0.0 {
             return 0.0;
         }
@@ -91,7 +95,6 @@ impl Trilateral {
         graph: &KnnGraph,
         regions: &InfluenceRegions,
         spacing: &[f64],
-        offset_unit: &[f64],
     ) -> (Vec<Vec3>, Vec<f64>) {
         (0..positions.len())
             .into_par_iter()
@@ -105,7 +108,6 @@ impl Trilateral {
                     graph.of(i),
                     regions.of(i),
                     spacing[i],
-                    offset_unit[i],
                 );
                 (geom::add(positions[i], geom::scale(n, w)), w)
             })

@@ -339,17 +339,13 @@ impl Region {
         let tri = Trilateral {
             spatial: p.sigma_spatial,
             offset: p.sigma_offset,
+            offset_floor: s.noise.map_or(0.0, |e| e.sigma),
             curvature: if method == Method::Bilateral {
                 f64::INFINITY
             } else {
                 p.sigma_curvature * bandwidth.curvature
             },
         };
-        // s_h never narrower than the input's noise: a kernel narrower than
-        // the noise would keep each point near the neighbours that share
-        // its noise, and preserve the noise as if it were a feature.
-        let floor = s.noise.map_or(0.0, |e| e.sigma);
-        let offset_unit: Vec<f64> = self.spacing.iter().map(|&sp| sp.max(floor)).collect();
         let (next, w) = tri.apply(
             &self.positions,
             &self.ranges,
@@ -357,7 +353,6 @@ impl Region {
             &self.graph,
             &regions,
             &self.spacing,
-            &offset_unit,
         );
         stats.displacement_rms =
             (w.iter().map(|w| w * w).sum::<f64>() / w.len().max(1) as f64).sqrt();

@@ -135,3 +135,15 @@ pub fn rms(values: impl Iterator<Item = f64>) -> f64 {
     }
     (s / n.max(1) as f64).sqrt()
 }
+
+/// Writes positions only (no other attribute) to `path`, format by extension.
+pub fn write_cloud(path: &std::path::Path, points: &[Vec3]) {
+    use msdenoise::io::{self, ExtraFields, PointSet};
+    io::write(
+        path,
+        &PointSet::from_positions(points.to_vec()),
+        points,
+        &ExtraFields::default(),
+    )
+    .unwrap();
+}
