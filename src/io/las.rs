@@ -814,107 +814,177 @@ fn catch_quietly<T>(f: impl FnOnce() -> T) -> std::thread::Result<T> {
 /// Points decoded per batch from a LAZ file.
 const LAZ_BATCH: u64 = 1 << 16;
 
-/// Reads a LAS or LAZ file.
+/// A validated LAS/LAZ file opened for sequential decoding, pulled batch
+/// by batch.
 ///
 /// Corrupt files are an [`Error::Malformed`] (or [`Error::Las`]), never a
 /// panic or a huge allocation: [`validate`] checks the header, EVLRs, the
 /// laszip VLR, the chunk table and the layered chunks first; LAZ points are
-/// decoded sequentially in batches (so a lying point count allocates only
-/// what is decoded), no further than the end of the compressed data, and a
-/// panic of the decoder on damaged data is caught.
-/// Opens, validates and decodes a LAS/LAZ file in batches, handing each
-/// batch of points to `batch`; returns the header and the number of points
-/// the header announces. LAZ is decoded sequentially (the parallel decoder
-/// allocates by the chunk table's counts, which are not checked) with
-/// panics inside the decoder caught and reported as corrupt data.
-fn stream_points(
-    path: &Path,
-    batch: &mut dyn FnMut(&PointData) -> Result<()>,
-) -> Result<(Header, ::las::raw::Header, u64)> {
-    let file = File::open(path).map_err(|e| Error::io(path, e))?;
-    let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
-    let mut buf = BufReader::new(file);
-    let raw = ::las::raw::Header::read_from(&mut buf).map_err(las_err(path))?;
-    let mut file = buf.into_inner();
-    let laz_end = validate(path, &mut file, file_len, &raw)?;
-    // The las crate takes the high bits of the point format as "compressed"
-    // and then lets laz read a chunk table; only a validated one may be read.
-    if laz_end.is_none() && raw.point_data_record_format & 0xC0 != 0 {
-        return Err(Error::malformed(
-            path,
-            "compressed point data without a valid laszip VLR",
-        ));
-    }
-    file.seek(SeekFrom::Start(0))
-        .map_err(|e| Error::io(path, e))?;
-    let limit = Arc::new(AtomicU64::new(u64::MAX));
-    let src = BufReader::new(Limited {
-        inner: file,
-        pos: 0,
-        limit: Arc::clone(&limit),
-    });
-    let n = raw_point_count(&raw);
-    let mut reader = if let Some(end) = laz_end {
-        let options = ::las::ReaderOptions::default().with_laz_parallelism(LazParallelism::No);
-        let reader = catch_quietly(|| ::las::Reader::with_options(src, options))
-            .map_err(|_| Error::malformed(path, "corrupt LAZ chunk table"))?
-            .map_err(las_err(path))?;
-        limit.store(end, Ordering::Relaxed);
-        reader
-    } else {
+/// decoded sequentially in batches (the parallel decoder allocates by the
+/// chunk table's counts, which are not checked; a lying point count
+/// allocates only what is decoded), no further than the end of the
+/// compressed data, and a panic of the decoder on damaged data is caught.
+pub(crate) struct PointStream {
+    path: std::path::PathBuf,
+    reader: ::las::Reader,
+    header: Header,
+    n: u64,
+    got: u64,
+    laz: bool,
+    points: PointData,
+    batch: u64,
+}
+
+impl PointStream {
+    /// Opens and validates `path`; decodes nothing yet.
+    pub(crate) fn open(path: &Path) -> Result<PointStream> {
+        let file = File::open(path).map_err(|e| Error::io(path, e))?;
+        let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+        let mut buf = BufReader::new(file);
+        let raw = ::las::raw::Header::read_from(&mut buf).map_err(las_err(path))?;
+        let mut file = buf.into_inner();
+        let laz_end = validate(path, &mut file, file_len, &raw)?;
+        // The las crate takes the high bits of the point format as
+        // "compressed" and then lets laz read a chunk table; only a
+        // validated one may be read.
+        if laz_end.is_none() && raw.point_data_record_format & 0xC0 != 0 {
+            return Err(Error::malformed(
+                path,
+                "compressed point data without a valid laszip VLR",
+            ));
+        }
+        file.seek(SeekFrom::Start(0))
+            .map_err(|e| Error::io(path, e))?;
+        let limit = Arc::new(AtomicU64::new(u64::MAX));
+        let src = BufReader::new(Limited {
+            inner: file,
+            pos: 0,
+            limit: Arc::clone(&limit),
+        });
+        let n = raw_point_count(&raw);
         // Never the parallel LAZ decoder, even if the las crate sees
         // compressed data the validation above did not: it allocates by
         // unchecked chunk-table counts.
         let options = ::las::ReaderOptions::default().with_laz_parallelism(LazParallelism::No);
-        catch_quietly(|| ::las::Reader::with_options(src, options))
-            .map_err(|_| Error::malformed(path, "corrupt LAS header or VLRs"))?
-            .map_err(las_err(path))?
-    };
-    let header = reader.header().clone();
-    if laz_end.is_none() && header.point_format().is_compressed {
-        return Err(Error::malformed(
-            path,
-            "compressed point data without a valid laszip VLR",
-        ));
+        let reader = if let Some(end) = laz_end {
+            let reader = catch_quietly(|| ::las::Reader::with_options(src, options))
+                .map_err(|_| Error::malformed(path, "corrupt LAZ chunk table"))?
+                .map_err(las_err(path))?;
+            limit.store(end, Ordering::Relaxed);
+            reader
+        } else {
+            catch_quietly(|| ::las::Reader::with_options(src, options))
+                .map_err(|_| Error::malformed(path, "corrupt LAS header or VLRs"))?
+                .map_err(las_err(path))?
+        };
+        let header = reader.header().clone();
+        if laz_end.is_none() && header.point_format().is_compressed {
+            return Err(Error::malformed(
+                path,
+                "compressed point data without a valid laszip VLR",
+            ));
+        }
+        let header = all_evlrs(path, header, &raw)?;
+        let points = PointDataBuilder::new().for_header(&header).build();
+        Ok(PointStream {
+            path: path.to_path_buf(),
+            reader,
+            header,
+            n,
+            got: 0,
+            laz: laz_end.is_some(),
+            points,
+            batch: LAZ_BATCH,
+        })
     }
-    let mut points = PointDataBuilder::new().for_header(&header).build();
-    let mut got = 0u64;
-    let corrupt = |got: u64, detail: String| {
-        Error::malformed(
-            path,
-            format!("corrupt LAZ data at point {got} of {n} (truncated or damaged chunk){detail}"),
-        )
-    };
-    while got < n {
-        let want = LAZ_BATCH.min(n - got);
-        let k = match catch_quietly(|| reader.fill_points(want, &mut points)) {
+
+    /// Batches of at most `n` points (at least 1).
+    pub(crate) fn with_batch(mut self, n: u64) -> PointStream {
+        self.batch = n.max(1);
+        self
+    }
+
+    /// The header, with every EVLR (the `las` crate reads only the first).
+    pub(crate) fn header(&self) -> &Header {
+        &self.header
+    }
+
+    /// The number of points the header announces.
+    pub(crate) fn len(&self) -> u64 {
+        self.n
+    }
+
+    /// The next batch of (at most [`LAZ_BATCH`], or the batch size set)
+    /// points; `None` after the
+    /// last. Fewer points than announced is an error.
+    pub(crate) fn next_batch(&mut self) -> Result<Option<&PointData>> {
+        let (path, n, got) = (&self.path, self.n, self.got);
+        if got >= n {
+            return Ok(None);
+        }
+        let corrupt = |detail: String| {
+            Error::malformed(
+                path,
+                format!(
+                    "corrupt LAZ data at point {got} of {n} (truncated or damaged chunk){detail}"
+                ),
+            )
+        };
+        let want = self.batch.min(n - got);
+        let (reader, points) = (&mut self.reader, &mut self.points);
+        let k = match catch_quietly(|| reader.fill_points(want, points)) {
             Ok(Ok(k)) => k,
-            Ok(Err(e)) if laz_end.is_some() => return Err(corrupt(got, format!(": {e}"))),
+            Ok(Err(e)) if self.laz => return Err(corrupt(format!(": {e}"))),
             Ok(Err(e)) => return Err(las_err(path)(e)),
             Err(e) => {
                 let msg = e
                     .downcast_ref::<&str>()
                     .map(|s| s.to_string())
                     .or_else(|| e.downcast_ref::<String>().cloned());
-                return Err(corrupt(
-                    got,
-                    msg.map_or(String::new(), |m| format!(": {m}")),
-                ));
+                return Err(corrupt(msg.map_or(String::new(), |m| format!(": {m}"))));
             }
         };
         if k == 0 {
-            break;
+            return Err(Error::malformed(
+                path,
+                format!("LAS header announces {n} points, read {got}"),
+            ));
         }
-        batch(&points)?;
-        got += k;
+        self.got += k;
+        Ok(Some(&self.points))
     }
-    if got != n {
-        return Err(Error::malformed(
-            path,
-            format!("LAS header announces {n} points, read {got}"),
-        ));
+}
+
+/// `header` with every EVLR of the file: the `las` crate reads only the
+/// first.
+fn all_evlrs(path: &Path, header: Header, raw: &::las::raw::Header) -> Result<Header> {
+    let Some(e) = raw.evlr.filter(|e| e.number_of_evlrs > 1) else {
+        return Ok(header);
+    };
+    let mut f = BufReader::new(File::open(path).map_err(|e| Error::io(path, e))?);
+    f.seek(SeekFrom::Start(e.start_of_first_evlr))
+        .map_err(|e| Error::io(path, e))?;
+    let mut evlrs = Vec::new();
+    for _ in 0..e.number_of_evlrs {
+        let v = ::las::raw::Vlr::read_from(&mut f, true).map_err(las_err(path))?;
+        evlrs.push(Vlr::new(v));
     }
-    Ok((header, raw, n))
+    let mut b = Builder::from(header);
+    b.evlrs = evlrs;
+    b.into_header().map_err(las_err(path))
+}
+
+/// Decodes a LAS/LAZ file in batches, handing each batch of points to
+/// `batch`; returns the header (every EVLR) and the number of points.
+fn stream_points(
+    path: &Path,
+    batch: &mut dyn FnMut(&PointData) -> Result<()>,
+) -> Result<(Header, u64)> {
+    let mut s = PointStream::open(path)?;
+    while let Some(pts) = s.next_batch()? {
+        batch(pts)?;
+    }
+    Ok((s.header, s.n))
 }
 
 /// The number of points a LAS/LAZ file's header announces, after the same
@@ -935,7 +1005,7 @@ pub fn for_each_position_batch(
     f: &mut dyn FnMut(&[[f64; 3]]) -> Result<()>,
 ) -> Result<u64> {
     let mut buf: Vec<[f64; 3]> = Vec::new();
-    let (_, _, n) = stream_points(path, &mut |pts| {
+    let (_, n) = stream_points(path, &mut |pts| {
         buf.clear();
         buf.extend(
             pts.x()
@@ -948,13 +1018,46 @@ pub fn for_each_position_batch(
     Ok(n)
 }
 
+/// Receives a batch of positions and the raw records they come from.
+pub(crate) type RecordSink<'a> = dyn FnMut(&[[f64; 3]], &[u8]) -> Result<()> + 'a;
+
+/// Streams the positions and the raw point records of a LAS/LAZ file in
+/// batches, validated as [`read`] validates them (the out-of-core engine
+/// caches both of a LAZ file, so that it is decoded once). Returns the
+/// number of points and the record length.
+pub(crate) fn for_each_record_batch(path: &Path, f: &mut RecordSink<'_>) -> Result<(u64, usize)> {
+    let mut buf: Vec<[f64; 3]> = Vec::new();
+    let (h, n) = stream_points(path, &mut |pts| {
+        buf.clear();
+        buf.extend(
+            pts.x()
+                .zip(pts.y())
+                .zip(pts.z())
+                .map(|((x, y), z)| [x, y, z]),
+        );
+        f(&buf, pts.raw_bytes())
+    })?;
+    Ok((n, h.point_format().len() as usize))
+}
+
+/// The positions of raw records, as the `las` crate computes them
+/// (`Transform::direct`: scale times the integer plus offset).
+pub(crate) fn record_positions(h: &Header, records: &[u8], out: &mut Vec<[f64; 3]>) {
+    let len = h.point_format().len() as usize;
+    let t = h.transforms();
+    out.clear();
+    out.extend(records.chunks_exact(len).map(|r| {
+        let at = |o: usize| i32::from_le_bytes([r[o], r[o + 1], r[o + 2], r[o + 3]]);
+        [t.x.direct(at(0)), t.y.direct(at(4)), t.z.direct(at(8))]
+    }));
+}
+
 pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, LasData)> {
     let mut bytes: Vec<u8> = Vec::new();
-    let (mut header, raw, n) = stream_points(path, &mut |pts| {
+    let (header, n) = stream_points(path, &mut |pts| {
         bytes.extend_from_slice(pts.raw_bytes());
         Ok(())
     })?;
-    let n_evlrs = raw.evlr.map_or(0, |e| e.number_of_evlrs);
     let points = PointDataBuilder::new()
         .with_format(*header.point_format())
         .with_transforms(*header.transforms())
@@ -965,22 +1068,6 @@ pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, LasData)> {
             path,
             format!("LAS header announces {n} points, read {}", points.len()),
         ));
-    }
-    // The `las` crate reads only the first EVLR; read all of them.
-    if n_evlrs > 1 {
-        if let Some(e) = raw.evlr {
-            let mut f = BufReader::new(File::open(path).map_err(|e| Error::io(path, e))?);
-            f.seek(SeekFrom::Start(e.start_of_first_evlr))
-                .map_err(|e| Error::io(path, e))?;
-            let mut evlrs = Vec::new();
-            for _ in 0..e.number_of_evlrs {
-                let v = ::las::raw::Vlr::read_from(&mut f, true).map_err(las_err(path))?;
-                evlrs.push(Vlr::new(v));
-            }
-            let mut b = Builder::from(header);
-            b.evlrs = evlrs;
-            header = b.into_header().map_err(las_err(path))?;
-        }
     }
     let positions: Vec<[f64; 3]> = points
         .x()
@@ -1106,7 +1193,74 @@ fn add_extra_fields(
 
 const CHUNK: usize = 1 << 18;
 
-/// Writes records produced by `fill(i, record)` to a new LAS/LAZ file.
+/// A `las::Writer` fed with raw records. `las::Writer` panics in `Drop` if
+/// closing fails, so an unfinished one is closed here, and leaked if that
+/// fails too.
+struct RecordWriter {
+    writer: Option<::las::Writer<BufWriter<File>>>,
+    format: PointFormat,
+    transforms: Vector<Transform>,
+}
+
+impl RecordWriter {
+    fn new(file: File, path: &Path, header: Header) -> Result<RecordWriter> {
+        let format = *header.point_format();
+        let transforms = *header.transforms();
+        let writer = ::las::Writer::new(BufWriter::with_capacity(1 << 20, file), header)
+            .map_err(las_err(path))?;
+        Ok(RecordWriter {
+            writer: Some(writer),
+            format,
+            transforms,
+        })
+    }
+
+    /// Appends whole records (`buf` holds a multiple of the record length).
+    fn write(&mut self, path: &Path, buf: Vec<u8>) -> Result<()> {
+        let pd = PointDataBuilder::new()
+            .with_format(self.format)
+            .with_transforms(self.transforms)
+            .build_from_bytes(buf)
+            .map_err(las_err(path))?;
+        match &mut self.writer {
+            Some(w) => w.write_points(&pd).map_err(las_err(path)),
+            None => Err(Error::io(
+                path,
+                std::io::Error::other("LAS writer already closed"),
+            )),
+        }
+    }
+
+    /// Closes the file (header counts and bounds, EVLRs) and hands it back.
+    fn finish(mut self, path: &Path) -> Result<File> {
+        let Some(mut w) = self.writer.take() else {
+            return Err(Error::io(
+                path,
+                std::io::Error::other("LAS writer already closed"),
+            ));
+        };
+        if let Err(e) = w.close() {
+            std::mem::forget(w);
+            return Err(las_err(path)(e));
+        }
+        let inner = w.into_inner().map_err(las_err(path))?;
+        inner
+            .into_inner()
+            .map_err(|e| Error::io(path, e.into_error()))
+    }
+}
+
+impl Drop for RecordWriter {
+    fn drop(&mut self) {
+        if let Some(mut w) = self.writer.take() {
+            if w.close().is_err() {
+                std::mem::forget(w);
+            }
+        }
+    }
+}
+
+/// Writes records produced by `fill(rows, records)` to a new LAS/LAZ file.
 fn write_records(
     file: File,
     path: &Path,
@@ -1114,97 +1268,103 @@ fn write_records(
     n: usize,
     mut fill: impl FnMut(std::ops::Range<usize>, &mut [u8]) -> Result<()>,
 ) -> Result<File> {
-    let format = *header.point_format();
-    let transforms = *header.transforms();
-    let len = format.len() as usize;
-    let mut writer = ::las::Writer::new(BufWriter::with_capacity(1 << 20, file), header)
-        .map_err(las_err(path))?;
-    let mut body = || -> Result<()> {
-        let mut start = 0;
-        while start < n {
-            let m = CHUNK.min(n - start);
-            let mut buf = vec![0u8; m * len];
-            fill(start..start + m, &mut buf)?;
-            let pd = PointDataBuilder::new()
-                .with_format(format)
-                .with_transforms(transforms)
-                .build_from_bytes(buf)
-                .map_err(las_err(path))?;
-            writer.write_points(&pd).map_err(las_err(path))?;
-            start += m;
-        }
-        Ok(())
-    };
-    let result = body().and_then(|()| writer.close().map_err(las_err(path)));
-    match result {
-        Ok(()) => {
-            let inner = writer.into_inner().map_err(las_err(path))?;
-            inner
-                .into_inner()
-                .map_err(|e| Error::io(path, e.into_error()))
-        }
-        Err(e) => {
-            // `las::Writer` panics in Drop if closing fails: close it now,
-            // and if that fails too, leak it rather than panic.
-            if writer.close().is_err() {
-                std::mem::forget(writer);
-            }
-            Err(e)
-        }
+    let len = header.point_format().len() as usize;
+    let mut w = RecordWriter::new(file, path, header)?;
+    let mut start = 0;
+    while start < n {
+        let m = CHUNK.min(n - start);
+        let mut buf = vec![0u8; m * len];
+        fill(start..start + m, &mut buf)?;
+        w.write(path, buf)?;
+        start += m;
     }
+    w.finish(path)
 }
 
-/// Writes a LAS/LAZ read from a LAS/LAZ file back with new positions.
-pub(crate) fn write_same(
-    file: File,
+/// What a same-format write changes in the records: the output header's
+/// layout, the new fields' offsets, and where replaced fields live.
+struct SameLayout {
+    t: Vector<Transform>,
+    old_len: usize,
+    new_len: usize,
+    new_offsets: Vec<usize>,
+    new_types: Vec<(String, ScalarType)>,
+    std: Vec<StdField>,
+    dims: Vec<ExtraDim>,
+}
+
+/// The output header of a same-format write of a file with header
+/// `input` (laszip VLR dropped, compression by the output, extra-bytes
+/// descriptors for the appended fields `new_types`).
+fn same_layout(
     path: &Path,
-    data: &LasData,
-    positions: &[[f64; 3]],
-    nf: &NewFields<'_>,
+    input: &Header,
+    new_types: Vec<(String, ScalarType)>,
     compress: bool,
-) -> Result<File> {
-    let mut b = Builder::from(data.header.clone());
+) -> Result<(Header, SameLayout)> {
+    let format_id = input.point_format().to_u8().map_err(las_err(path))?;
+    let std = std_fields(format_id);
+    let dims = parse_extra_dims(input);
+    let mut b = Builder::from(input.clone());
     b.vlrs.retain(|v| !::las::laz::is_laszip_vlr(v));
     b.evlrs.retain(|v| !::las::laz::is_laszip_vlr(v));
     b.point_format.is_compressed = compress;
-    let new_types: Vec<(String, ScalarType)> = nf
-        .appended
-        .iter()
-        .map(|(n, c)| (n.clone(), c.view().scalar_type()))
-        .collect();
     let new_offsets = if new_types.is_empty() {
         Vec::new()
     } else {
-        add_extra_fields(path, &mut b, &data.dims, &new_types)?
+        add_extra_fields(path, &mut b, &dims, &new_types)?
     };
     let header = b.into_header().map_err(las_err(path))?;
-    let t = *header.transforms();
-    check_positions(path, positions, &t)?;
-    enum Target<'a> {
-        Dim(&'a ExtraDim),
-        Std(StdField),
-    }
-    let overrides: Vec<(&str, Target<'_>, &Col<'_>)> = nf
-        .overrides
-        .iter()
-        .filter_map(|(name, col)| {
-            let target = match data.dim(name) {
-                Some(d) => Target::Dim(d),
-                None => Target::Std(data.std_field(name)?),
-            };
-            Some((name.as_str(), target, col))
-        })
-        .collect();
-    let old_len = data.points.record_len();
-    let new_len = header.point_format().len() as usize;
-    let src = data.points.raw_bytes();
-    write_records(file, path, header, positions.len(), |rows, buf| {
+    let layout = SameLayout {
+        t: *header.transforms(),
+        old_len: input.point_format().len() as usize,
+        new_len: header.point_format().len() as usize,
+        new_offsets,
+        new_types,
+        std,
+        dims,
+    };
+    Ok((header, layout))
+}
+
+impl SameLayout {
+    /// Fills the output records `buf` of the points `rows` from their input
+    /// records `src` and new `positions` (both for `rows` only); the
+    /// columns of `nf` are indexed from `col_base` (0 for whole columns,
+    /// `rows.start` for columns of just these rows).
+    #[allow(clippy::too_many_arguments)]
+    fn fill(
+        &self,
+        path: &Path,
+        src: &[u8],
+        positions: &[[f64; 3]],
+        nf: &NewFields<'_>,
+        rows: std::ops::Range<usize>,
+        col_base: usize,
+        buf: &mut [u8],
+    ) -> Result<()> {
+        enum Target<'a> {
+            Dim(&'a ExtraDim),
+            Std(StdField),
+        }
+        let overrides: Vec<(&str, Target<'_>, &Col<'_>)> = nf
+            .overrides
+            .iter()
+            .filter_map(|(name, col)| {
+                let target = match self.dims.iter().find(|d| d.name == *name && d.ty.is_some()) {
+                    Some(d) => Target::Dim(d),
+                    None => Target::Std(*self.std.iter().find(|f| f.name == name.as_str())?),
+                };
+                Some((name.as_str(), target, col))
+            })
+            .collect();
+        let (old_len, new_len) = (self.old_len, self.new_len);
         for (k, rec) in buf.chunks_exact_mut(new_len).enumerate() {
             let i = rows.start + k;
-            rec[..old_len].copy_from_slice(&src[i * old_len..(i + 1) * old_len]);
-            put_xyz(rec, &positions[i], &t);
+            rec[..old_len].copy_from_slice(&src[k * old_len..(k + 1) * old_len]);
+            put_xyz(rec, &positions[k], &self.t);
             for (name, target, col) in &overrides {
-                let v = col.view().num(i);
+                let v = col.view().num(i - col_base);
                 let ok = match target {
                     Target::Dim(d) => d.set(rec, v),
                     Target::Std(f) => f.set(rec, v),
@@ -1220,15 +1380,126 @@ pub(crate) fn write_same(
                 }
             }
         }
-        for ((name, col), (off, (_, ty))) in
-            nf.appended.iter().zip(new_offsets.iter().zip(&new_types))
+        let local = rows.start - col_base..rows.end - col_base;
+        for ((name, col), (off, (_, ty))) in nf
+            .appended
+            .iter()
+            .zip(self.new_offsets.iter().zip(&self.new_types))
         {
             let v = col.view();
-            v.encode_strided(*ty, rows.clone(), buf, new_len, *off, false)
-                .map_err(|i| unfit_value(path, name, i, v.num(i).to_f64(), "extra bytes"))?;
+            v.encode_strided(*ty, local.clone(), buf, new_len, *off, false)
+                .map_err(|i| {
+                    unfit_value(path, name, i + col_base, v.num(i).to_f64(), "extra bytes")
+                })?;
         }
         Ok(())
+    }
+}
+
+fn appended_types(nf: &NewFields<'_>) -> Vec<(String, ScalarType)> {
+    nf.appended
+        .iter()
+        .map(|(n, c)| (n.clone(), c.view().scalar_type()))
+        .collect()
+}
+
+/// Writes a LAS/LAZ read from a LAS/LAZ file back with new positions.
+pub(crate) fn write_same(
+    file: File,
+    path: &Path,
+    data: &LasData,
+    positions: &[[f64; 3]],
+    nf: &NewFields<'_>,
+    compress: bool,
+) -> Result<File> {
+    let (header, lay) = same_layout(path, &data.header, appended_types(nf), compress)?;
+    check_positions(path, positions, &lay.t)?;
+    let old_len = lay.old_len;
+    let src = data.points.raw_bytes();
+    write_records(file, path, header, positions.len(), |rows, buf| {
+        lay.fill(
+            path,
+            &src[rows.start * old_len..rows.end * old_len],
+            &positions[rows.clone()],
+            nf,
+            rows,
+            0,
+            buf,
+        )
     })
+}
+
+/// A same-format LAS/LAZ write fed with the input's records chunk by chunk,
+/// in point order (the out-of-core writer): the same bytes as
+/// [`write_same`] on the whole set.
+pub(crate) struct SameWriter {
+    lay: SameLayout,
+    w: RecordWriter,
+    done: usize,
+}
+
+impl SameWriter {
+    /// Starts the output: `input` is the input's header (every EVLR),
+    /// `shape` new fields with the names and types (any length) of those
+    /// every chunk will bring, `positions` all new positions (checked
+    /// against the output's scale and offset before anything is written,
+    /// as [`write_same`] does).
+    pub(crate) fn new(
+        file: File,
+        path: &Path,
+        input: &Header,
+        shape: &NewFields<'_>,
+        positions: &[[f64; 3]],
+        compress: bool,
+    ) -> Result<SameWriter> {
+        let (header, lay) = same_layout(path, input, appended_types(shape), compress)?;
+        check_positions(path, positions, &lay.t)?;
+        Ok(SameWriter {
+            w: RecordWriter::new(file, path, header)?,
+            lay,
+            done: 0,
+        })
+    }
+
+    /// Writes the next points: their input records, new positions, and
+    /// new-field columns of just these points.
+    pub(crate) fn write_chunk(
+        &mut self,
+        path: &Path,
+        src: &[u8],
+        positions: &[[f64; 3]],
+        nf: &NewFields<'_>,
+    ) -> Result<()> {
+        let m = positions.len();
+        if src.len() != m * self.lay.old_len {
+            return Err(Error::InvalidParameter {
+                name: "records",
+                what: format!("{} bytes of records for {m} points", src.len()),
+            });
+        }
+        let mut buf = vec![0u8; m * self.lay.new_len];
+        let rows = self.done..self.done + m;
+        self.lay
+            .fill(path, src, positions, nf, rows, self.done, &mut buf)?;
+        self.w.write(path, buf)?;
+        self.done += m;
+        Ok(())
+    }
+
+    /// Closes the output.
+    pub(crate) fn finish(self, path: &Path) -> Result<File> {
+        self.w.finish(path)
+    }
+}
+
+/// Whether a LAS file with header `h` has a field (standard or extra
+/// bytes) called `name`: a new field of that name replaces its values.
+pub(crate) fn header_has_field(h: &Header, name: &str) -> bool {
+    let std = h.point_format().to_u8().map(std_fields).unwrap_or_default();
+    std.iter().any(|f| f.name == name)
+        || parse_extra_dims(h)
+            .iter()
+            .any(|d| d.name == name && d.ty.is_some())
 }
 
 /// Scale and offset for one axis: a power of ten such that the half-extent

@@ -56,6 +56,7 @@
 
 pub mod las;
 pub mod ply;
+pub mod stream;
 pub mod xyz;
 
 mod column;
@@ -516,7 +517,7 @@ pub fn write(
 }
 
 /// A temporary output file, removed on drop unless committed.
-struct TempFile {
+pub(crate) struct TempFile {
     path: PathBuf,
     file: File,
     committed: bool,

@@ -20,7 +20,7 @@ use super::column::{decode_strided, get_num, put_num, Col, ColView, ColumnData, 
 use super::{unfit_value, write_err, NewFields};
 use crate::{Error, Result};
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::path::Path;
 
 /// A PLY body encoding.
@@ -780,25 +780,28 @@ fn appended_type(v: ColView<'_>) -> ScalarType {
     }
 }
 
-fn appended<'a>(name: &str, col: &'a Col<'a>) -> OutProp<'a> {
+fn appended<'a>(name: &str, col: &'a Col<'a>, t: Option<ScalarType>) -> OutProp<'a> {
     let v = col.view();
-    let t = appended_type(v);
+    let t = t.unwrap_or_else(|| appended_type(v));
     OutProp {
         name: name.to_string(),
         kind: OutKind::Scalar(t, t.ply_name().to_string(), v),
     }
 }
 
-/// Writes a PLY read from a PLY file back with new positions.
-pub(crate) fn write_same(
-    file: File,
+/// The vertex properties of a same-format write: the input's (positions
+/// new, replaced fields from `nf.overrides`), then `nf.appended`, typed by
+/// `types` when given (a streamed write types them over all points), else
+/// by their values.
+fn same_props<'a>(
     path: &Path,
-    data: &PlyData,
-    positions: &[[f64; 3]],
-    nf: &NewFields<'_>,
-) -> Result<File> {
+    vprops: &'a [PropDef],
+    vcols: &'a [VCol],
+    nf: &'a NewFields<'a>,
+    types: Option<&[ScalarType]>,
+) -> Result<Vec<OutProp<'a>>> {
     let mut props = Vec::new();
-    for (p, c) in data.vprops().iter().zip(&data.vcols) {
+    for (p, c) in vprops.iter().zip(vcols) {
         let over = nf.overrides.iter().find(|(n, _)| *n == p.name);
         let kind = match (&p.kind, c) {
             (PropKind::Scalar(t, tn), VCol::Pos(a)) => OutKind::Pos(*a, *t, tn.clone()),
@@ -842,9 +845,21 @@ pub(crate) fn write_same(
             kind,
         });
     }
-    for (name, col) in &nf.appended {
-        props.push(appended(name, col));
+    for (k, (name, col)) in nf.appended.iter().enumerate() {
+        props.push(appended(name, col, types.and_then(|t| t.get(k).copied())));
     }
+    Ok(props)
+}
+
+/// Writes a PLY read from a PLY file back with new positions.
+pub(crate) fn write_same(
+    file: File,
+    path: &Path,
+    data: &PlyData,
+    positions: &[[f64; 3]],
+    nf: &NewFields<'_>,
+) -> Result<File> {
+    let props = same_props(path, data.vprops(), &data.vcols, nf, None)?;
     write_ply(
         file,
         path,
@@ -874,7 +889,7 @@ pub(crate) fn write_cross(
         });
     }
     for (name, col) in fields {
-        props.push(appended(name, col));
+        props.push(appended(name, col, None));
     }
     let elements = [Element {
         name: "vertex".into(),
@@ -895,19 +910,16 @@ pub(crate) fn write_cross(
     )
 }
 
-#[allow(clippy::too_many_arguments)]
-fn write_ply(
-    file: File,
-    path: &Path,
+/// The header text of a write: `n` vertices with properties `props`.
+fn header_text(
     encoding: Encoding,
     version: &str,
     header: &[HeaderItem],
     elements: &[Element],
     vertex: usize,
     props: &[OutProp<'_>],
-    positions: &[[f64; 3]],
-) -> Result<File> {
-    let mut out = BufWriter::with_capacity(1 << 20, file);
+    n: usize,
+) -> String {
     let mut h = format!("ply\nformat {} {}\n", encoding.name(), version);
     for item in header {
         match item {
@@ -915,7 +927,7 @@ fn write_ply(
             HeaderItem::Comment(c) => h.push_str(&format!("comment {c}\n")),
             HeaderItem::ObjInfo(c) => h.push_str(&format!("obj_info {c}\n")),
             HeaderItem::Element(i) if *i == vertex => {
-                h.push_str(&format!("element vertex {}\n", positions.len()));
+                h.push_str(&format!("element vertex {n}\n"));
                 for p in props {
                     match &p.kind {
                         OutKind::Pos(_, _, tn) | OutKind::Scalar(_, tn, _) => {
@@ -954,20 +966,59 @@ fn write_ply(
         }
     }
     h.push_str("end_header\n");
+    h
+}
+
+/// Writes vertices (`positions` and the columns of `props`, rows from 0);
+/// `base` is the index of the first, for error messages.
+fn write_vertices(
+    out: &mut impl Write,
+    path: &Path,
+    encoding: Encoding,
+    props: &[OutProp<'_>],
+    positions: &[[f64; 3]],
+    base: usize,
+) -> Result<()> {
+    match encoding {
+        Encoding::Ascii => write_vertices_ascii(out, path, props, positions, base),
+        _ => write_vertices_binary(
+            out,
+            path,
+            props,
+            positions,
+            encoding == Encoding::BinaryBe,
+            base,
+        ),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_ply(
+    file: File,
+    path: &Path,
+    encoding: Encoding,
+    version: &str,
+    header: &[HeaderItem],
+    elements: &[Element],
+    vertex: usize,
+    props: &[OutProp<'_>],
+    positions: &[[f64; 3]],
+) -> Result<File> {
+    let mut out = BufWriter::with_capacity(1 << 20, file);
+    let h = header_text(
+        encoding,
+        version,
+        header,
+        elements,
+        vertex,
+        props,
+        positions.len(),
+    );
     out.write_all(h.as_bytes()).map_err(write_err(path))?;
     for item in header {
         if let HeaderItem::Element(i) = item {
             if *i == vertex {
-                match encoding {
-                    Encoding::Ascii => write_vertices_ascii(&mut out, path, props, positions)?,
-                    _ => write_vertices_binary(
-                        &mut out,
-                        path,
-                        props,
-                        positions,
-                        encoding == Encoding::BinaryBe,
-                    )?,
-                }
+                write_vertices(&mut out, path, encoding, props, positions, 0)?;
             } else {
                 out.write_all(&elements[*i].body).map_err(write_err(path))?;
             }
@@ -985,6 +1036,7 @@ fn write_vertices_binary(
     props: &[OutProp<'_>],
     positions: &[[f64; 3]],
     be: bool,
+    base: usize,
 ) -> Result<()> {
     let n = positions.len();
     let stride: Option<usize> = props
@@ -1010,7 +1062,7 @@ fn write_vertices_binary(
                     OutKind::Scalar(t, _, v) => v
                         .encode_strided(*t, rows.clone(), block, stride, off, be)
                         .map_err(|i| {
-                            unfit_value(path, &p.name, i, v.num(i).to_f64(), t.ply_name())
+                            unfit_value(path, &p.name, base + i, v.num(i).to_f64(), t.ply_name())
                         })?,
                     OutKind::List { .. } => unreachable!("fixed stride implies scalars"),
                 }
@@ -1036,7 +1088,7 @@ fn write_vertices_binary(
                         return Err(unfit_value(
                             path,
                             &p.name,
-                            i,
+                            base + i,
                             v.num(i).to_f64(),
                             t.ply_name(),
                         ));
@@ -1054,7 +1106,7 @@ fn write_vertices_binary(
                         return Err(unfit_value(
                             path,
                             &p.name,
-                            i,
+                            base + i,
                             (e - s) as f64,
                             count.ply_name(),
                         ));
@@ -1135,6 +1187,7 @@ fn write_vertices_ascii(
     path: &Path,
     props: &[OutProp<'_>],
     positions: &[[f64; 3]],
+    base: usize,
 ) -> Result<()> {
     let mut s = String::with_capacity(1 << 20);
     for (i, pos) in positions.iter().enumerate() {
@@ -1153,7 +1206,7 @@ fn write_vertices_ascii(
                         return Err(unfit_value(
                             path,
                             &p.name,
-                            i,
+                            base + i,
                             v.num(i).to_f64(),
                             t.ply_name(),
                         ));
@@ -1181,4 +1234,767 @@ fn write_vertices_ascii(
         }
     }
     out.write_all(s.as_bytes()).map_err(write_err(path))
+}
+
+// ---------------------------------------------------------------------------
+// Streaming: binary PLY memory-mapped, ASCII PLY read line by line (the
+// out-of-core engine's input and output pass; see `crate::io::stream`).
+
+/// A binary PLY file, memory-mapped: positions are decoded straight from
+/// the vertex records (fixed-stride records by offset, without decoding
+/// the other properties), chunk by chunk, with the same arithmetic as
+/// [`read`]. Pages behind the cursor are released (`madvise(DONTNEED)`):
+/// they belong to the page cache, and a scan of a large file should not
+/// leave all of it mapped into the process.
+pub(crate) struct PlyMap {
+    path: std::path::PathBuf,
+    map: memmap2::Mmap,
+    data: PlyData,
+    /// Byte range of each element's body.
+    ranges: Vec<(usize, usize)>,
+    /// The vertex record length, when it has no list property.
+    stride: Option<usize>,
+    be: bool,
+}
+
+/// Bytes of records processed between releases of mapped pages.
+const RELEASE_BYTES: usize = 64 << 20;
+
+/// The byte ranges of the elements of a binary body, with the errors of
+/// [`read_binary`] for a truncated or damaged one (the same checks, in the
+/// same order).
+fn binary_layout(
+    path: &Path,
+    bytes: &[u8],
+    mut pos: usize,
+    data: &PlyData,
+) -> Result<Vec<(usize, usize)>> {
+    let be = data.encoding == Encoding::BinaryBe;
+    let mut ranges = Vec::with_capacity(data.elements.len());
+    // As a run of `take`s of `size` bytes would fail: at the first that
+    // does not fit.
+    let skip_items = |pos: &mut usize, k: usize, size: usize, what: &str| -> Result<()> {
+        let room = bytes.len() - *pos;
+        match k.checked_mul(size).filter(|&l| l <= room) {
+            Some(l) => {
+                *pos += l;
+                Ok(())
+            }
+            None => {
+                *pos += room / size * size;
+                Err(truncated(path, what, size, *pos, bytes.len()))
+            }
+        }
+    };
+    for (ei, el) in data.elements.iter().enumerate() {
+        let n = el.count;
+        let start = pos;
+        if let Some(stride) = fixed_stride(&el.props) {
+            let len = n
+                .checked_mul(stride)
+                .filter(|&l| l <= bytes.len() - pos)
+                .ok_or_else(|| {
+                    truncated(path, &el.name, n.saturating_mul(stride), pos, bytes.len())
+                })?;
+            pos += len;
+        } else if ei == data.vertex {
+            for _ in 0..n {
+                for prop in &el.props {
+                    match &prop.kind {
+                        PropKind::Scalar(t, _) => skip_items(&mut pos, 1, t.size(), &prop.name)?,
+                        PropKind::List { count, item, .. } => {
+                            let k = list_len(path, bytes, &mut pos, *count, be, &prop.name)?;
+                            skip_items(&mut pos, k, item.size(), &prop.name)?;
+                        }
+                    }
+                }
+            }
+        } else {
+            for _ in 0..n {
+                for prop in &el.props {
+                    match prop.kind {
+                        PropKind::Scalar(t, _) => skip(path, bytes, &mut pos, t.size(), &el.name)?,
+                        PropKind::List { count, item, .. } => {
+                            let k = list_len(path, bytes, &mut pos, count, be, &el.name)?;
+                            let len = k.saturating_mul(item.size());
+                            skip(path, bytes, &mut pos, len, &el.name)?;
+                        }
+                    }
+                }
+            }
+        }
+        ranges.push((start, pos));
+    }
+    Ok(ranges)
+}
+
+/// Empty columns of the vertex properties, for `m` rows.
+fn empty_vcols(data: &PlyData, m: usize) -> Vec<VCol> {
+    data.vprops()
+        .iter()
+        .zip(&data.vcols)
+        .map(|(p, c)| match (c, &p.kind) {
+            (VCol::Pos(a), _) => VCol::Pos(*a),
+            (_, PropKind::Scalar(t, _)) => VCol::Scalar(ColumnData::with_capacity(*t, m)),
+            (_, PropKind::List { item, .. }) => VCol::List {
+                starts: vec![0],
+                items: ColumnData::with_capacity(*item, 0),
+            },
+        })
+        .collect()
+}
+
+impl PlyMap {
+    /// Maps `path` if it is a binary PLY (`None` for ASCII), checking the
+    /// header and the body's layout as [`read`] does.
+    pub(crate) fn open(path: &Path) -> Result<Option<PlyMap>> {
+        let file = File::open(path).map_err(|e| Error::io(path, e))?;
+        // SAFETY: a read-only map of a file we do not write; a concurrent
+        // truncation by another process would be the user's doing.
+        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io(path, e))?;
+        let _ = map.advise(memmap2::Advice::Sequential);
+        let (data, body) = parse_header(path, &map)?;
+        if data.encoding == Encoding::Ascii {
+            return Ok(None);
+        }
+        let ranges = binary_layout(path, &map, body, &data)?;
+        let stride = fixed_stride(data.vprops());
+        let be = data.encoding == Encoding::BinaryBe;
+        let m = PlyMap {
+            path: path.to_path_buf(),
+            map,
+            data,
+            ranges,
+            stride,
+            be,
+        };
+        m.release(0, m.map.len());
+        Ok(Some(m))
+    }
+
+    /// Number of vertices.
+    pub(crate) fn len(&self) -> usize {
+        self.data.elements[self.data.vertex].count
+    }
+
+    fn release(&self, from: usize, to: usize) {
+        let a = from / 4096 * 4096;
+        if to > a {
+            // SAFETY: a read-only file map: dropped pages are read again
+            // from the file if touched.
+            let _ = unsafe {
+                self.map.unchecked_advise_range(
+                    memmap2::UncheckedAdvice::DontNeed,
+                    a,
+                    to.min(self.map.len()) - a,
+                )
+            };
+        }
+    }
+
+    /// Decodes the `m` vertices whose records start at byte `at`: their
+    /// positions into `positions`, and when `cols` is given every other
+    /// property into it (as [`read_binary`] decodes them). Returns the
+    /// byte after the last record.
+    fn decode(
+        &self,
+        at: usize,
+        m: usize,
+        positions: &mut Vec<[f64; 3]>,
+        mut cols: Option<&mut Vec<VCol>>,
+    ) -> Result<usize> {
+        let (path, bytes, be) = (&self.path, &self.map[..], self.be);
+        let props = self.data.vprops();
+        positions.clear();
+        if let Some(c) = cols.as_deref_mut() {
+            *c = empty_vcols(&self.data, m);
+        }
+        if let Some(stride) = self.stride {
+            let block = &bytes[at..at + m * stride];
+            positions.resize(m, [0.0; 3]);
+            let mut off = 0;
+            for (k, p) in props.iter().enumerate() {
+                let PropKind::Scalar(t, _) = p.kind else {
+                    unreachable!("fixed stride implies scalars")
+                };
+                match (&self.data.vcols[k], cols.as_deref_mut()) {
+                    (VCol::Pos(a), _) => decode_axis(block, stride, off, t, be, *a, positions),
+                    (_, Some(c)) => {
+                        c[k] = VCol::Scalar(decode_strided(block, m, stride, off, t, be))
+                    }
+                    _ => {}
+                }
+                off += t.size();
+            }
+            return Ok(at + m * stride);
+        }
+        let mut pos = at;
+        for _ in 0..m {
+            let mut p = [0.0f64; 3];
+            for (k, prop) in props.iter().enumerate() {
+                let col = cols.as_deref_mut().map(|c| &mut c[k]);
+                match (&prop.kind, &self.data.vcols[k], col) {
+                    (PropKind::Scalar(t, _), VCol::Pos(a), _) => {
+                        p[*a] = take(path, bytes, &mut pos, *t, be, &prop.name)?.to_f64();
+                    }
+                    (PropKind::Scalar(t, _), _, Some(VCol::Scalar(c))) => {
+                        c.push_num(take(path, bytes, &mut pos, *t, be, &prop.name)?);
+                    }
+                    (PropKind::Scalar(t, _), _, _) => {
+                        skip(path, bytes, &mut pos, t.size(), &prop.name)?;
+                    }
+                    (PropKind::List { count, item, .. }, _, Some(VCol::List { starts, items })) => {
+                        let k = list_len(path, bytes, &mut pos, *count, be, &prop.name)?;
+                        for _ in 0..k {
+                            items.push_num(take(path, bytes, &mut pos, *item, be, &prop.name)?);
+                        }
+                        starts.push(items.len());
+                    }
+                    (PropKind::List { count, item, .. }, _, _) => {
+                        let k = list_len(path, bytes, &mut pos, *count, be, &prop.name)?;
+                        skip(
+                            path,
+                            bytes,
+                            &mut pos,
+                            k.saturating_mul(item.size()),
+                            &prop.name,
+                        )?;
+                    }
+                }
+            }
+            positions.push(p);
+        }
+        Ok(pos)
+    }
+
+    /// Calls `f(start, positions)` for consecutive chunks of `chunk`
+    /// vertices, in order.
+    pub(crate) fn for_each_position_chunk(
+        &self,
+        chunk: usize,
+        f: &mut super::stream::PositionSink<'_>,
+    ) -> Result<()> {
+        let n = self.len();
+        let (mut at, end) = self.ranges[self.data.vertex];
+        let mut released = at;
+        let mut buf = Vec::with_capacity(chunk);
+        let mut start = 0;
+        while start < n {
+            let m = chunk.min(n - start);
+            at = self.decode(at, m, &mut buf, None)?;
+            f(start as u64, &buf)?;
+            start += m;
+            if at - released >= RELEASE_BYTES {
+                self.release(released, at);
+                released = at;
+            }
+        }
+        self.release(released, end);
+        Ok(())
+    }
+}
+
+use super::stream::ChunkFields;
+
+/// Writes a PLY read from the PLY file `input` with positions `positions`
+/// and the new fields of `fields`, streaming: the same bytes as
+/// [`write_same`] after [`read`].
+pub(crate) fn write_streamed<'a>(
+    input: &Path,
+    output: &Path,
+    file: File,
+    positions: &[[f64; 3]],
+    fields: &dyn ChunkFields<'a>,
+) -> Result<File> {
+    let mut out = BufWriter::with_capacity(1 << 20, file);
+    if let Some(map) = PlyMap::open(input)? {
+        let data = &map.data;
+        let n = map.len();
+        if positions.len() != n {
+            return Err(Error::InvalidParameter {
+                name: "positions",
+                what: format!("{} positions for {n} points", positions.len()),
+            });
+        }
+        let native = |name: &str| data.has_scalar(name);
+        let shape = fields.shape(&native)?;
+        let types: Vec<ScalarType> = shape
+            .appended
+            .iter()
+            .map(|(_, c)| appended_type(c.view()))
+            .collect();
+        let cols0 = empty_vcols(data, 0);
+        let props = same_props(output, data.vprops(), &cols0, &shape, Some(&types))?;
+        let h = header_text(
+            data.encoding,
+            &data.version,
+            &data.header,
+            &data.elements,
+            data.vertex,
+            &props,
+            n,
+        );
+        out.write_all(h.as_bytes()).map_err(write_err(output))?;
+        for (ei, &(start, end)) in map.ranges.iter().enumerate() {
+            if ei != data.vertex {
+                out.write_all(&map.map[start..end])
+                    .map_err(write_err(output))?;
+                map.release(start, end);
+                continue;
+            }
+            let mut at = start;
+            let mut released = at;
+            let mut old = Vec::new();
+            let mut cols = Vec::new();
+            let mut i = 0;
+            while i < n {
+                let m = fields.chunk_points().min(n - i);
+                at = map.decode(at, m, &mut old, Some(&mut cols))?;
+                let nf = fields.chunk(i..i + m, &old, &native)?;
+                let props = same_props(output, data.vprops(), &cols, &nf, Some(&types))?;
+                write_vertices(
+                    &mut out,
+                    output,
+                    data.encoding,
+                    &props,
+                    &positions[i..i + m],
+                    i,
+                )?;
+                i += m;
+                if at - released >= RELEASE_BYTES {
+                    map.release(released, at);
+                    released = at;
+                }
+            }
+            map.release(released, end);
+        }
+    } else {
+        ascii_streamed(input, output, &mut out, positions, fields)?;
+    }
+    out.into_inner()
+        .map_err(|e| Error::io(output, e.into_error()))
+}
+
+/// The header of a PLY file read up to `end_header` (or 64 MiB, or the
+/// end), parsed; and a reader at the start of the body.
+fn stream_header(path: &Path) -> Result<(PlyData, usize, BufReader<File>)> {
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut r = BufReader::with_capacity(1 << 20, file);
+    let mut head = Vec::new();
+    loop {
+        let at = head.len();
+        let k = r
+            .read_until(b'\n', &mut head)
+            .map_err(|e| Error::io(path, e))?;
+        let line = String::from_utf8_lossy(&head[at..]);
+        if k == 0 || line.trim_end().split_ascii_whitespace().next() == Some("end_header") {
+            break;
+        }
+        if head.len() > 64 << 20 {
+            break;
+        }
+    }
+    let (data, body) = parse_header(path, &head)?;
+    // `parse_header` stops after the end_header line: what it read is
+    // exactly what was taken from the reader.
+    debug_assert_eq!(body, head.len());
+    let header_lines = head[..body].iter().filter(|&&b| b == b'\n').count();
+    Ok((data, header_lines, r))
+}
+
+/// Tokens of a text body read line by line, split as [`Tokens`] splits a
+/// whole text (`split('\n')` lines, counted, ASCII whitespace inside).
+struct LineTokens<R: BufRead> {
+    r: R,
+    buf: Vec<u8>,
+    spans: Vec<(usize, usize)>,
+    next: usize,
+    line: usize,
+    /// A piece is still to come (`split` yields one after the last `\n`).
+    more: bool,
+}
+
+impl<R: BufRead> LineTokens<R> {
+    fn new(r: R, header_lines: usize) -> Self {
+        LineTokens {
+            r,
+            buf: Vec::new(),
+            spans: Vec::new(),
+            next: 0,
+            line: header_lines,
+            more: true,
+        }
+    }
+
+    /// Reads the next line; `Ok(false)` at the end. An invalid UTF-8 line
+    /// is `Err(Some(line))`, a read error `Err(None)` with the error kept.
+    fn fetch(&mut self, path: &Path) -> Result<bool, LineError> {
+        if !self.more {
+            return Ok(false);
+        }
+        self.buf.clear();
+        let k = self
+            .r
+            .read_until(b'\n', &mut self.buf)
+            .map_err(|e| LineError::Io(Error::io(path, e)))?;
+        if k == 0 || self.buf.last() != Some(&b'\n') {
+            self.more = false;
+        } else {
+            self.buf.pop();
+        }
+        self.line += 1;
+        if std::str::from_utf8(&self.buf).is_err() {
+            return Err(LineError::Utf8(self.line));
+        }
+        self.spans.clear();
+        self.next = 0;
+        let mut i = 0;
+        let b = &self.buf;
+        while i < b.len() {
+            while i < b.len() && b[i].is_ascii_whitespace() {
+                i += 1;
+            }
+            let s = i;
+            while i < b.len() && !b[i].is_ascii_whitespace() {
+                i += 1;
+            }
+            if i > s {
+                self.spans.push((s, i));
+            }
+        }
+        Ok(true)
+    }
+
+    /// The next token and its line; `None` at the end of the text.
+    fn next_token(&mut self, path: &Path) -> Result<Option<Token>, LineError> {
+        loop {
+            if self.next < self.spans.len() {
+                self.next += 1;
+                return Ok(Some((self.spans[self.next - 1], self.line)));
+            }
+            if !self.fetch(path)? {
+                return Ok(None);
+            }
+        }
+    }
+
+    fn text(&self, span: (usize, usize)) -> &str {
+        // Checked UTF-8 in `fetch`; split at ASCII whitespace.
+        std::str::from_utf8(&self.buf[span.0..span.1]).unwrap_or("")
+    }
+
+    /// The line of the first invalid UTF-8 line left, reading to the end.
+    fn rest_utf8(&mut self, path: &Path) -> Result<Option<usize>> {
+        loop {
+            match self.fetch(path) {
+                Ok(true) => {}
+                Ok(false) => return Ok(None),
+                Err(LineError::Utf8(l)) => return Ok(Some(l)),
+                Err(LineError::Io(e)) => return Err(e),
+                Err(LineError::Parse(e)) => return Err(e),
+            }
+        }
+    }
+}
+
+/// A token's byte span in its line, and the line number.
+type Token = ((usize, usize), usize);
+
+/// Receives `(first vertex, positions, other properties)` per chunk.
+type VertexSink<'a> = dyn FnMut(usize, &[[f64; 3]], &[VCol]) -> Result<()> + 'a;
+
+enum LineError {
+    Utf8(usize),
+    Io(Error),
+    Parse(Error),
+}
+
+impl From<Error> for LineError {
+    fn from(e: Error) -> Self {
+        LineError::Parse(e)
+    }
+}
+
+/// The error [`read_ascii`] gives for an invalid UTF-8 body line.
+fn utf8_error(path: &Path, line: usize) -> Error {
+    malformed(
+        path,
+        format!("line {line}: PLY ascii body is not valid text (UTF-8)"),
+    )
+}
+
+/// Parses an ASCII PLY body element by element as [`read_ascii`] does:
+/// vertices in chunks of `chunk` to `on_vertices(start, positions,
+/// columns)` (`keep_cols`: decode the other properties too), the other
+/// elements as normalised token lines to `other` when given. The errors are
+/// [`read_ascii`]'s: a UTF-8 error anywhere in the body comes first (the
+/// rest is read to find one).
+fn ascii_body<R: BufRead>(
+    path: &Path,
+    data: &PlyData,
+    toks: &mut LineTokens<R>,
+    keep_cols: bool,
+    chunk: usize,
+    on_vertices: &mut VertexSink<'_>,
+    mut other: Option<(&mut dyn Write, &Path)>,
+) -> Result<()> {
+    let r = ascii_elements(path, data, toks, keep_cols, chunk, on_vertices, &mut other);
+    let first = match r {
+        Ok(()) => None,
+        Err(LineError::Utf8(l)) => return Err(utf8_error(path, l)),
+        Err(LineError::Io(e)) => return Err(e),
+        Err(LineError::Parse(e)) => Some(e),
+    };
+    if let Some(l) = toks.rest_utf8(path)? {
+        return Err(utf8_error(path, l));
+    }
+    first.map_or(Ok(()), Err)
+}
+
+fn ascii_elements<R: BufRead>(
+    path: &Path,
+    data: &PlyData,
+    toks: &mut LineTokens<R>,
+    keep_cols: bool,
+    chunk: usize,
+    on_vertices: &mut VertexSink<'_>,
+    other: &mut Option<(&mut dyn Write, &Path)>,
+) -> Result<(), LineError> {
+    for (ei, el) in data.elements.iter().enumerate() {
+        let next = |toks: &mut LineTokens<R>, prop: &str, inst: usize| {
+            toks.next_token(path)?.ok_or_else(|| {
+                LineError::Parse(malformed(
+                    path,
+                    format!(
+                        "line {}: expected a value for property '{prop}' of element '{}' number \
+                         {inst}, found the end of the file",
+                        toks.line, el.name
+                    ),
+                ))
+            })
+        };
+        let bad = |tok: &str, line: usize, t: ScalarType, prop: &str| {
+            LineError::Parse(malformed(
+                path,
+                format!(
+                    "line {line}: '{tok}' is not a valid {} (property '{prop}' of element '{}')",
+                    t.ply_name(),
+                    el.name
+                ),
+            ))
+        };
+        if ei == data.vertex {
+            let mut positions = Vec::with_capacity(chunk.min(el.count));
+            let mut start = 0;
+            while start < el.count {
+                let m = chunk.min(el.count - start);
+                positions.clear();
+                let mut cols = empty_vcols(data, if keep_cols { m } else { 0 });
+                for i in start..start + m {
+                    let mut p = [0.0f64; 3];
+                    for (prop, col) in el.props.iter().zip(cols.iter_mut()) {
+                        match (&prop.kind, col) {
+                            (PropKind::Scalar(t, _), VCol::Pos(a)) => {
+                                let (s, line) = next(toks, &prop.name, i)?;
+                                let tok = toks.text(s);
+                                // By the declared type: a `float` is an f32, as in binary files.
+                                let v = if *t == ScalarType::F32 {
+                                    tok.parse::<f32>().map(f64::from)
+                                } else {
+                                    tok.parse::<f64>()
+                                };
+                                p[*a] = v.map_err(|_| bad(tok, line, *t, &prop.name))?;
+                            }
+                            (PropKind::Scalar(t, _), VCol::Scalar(c)) => {
+                                let (s, line) = next(toks, &prop.name, i)?;
+                                let tok = toks.text(s);
+                                let ok = if keep_cols {
+                                    c.push_text(tok)
+                                } else {
+                                    let mut probe = ColumnData::with_capacity(*t, 0);
+                                    probe.push_text(tok)
+                                };
+                                if !ok {
+                                    return Err(bad(tok, line, *t, &prop.name));
+                                }
+                            }
+                            (PropKind::List { count, item, .. }, VCol::List { starts, items }) => {
+                                let (s, line) = next(toks, &prop.name, i)?;
+                                let tok = toks.text(s);
+                                let k: usize = tok
+                                    .parse()
+                                    .map_err(|_| bad(tok, line, *count, &prop.name))?;
+                                for _ in 0..k {
+                                    let (s, line) = next(toks, &prop.name, i)?;
+                                    let tok = toks.text(s);
+                                    let ok = if keep_cols {
+                                        items.push_text(tok)
+                                    } else {
+                                        let mut probe = ColumnData::with_capacity(*item, 0);
+                                        probe.push_text(tok)
+                                    };
+                                    if !ok {
+                                        return Err(bad(tok, line, *item, &prop.name));
+                                    }
+                                }
+                                starts.push(items.len());
+                            }
+                            _ => unreachable!("vertex columns match their declarations"),
+                        }
+                    }
+                    positions.push(p);
+                }
+                on_vertices(start, &positions, &cols)?;
+                start += m;
+            }
+        } else {
+            let mut out = String::new();
+            for i in 0..el.count {
+                let mut first = true;
+                let mut put = |tok: &str, out: &mut String| {
+                    if !first {
+                        out.push(' ');
+                    }
+                    first = false;
+                    out.push_str(tok);
+                };
+                for prop in &el.props {
+                    match &prop.kind {
+                        PropKind::Scalar(..) => {
+                            let (s, _) = next(toks, &prop.name, i)?;
+                            put(toks.text(s), &mut out);
+                        }
+                        PropKind::List { count, .. } => {
+                            let (s, line) = next(toks, &prop.name, i)?;
+                            let tok = toks.text(s);
+                            let k: usize = tok
+                                .parse()
+                                .map_err(|_| bad(tok, line, *count, &prop.name))?;
+                            put(tok, &mut out);
+                            for _ in 0..k {
+                                let (s, _) = next(toks, &prop.name, i)?;
+                                put(toks.text(s), &mut out);
+                            }
+                        }
+                    }
+                }
+                out.push('\n');
+                if out.len() >= 1 << 20 {
+                    if let Some((w, to)) = other.as_mut() {
+                        w.write_all(out.as_bytes())
+                            .map_err(|e| LineError::Io(Error::io(*to, e)))?;
+                    }
+                    out.clear();
+                }
+            }
+            if let Some((w, to)) = other.as_mut() {
+                w.write_all(out.as_bytes())
+                    .map_err(|e| LineError::Io(Error::io(*to, e)))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Streams the positions of an ASCII PLY file in chunks, parsed and
+/// checked as [`read`] parses and checks them; `f(n, positions)` with `n`
+/// the vertex count. Returns the count.
+pub(crate) fn ascii_positions(
+    path: &Path,
+    chunk: usize,
+    f: &mut super::stream::PositionSink<'_>,
+) -> Result<u64> {
+    let (data, header_lines, r) = stream_header(path)?;
+    if data.encoding != Encoding::Ascii {
+        return Err(Error::InvalidParameter {
+            name: "path",
+            what: format!("{} is a binary PLY (map it)", path.display()),
+        });
+    }
+    let n = data.elements[data.vertex].count as u64;
+    let mut toks = LineTokens::new(r, header_lines);
+    ascii_body(
+        path,
+        &data,
+        &mut toks,
+        false,
+        chunk,
+        &mut |_, pos, _| f(n, pos),
+        None,
+    )?;
+    Ok(n)
+}
+
+fn ascii_streamed<'a>(
+    input: &Path,
+    output: &Path,
+    out: &mut BufWriter<File>,
+    positions: &[[f64; 3]],
+    fields: &dyn ChunkFields<'a>,
+) -> Result<()> {
+    let (data, header_lines, r) = stream_header(input)?;
+    let n = data.elements[data.vertex].count;
+    if positions.len() != n {
+        return Err(Error::InvalidParameter {
+            name: "positions",
+            what: format!("{} positions for {n} points", positions.len()),
+        });
+    }
+    let native = |name: &str| data.has_scalar(name);
+    let shape = fields.shape(&native)?;
+    let types: Vec<ScalarType> = shape
+        .appended
+        .iter()
+        .map(|(_, c)| appended_type(c.view()))
+        .collect();
+    let cols0 = empty_vcols(&data, 0);
+    let props = same_props(output, data.vprops(), &cols0, &shape, Some(&types))?;
+    let h = header_text(
+        data.encoding,
+        &data.version,
+        &data.header,
+        &data.elements,
+        data.vertex,
+        &props,
+        n,
+    );
+    out.write_all(h.as_bytes()).map_err(write_err(output))?;
+    let mut toks = LineTokens::new(r, header_lines);
+    // Vertices and the other elements go to the same output, in order.
+    let out = std::cell::RefCell::new(out);
+    let mut on_vertices = |i: usize, old: &[[f64; 3]], cols: &[VCol]| -> Result<()> {
+        let m = old.len();
+        let nf = fields.chunk(i..i + m, old, &native)?;
+        let props = same_props(output, data.vprops(), cols, &nf, Some(&types))?;
+        write_vertices(
+            &mut **out.borrow_mut(),
+            output,
+            data.encoding,
+            &props,
+            &positions[i..i + m],
+            i,
+        )
+    };
+    let mut sink = OutSink(&out);
+    ascii_body(
+        input,
+        &data,
+        &mut toks,
+        true,
+        fields.chunk_points(),
+        &mut on_vertices,
+        Some((&mut sink, output)),
+    )
+}
+
+/// Writes to a shared output.
+struct OutSink<'r, 'w>(&'r std::cell::RefCell<&'w mut BufWriter<File>>);
+
+impl Write for OutSink<'_, '_> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.borrow_mut().write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.0.borrow_mut().flush()
+    }
 }

@@ -1,19 +1,33 @@
 //! Files in, file out, through the tiled engine: the CLI's out-of-core path.
 //!
-//! - Uncompressed LAS in: memory-mapped ([`super::las::LasMap`]); LAS out
-//!   without new fields: the input copied and patched in place.
-//! - LAZ in: streamed with the `las` crate once, its positions cached in a
-//!   file-backed array in the temp directory for the later passes.
-//! - Anything else (PLY, XYZ in; LAZ, PLY, XYZ out; new fields): through
-//!   [`crate::io::read`] / [`crate::io::write`], which hold the whole set in
-//!   memory — not yet bounded by the budget.
+//! Input, read without holding the set in memory:
+//! - uncompressed LAS: memory-mapped ([`super::las::LasMap`]);
+//! - binary PLY (either byte order, `float` or `double` coordinates, any
+//!   other properties): memory-mapped ([`PlyMap`]), positions decoded from
+//!   the records by offset;
+//! - LAZ, ASCII PLY, XYZ: decoded once (by the same parsers and checks as
+//!   [`crate::io::read`]); the positions written to a file in the temp
+//!   directory and mapped for the engine's passes; for LAZ the decoded raw
+//!   records too, so the output pass does not decode the file again.
+//!
+//! Mapped pages are released with `madvise(DONTNEED)` behind the cursor
+//! and after every pass: they are page cache, not the program's memory.
+//!
+//! Output, in point order, to a temp name renamed when complete:
+//! - LAS → LAS without new fields: the input copied and X, Y, Z patched;
+//! - LAS/LAZ → LAS/LAZ, PLY → PLY, XYZ → XYZ (new fields included): one
+//!   streaming pass over the input ([`crate::io::stream`]), a chunk at a
+//!   time, the bytes the in-memory writer would write;
+//! - cross-format (PLY → LAS, LAZ → XYZ, ...): [`crate::io::read`] and
+//!   [`crate::io::write`], which hold the whole set in memory — not yet
+//!   bounded by the budget.
 
 use super::engine::{self, Options, Outcome};
 use super::las::{write_patched, LasMap};
-use super::source::{PointSource, Slice};
-use super::store::Store;
+use super::source::{PointSource, Slice, CHUNK};
 use crate::core::geom::{self, Vec3};
 use crate::core::Params;
+use crate::io::stream::{self, LasRecords, StreamFields};
 use crate::io::{self, ExtraFields, Format};
 use crate::{Error, Result};
 use std::path::{Path, PathBuf};
@@ -69,37 +83,149 @@ pub fn needs_tiling(path: &Path, memory: u64, k: Option<usize>) -> Result<bool> 
     Ok(n.saturating_mul(per_point) > memory)
 }
 
-/// A LAZ file streamed once; its positions kept in a file-backed array.
+/// A binary PLY file, memory-mapped, as a [`PointSource`]: positions
+/// decoded straight from the vertex records, the mapped pages released
+/// behind the cursor ([`crate::io::ply::PlyMap`]).
+pub struct PlyMap(crate::io::ply::PlyMap);
+
+impl PlyMap {
+    /// Maps `path` if it is a binary PLY; `None` for an ASCII one (which is
+    /// streamed instead). Header and body layout errors are
+    /// [`crate::io::read`]'s.
+    pub fn open(path: &Path) -> Result<Option<PlyMap>> {
+        Ok(crate::io::ply::PlyMap::open(path)?.map(PlyMap))
+    }
+}
+
+impl PointSource for PlyMap {
+    fn len(&self) -> u64 {
+        self.0.len() as u64
+    }
+
+    fn for_each_chunk(&self, f: &mut dyn FnMut(u64, &[Vec3]) -> Result<()>) -> Result<()> {
+        self.0.for_each_position_chunk(CHUNK, f)
+    }
+}
+
+/// Positions written once, in point order, to a file in the temp
+/// directory (ordinary writes: a full disk is an error, not a fault on a
+/// mapped page), then mapped read-only.
+struct Positions {
+    map: Option<memmap2::Mmap>,
+    len: usize,
+}
+
+impl Positions {
+    /// Writes what `fill` hands to its sink to `path`.
+    fn write(
+        path: &Path,
+        fill: impl FnOnce(&mut dyn FnMut(&[Vec3]) -> Result<()>) -> Result<()>,
+    ) -> Result<Positions> {
+        use std::io::Write;
+        // Readable too: it is mapped when complete.
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(path)
+            .map_err(|e| Error::io(path, e))?;
+        let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
+        let mut len = 0usize;
+        let mut bytes = Vec::with_capacity(24 * CHUNK);
+        fill(&mut |batch| {
+            bytes.clear();
+            for p in batch {
+                for c in p {
+                    bytes.extend_from_slice(&c.to_ne_bytes());
+                }
+            }
+            len += batch.len();
+            w.write_all(&bytes).map_err(|e| Error::io(path, e))
+        })?;
+        let f = w
+            .into_inner()
+            .map_err(|e| Error::io(path, e.into_error()))?;
+        let map = if len == 0 {
+            None
+        } else {
+            // SAFETY: our own file in our private temp directory, complete
+            // and no longer written.
+            Some(unsafe { memmap2::Mmap::map(&f) }.map_err(|e| Error::io(path, e))?)
+        };
+        let p = Positions { map, len };
+        p.release();
+        Ok(p)
+    }
+
+    fn as_slice(&self) -> &[Vec3] {
+        match &self.map {
+            // SAFETY: the file holds `len` positions as native-endian f64
+            // triples (written above); the map is page aligned.
+            Some(m) => unsafe { std::slice::from_raw_parts(m.as_ptr() as *const Vec3, self.len) },
+            None => &[],
+        }
+    }
+
+    /// Drops our mapping of the pages (they stay in the page cache).
+    fn release(&self) {
+        if let Some(m) = &self.map {
+            // SAFETY: a read-only file map: dropped pages are read again
+            // from the file if touched.
+            let _ = unsafe { m.unchecked_advise(memmap2::UncheckedAdvice::DontNeed) };
+        }
+    }
+}
+
+/// An input streamed once (LAZ, ASCII PLY, XYZ); its positions kept in a
+/// file in the temp directory for the later passes, and for LAZ its
+/// decoded point records too, so that the output pass does not decode the
+/// file again.
 struct Cached {
-    store: Store<Vec3>,
+    positions: Positions,
+    /// The raw LAS records file, for LAZ.
+    records: Option<PathBuf>,
 }
 
 impl Cached {
     fn laz(path: &Path, dir: &Path) -> Result<Cached> {
-        // The header is read (and checked) by the streaming reader; the
-        // count sizes the store.
-        let n = crate::io::las::point_count(path)? as usize;
-        let mut store = Store::<Vec3>::file(&dir.join("input-positions"), n)?;
-        let out = store.as_mut_slice();
-        let mut at = 0usize;
-        crate::io::las::for_each_position_batch(path, &mut |batch| {
-            let end = (at + batch.len()).min(n);
-            out[at..end].copy_from_slice(&batch[..end - at]);
-            at += batch.len();
-            Ok(())
+        use std::io::Write;
+        let rec_path = dir.join("input-records");
+        let f = std::fs::File::create(&rec_path).map_err(|e| Error::io(&rec_path, e))?;
+        let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
+        let positions = Positions::write(&dir.join("input-positions"), |sink| {
+            crate::io::las::for_each_record_batch(path, &mut |pos, raw| {
+                w.write_all(raw).map_err(|e| Error::io(&rec_path, e))?;
+                sink(pos)
+            })
+            .map(|_| ())
         })?;
-        store.release(true);
-        Ok(Cached { store })
+        w.flush().map_err(|e| Error::io(&rec_path, e))?;
+        Ok(Cached {
+            positions,
+            records: Some(rec_path),
+        })
+    }
+
+    /// ASCII PLY or XYZ: parsed once, as [`crate::io::read`] parses it.
+    fn text(path: &Path, dir: &Path) -> Result<Cached> {
+        let positions = Positions::write(&dir.join("input-positions"), |sink| {
+            stream::text_positions(path, &mut |_, batch| sink(batch)).map(|_| ())
+        })?;
+        Ok(Cached {
+            positions,
+            records: None,
+        })
     }
 }
 
 impl PointSource for Cached {
     fn len(&self) -> u64 {
-        self.store.len() as u64
+        self.positions.len as u64
     }
     fn for_each_chunk(&self, f: &mut dyn FnMut(u64, &[Vec3]) -> Result<()>) -> Result<()> {
-        Slice(self.store.as_slice()).for_each_chunk(f)?;
-        self.store.release(true);
+        Slice(self.positions.as_slice()).for_each_chunk(f)?;
+        self.positions.release();
         Ok(())
     }
 }
@@ -122,34 +248,37 @@ pub fn denoise_file(job: &FileJob<'_>) -> Result<()> {
     }
     let extras_wanted = job.write_segment || job.write_normal || job.write_displacement;
     let progress = super::progress::Bars::new(job.quiet);
-    // Source: mapped LAS, cached LAZ, or the set in memory.
-    let mut set = None;
+    // Source: mapped LAS or binary PLY; LAZ, ASCII PLY and XYZ streamed
+    // once into a cache.
     let map = match in_format {
         Format::Las => Some(LasMap::open(job.input)?),
         _ => None,
     };
-    // The temp dir of a cached LAZ lives as long as the run.
-    let cache_dir = match in_format {
-        Format::Laz => Some(super::spill::TempDir::new(
-            options.spill_dir.as_deref().unwrap_or(Path::new(".")),
-        )?),
+    let mut ply_map = match in_format {
+        Format::Ply => PlyMap::open(job.input)?,
         _ => None,
+    };
+    let cache_dir = if map.is_none() && ply_map.is_none() {
+        Some(super::spill::TempDir::new(
+            options.spill_dir.as_deref().unwrap_or(Path::new(".")),
+        )?)
+    } else {
+        None
     };
     let cached = match (&cache_dir, in_format) {
         (Some(d), Format::Laz) => Some(Cached::laz(job.input, d.path())?),
+        (Some(d), _) => Some(Cached::text(job.input, d.path())?),
         _ => None,
     };
+    let cache_bytes = cache_dir.as_ref().map_or(0, |d| d.disk_usage());
     let read_seconds = start.elapsed().as_secs_f64();
-    let outcome: Outcome = if let Some(m) = &map {
-        engine::run(m, &job.params, &options, &progress)?
-    } else if let Some(c) = &cached {
-        engine::run(c, &job.params, &options, &progress)?
-    } else {
-        let s = io::read(job.input)?;
-        let o = engine::run(&Slice(s.positions()), &job.params, &options, &progress)?;
-        set = Some(s);
-        o
+    let source: &dyn PointSource = match (&map, &ply_map, &cached) {
+        (Some(m), _, _) => m,
+        (_, Some(p), _) => p,
+        (_, _, Some(c)) => c,
+        _ => unreachable!("one source per input format"),
     };
+    let outcome: Outcome = engine::run(source, &job.params, &options, &progress)?;
     if job.write_segment && outcome.labels.is_none() {
         return Err(Error::InvalidParameter {
             name: "write-segment",
@@ -160,14 +289,37 @@ pub fn denoise_file(job: &FileJob<'_>) -> Result<()> {
 
     let t = Instant::now();
     let positions = outcome.positions.as_slice();
-    let patched = map.is_some() && out_format == Format::Las && !extras_wanted;
-    if patched {
-        write_patched(map.as_ref().expect("checked"), job.output, positions)?;
+    let segment = if job.write_segment {
+        outcome.labels.as_ref().map(|l| l.as_slice())
     } else {
-        if set.is_none() {
-            set = Some(io::read(job.input)?);
-        }
-        let set = set.as_ref().expect("read above");
+        None
+    };
+    let normal = job.write_normal.then(|| outcome.normals.as_slice());
+    let written_by;
+    let patch = map
+        .as_ref()
+        .filter(|_| out_format == Format::Las && !extras_wanted);
+    if let Some(m) = patch {
+        written_by = "mmap patch";
+        write_patched(m, job.output, positions)?;
+    } else if stream::streams(in_format, out_format) {
+        written_by = "streamed";
+        // The mapped input's pages are not needed by the output pass.
+        drop(ply_map.take());
+        let fields = StreamFields {
+            segment,
+            normal,
+            displacement: job.write_displacement,
+        };
+        let records = match cached.as_ref().and_then(|c| c.records.as_deref()) {
+            Some(p) => LasRecords::Cached(p),
+            None => LasRecords::Decode,
+        };
+        stream::write_streamed(job.input, job.output, positions, &fields, records)?;
+    } else {
+        // Cross-format: the in-memory writer (see the module docs).
+        written_by = "io::write (in memory)";
+        let set = io::read(job.input)?;
         let displacement: Option<Vec<f64>> = job.write_displacement.then(|| {
             set.positions()
                 .iter()
@@ -176,15 +328,11 @@ pub fn denoise_file(job: &FileJob<'_>) -> Result<()> {
                 .collect()
         });
         let extras = ExtraFields {
-            segment: if job.write_segment {
-                outcome.labels.as_ref().map(|l| l.as_slice())
-            } else {
-                None
-            },
-            normal: job.write_normal.then(|| outcome.normals.as_slice()),
+            segment,
+            normal,
             displacement: displacement.as_deref(),
         };
-        io::write(job.output, set, positions, &extras)?;
+        io::write(job.output, &set, positions, &extras)?;
     }
     let write_seconds = t.elapsed().as_secs_f64();
     let (anon, file, hwm) = engine::rss();
@@ -233,7 +381,8 @@ pub fn denoise_file(job: &FileJob<'_>) -> Result<()> {
             "input": job.input,
             "output": job.output,
             "engine": "out-of-core",
-            "output_written_by": if patched { "mmap patch" } else { "io::write (in memory)" },
+            "output_written_by": written_by,
+            "input_cache_bytes": cache_bytes,
             "seconds_read": read_seconds,
             "seconds_write": write_seconds,
             "seconds_wall": wall,

@@ -53,10 +53,16 @@
 //!   (positions ×2, normals, labels: 80 bytes a point) and the input are
 //!   file-backed maps, released with `madvise(DONTNEED)` after each sweep or
 //!   scan; they are page cache, written back and dropped under pressure.
-//! - **Not yet bounded:** PLY/XYZ input and non-LAS output go through
-//!   [`crate::io::read`]/[`crate::io::write`], which hold the set in memory;
-//!   LAZ input is decoded once into a file-backed array, LAZ output uses
-//!   `io::write`.
+//! - **Input and output** ([`file`], [`crate::io::stream`]): LAS and binary
+//!   PLY are memory-mapped and their positions read from the records; LAZ,
+//!   ASCII PLY and XYZ are decoded once, their positions (and LAZ's raw
+//!   records) written to files in the temp directory. LAS → LAS patches a
+//!   copy; LAS/LAZ → LAS/LAZ, PLY → PLY and XYZ → XYZ, new fields included,
+//!   are written by one streaming pass over the input in point order, a
+//!   chunk of 65 536 points at a time, byte-identical to the in-memory
+//!   writer. **Not yet bounded:** cross-format outputs (e.g. PLY → LAS) go
+//!   through [`crate::io::read`]/[`crate::io::write`], which hold the set in
+//!   memory.
 //!
 //! Temp files live in a [`spill::TempDir`] removed on drop.
 
