@@ -193,40 +193,73 @@ pub struct Outcome {
 }
 
 /// One region as stored between sweeps.
+///
+/// Stored: the global ids, the interior count and the graph, whose rows the
+/// engine has already judged (a trusted row has a finite radius, an
+/// untrusted one an infinite radius, and the region's loaded box is
+/// [`UNBOUNDED`]), so one flag per row is all the radii say. Not stored: the
+/// input positions, which a sweep replaces by the current ones anyway.
 struct RegionState {
     ids: Vec<u64>,
-    /// Input positions (local): the graph's completeness is about them.
+    /// Input positions (local), while the region is being built; empty
+    /// when decoded.
     pos0: Vec<Vec3>,
     n_interior: usize,
-    loaded: Aabb,
     graph: KnnGraph,
+}
+
+/// Appends `v` as `W` byte planes (all first bytes, then all second bytes,
+/// ...): the high bytes of small numbers are runs of zeros that zstd's
+/// fastest levels compress to almost nothing.
+fn put_planes<const W: usize>(out: &mut Vec<u8>, v: impl ExactSizeIterator<Item = [u8; W]>) {
+    let n = v.len();
+    let at = out.len();
+    out.resize(at + n * W, 0);
+    let (_, planes) = out.split_at_mut(at);
+    for (i, bytes) in v.enumerate() {
+        for (b, &x) in bytes.iter().enumerate() {
+            planes[b * n + i] = x;
+        }
+    }
+}
+
+/// The `n` values of `W` byte planes at the front of `buf`.
+fn get_planes<const W: usize>(buf: &[u8], n: usize) -> impl Iterator<Item = [u8; W]> + '_ {
+    (0..n).map(move |i| std::array::from_fn(|b| buf[b * n + i]))
+}
+
+/// Neighbour `j` of row `i` as a zigzag delta: rows are in spatial order,
+/// so neighbours are near in index and the deltas small.
+#[inline]
+fn zigzag(i: usize, j: u32) -> u32 {
+    let d = j as i64 - i as i64;
+    ((d << 1) ^ (d >> 63)) as u32
+}
+
+#[inline]
+fn unzigzag(i: usize, z: u32) -> u32 {
+    let d = (z >> 1) as i64 ^ -((z & 1) as i64);
+    (i as i64 + d) as u32
 }
 
 impl RegionState {
     fn encode(&self) -> Vec<u8> {
         let n = self.ids.len();
         let k = self.graph.k;
-        let mut b = Vec::with_capacity(80 + n * (40 + 4 * k));
+        let mut b = Vec::with_capacity(24 + n * (9 + 4 * k));
         codec::put_u64(&mut b, n as u64);
         codec::put_u64(&mut b, self.n_interior as u64);
         codec::put_u64(&mut b, k as u64);
-        for v in self.loaded.min.iter().chain(&self.loaded.max) {
-            codec::put_f64(&mut b, *v);
-        }
-        for &id in &self.ids {
-            codec::put_u64(&mut b, id);
-        }
-        for p in &self.pos0 {
-            for &v in p {
-                codec::put_f64(&mut b, v);
-            }
-        }
-        for &j in &self.graph.neighbors {
-            codec::put_u32(&mut b, j);
-        }
-        for &r in &self.graph.radius2 {
-            codec::put_f64(&mut b, r);
-        }
+        put_planes(&mut b, self.ids.iter().map(|id| id.to_le_bytes()));
+        b.extend(self.graph.radius2.iter().map(|r| r.is_finite() as u8));
+        put_planes(
+            &mut b,
+            self.graph
+                .neighbors
+                .iter()
+                .enumerate()
+                .map(|(x, &j)| zigzag(x / k.max(1), j).to_le_bytes()),
+        );
         b
     }
 
@@ -235,34 +268,39 @@ impl RegionState {
             name: "tmp-dir",
             what: "a region state file in the temp directory is corrupt".into(),
         };
-        if buf.len() < 72 {
+        if buf.len() < 24 {
             return Err(bad());
         }
         let mut r = codec::Reader::new(buf);
         let n = r.u64() as usize;
         let n_interior = r.u64() as usize;
         let k = r.u64() as usize;
-        let need = 72 + n * (8 + 24 + 4 * k + 8);
+        let need = n
+            .checked_mul(9 + 4 * k)
+            .and_then(|x| x.checked_add(24))
+            .ok_or_else(bad)?;
         if buf.len() != need || n_interior > n {
             return Err(bad());
         }
-        let mut mm = [0.0; 6];
-        for v in &mut mm {
-            *v = r.f64();
+        let body = &buf[24..];
+        let ids: Vec<u64> = get_planes(body, n).map(u64::from_le_bytes).collect();
+        let body = &body[8 * n..];
+        let radius2: Vec<f64> = body[..n]
+            .iter()
+            .map(|&f| if f != 0 { 0.0 } else { f64::INFINITY })
+            .collect();
+        let body = &body[n..];
+        let neighbors: Vec<u32> = get_planes(body, n * k)
+            .enumerate()
+            .map(|(x, z)| unzigzag(x / k.max(1), u32::from_le_bytes(z)))
+            .collect();
+        if neighbors.iter().any(|&j| j as usize >= n) {
+            return Err(bad());
         }
-        let loaded = Aabb {
-            min: [mm[0], mm[1], mm[2]],
-            max: [mm[3], mm[4], mm[5]],
-        };
-        let ids = (0..n).map(|_| r.u64()).collect();
-        let pos0 = (0..n).map(|_| [r.f64(), r.f64(), r.f64()]).collect();
-        let neighbors = (0..n * k).map(|_| r.u32()).collect();
-        let radius2 = (0..n).map(|_| r.f64()).collect();
         Ok(RegionState {
             ids,
-            pos0,
+            pos0: Vec::new(),
             n_interior,
-            loaded,
             graph: KnnGraph {
                 k,
                 neighbors,
@@ -271,13 +309,15 @@ impl RegionState {
         })
     }
 
-    fn region(&self) -> Region {
+    /// The core's region over the state at the given positions (local
+    /// order), consuming the state.
+    fn into_region(self, positions: Vec<Vec3>) -> Region {
         Region::with_graph(
-            self.pos0.clone(),
-            self.ids.clone(),
+            positions,
+            self.ids,
             self.n_interior,
-            Some(self.loaded),
-            self.graph.clone(),
+            Some(UNBOUNDED),
+            self.graph,
         )
     }
 }
@@ -344,6 +384,14 @@ impl Shape {
         }
     }
 
+    /// The boxes and balls the shape is the union of.
+    fn primitives<'s>(&'s self, out: &mut Vec<&'s Shape>) {
+        match self {
+            Shape::Union(parts) => parts.iter().for_each(|p| p.primitives(out)),
+            _ => out.push(self),
+        }
+    }
+
     fn bbox(&self) -> Aabb {
         match self {
             Shape::Box(b) => *b,
@@ -363,6 +411,91 @@ impl Shape {
                     max: [-1.0; 3],
                 }),
         }
+    }
+}
+
+/// Loaded points bucketed in a uniform grid, so that the points of a small
+/// shape are found without testing every loaded point (a tile's fallback
+/// groups each gather theirs from the whole tile's points).
+struct PointGrid<'a> {
+    pos: &'a [Vec3],
+    cell: f64,
+    cells: HashMap<[i64; 3], Vec<u32>>,
+    /// Smallest and largest occupied cell per axis.
+    lo: [i64; 3],
+    hi: [i64; 3],
+}
+
+impl<'a> PointGrid<'a> {
+    fn new(pos: &'a [Vec3], cell: f64) -> PointGrid<'a> {
+        let cell = cell.max(f64::MIN_POSITIVE);
+        let mut cells: HashMap<[i64; 3], Vec<u32>> = HashMap::new();
+        let (mut lo, mut hi) = ([i64::MAX; 3], [i64::MIN; 3]);
+        for (i, p) in pos.iter().enumerate() {
+            let c = p.map(|v| (v / cell).floor() as i64);
+            for a in 0..3 {
+                lo[a] = lo[a].min(c[a]);
+                hi[a] = hi[a].max(c[a]);
+            }
+            cells.entry(c).or_default().push(i as u32);
+        }
+        PointGrid {
+            pos,
+            cell,
+            cells,
+            lo,
+            hi,
+        }
+    }
+
+    /// Indices of the points in `shape`, ascending (the order a scan of
+    /// all points would give them in).
+    fn gather(&self, shape: &Shape) -> Vec<u32> {
+        let mut parts = Vec::new();
+        shape.primitives(&mut parts);
+        let mut out = Vec::new();
+        for part in parts {
+            let b = part.bbox();
+            let c0: [i64; 3] = [0, 1, 2].map(|a| {
+                let v = (b.min[a] / self.cell).floor();
+                (if v.is_finite() { v as i64 } else { i64::MIN }).max(self.lo[a])
+            });
+            let c1: [i64; 3] = [0, 1, 2].map(|a| {
+                let v = (b.max[a] / self.cell).floor();
+                (if v.is_finite() { v as i64 } else { i64::MAX }).min(self.hi[a])
+            });
+            if (0..3).any(|a| c0[a] > c1[a]) {
+                continue;
+            }
+            let span: u128 = (0..3).map(|a| (c1[a] - c0[a] + 1) as u128).product();
+            let mut take = |idx: &[u32]| {
+                out.extend(
+                    idx.iter()
+                        .copied()
+                        .filter(|&i| part.holds(&self.pos[i as usize])),
+                );
+            };
+            if span > self.cells.len() as u128 {
+                for (c, idx) in &self.cells {
+                    if (0..3).all(|a| c0[a] <= c[a] && c[a] <= c1[a]) {
+                        take(idx);
+                    }
+                }
+            } else {
+                for z in c0[2]..=c1[2] {
+                    for y in c0[1]..=c1[1] {
+                        for x in c0[0]..=c1[0] {
+                            if let Some(idx) = self.cells.get(&[x, y, z]) {
+                                take(idx);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+        out
     }
 }
 
@@ -700,6 +833,27 @@ fn prefetch<T: Send>(
     })
 }
 
+/// Sorts the interior (`..n_int`) and the halo (`n_int..`) of loaded points
+/// each by Morton code: k-NN queries in spatial order run about three times
+/// faster than in scan-line order (DESIGN §4), and every later step reads
+/// neighbours that are near in memory. Results do not depend on the order
+/// (neighbourhoods are ordered by global index on ties, labels are smallest
+/// ids, bandwidth sums are exact).
+fn morton_sort(ids: &mut Vec<u64>, pos: &mut Vec<Vec3>, n_int: usize) {
+    let Some(bounds) = Aabb::of(pos.iter().copied()) else {
+        return;
+    };
+    let mut keyed: Vec<(u64, u32)> = pos
+        .par_iter()
+        .enumerate()
+        .map(|(i, &p)| (crate::core::morton_code(p, &bounds), i as u32))
+        .collect();
+    let (a, b) = keyed.split_at_mut(n_int);
+    rayon::join(|| a.par_sort_unstable(), || b.par_sort_unstable());
+    *ids = keyed.iter().map(|&(_, i)| ids[i as usize]).collect();
+    *pos = keyed.iter().map(|&(_, i)| pos[i as usize]).collect();
+}
+
 /// Bandwidth sums are exact integers: order-free.
 fn merge(a: BandwidthSum, b: BandwidthSum) -> BandwidthSum {
     a.merge(b)
@@ -957,7 +1111,9 @@ impl Engine<'_> {
         k_eff: usize,
         cap: f64,
     ) -> (Option<RegionState>, Vec<Failed>, Option<Aabb>) {
+        let tq = Instant::now();
         let index = NeighborIndex::new(lp, li);
+        let t_tree = tq.elapsed().as_secs_f64();
         let n = lp.len();
         // Position of each loaded point in the region (u32::MAX: not in it).
         let mut slot = vec![u32::MAX; n];
@@ -993,6 +1149,7 @@ impl Engine<'_> {
             }
         }
         drop(index);
+        let t_q = tq.elapsed().as_secs_f64();
         let k = k_got;
         let queried = exact.len();
         // The outer ring: inputs only.
@@ -1071,6 +1228,12 @@ impl Engine<'_> {
             })
             .collect();
         let passed = n_int - failed.len();
+        if debug() && n_int > 10000 {
+            eprintln!(
+                "region_from n={n} tree {t_tree:.3} queries {t_q:.3} total {:.3}",
+                tq.elapsed().as_secs_f64()
+            );
+        }
         if passed == 0 {
             return (None, failed, lacking);
         }
@@ -1093,14 +1256,13 @@ impl Engine<'_> {
                 ids,
                 pos0: pos,
                 n_interior: n_int,
-                loaded: UNBOUNDED,
                 graph,
             }
         } else {
             let mut order: Vec<u32> = (0..n_int as u32).filter(|&i| need[i as usize]).collect();
             order.extend((0..n_int as u32).filter(|&i| !need[i as usize]));
             order.extend(n_int as u32..members.len() as u32);
-            permute(ids, pos, graph, &order, passed, UNBOUNDED)
+            permute(ids, pos, graph, &order, passed)
         };
         (Some(state), failed, lacking)
     }
@@ -1116,14 +1278,15 @@ impl Engine<'_> {
         r: f64,
         k_eff: usize,
         ui: &[u64],
-        up: &[Vec3],
+        grid: &PointGrid,
     ) -> Option<(Shape, Aabb)> {
         let ball = Shape::Ball(p, r * (1.0 + 4.0 * RADIUS_SLACK) + 1e-9);
         let (mut li, mut lp) = (vec![id], vec![p]);
-        for (q, x) in ui.iter().zip(up) {
-            if *q != id && ball.holds(x) {
-                li.push(*q);
-                lp.push(*x);
+        for j in grid.gather(&ball) {
+            let q = ui[j as usize];
+            if q != id {
+                li.push(q);
+                lp.push(grid.pos[j as usize]);
             }
         }
         let g = NeighborIndex::new(&lp, &li).graph_of(&[0], k_eff);
@@ -1189,24 +1352,26 @@ impl Engine<'_> {
             let key = f.0 .1.map(|v| (v / cube).floor() as i64);
             groups.entry(key).or_default().push(f);
         }
-        let mut keys: Vec<[i64; 3]> = groups.keys().copied().collect();
-        keys.sort_unstable();
         let union = failed_bbox(&groups, 1.0, reach);
+        let mut keyed: Vec<([i64; 3], Vec<Failed>)> = groups.drain().collect();
+        keyed.sort_unstable_by_key(|(key, _)| *key);
         let (mut ui, mut up) = (Vec::new(), Vec::new());
         load(&union, &mut ui, &mut up)?;
         let widen = |b: Aabb, w: f64| Aabb {
             min: b.min.map(|v| v - w),
             max: b.max.map(|v| v + w),
         };
-        let mut pending: Vec<(Vec<Failed>, Shape)> = keys
-            .iter()
-            .map(|key| {
-                let group = groups.remove(key).unwrap_or_default();
+        // Groups are independent: each is built on its own, in parallel;
+        // their regions are handed on in group order.
+        let grid = PointGrid::new(&up, reach.max(self.diagonal() * 1e-9));
+        let mut pending: Vec<(Vec<Failed>, Shape)> = keyed
+            .into_par_iter()
+            .map(|(_, group)| {
                 let mut parts = Vec::new();
                 let mut near: Option<Aabb> = None;
                 for &((id, p), r) in &group {
                     let b = match (r > 0.0)
-                        .then(|| self.true_neighbours(id, p, r, k_eff, &ui, &up))
+                        .then(|| self.true_neighbours(id, p, r, k_eff, &ui, &grid))
                         .flatten()
                     {
                         Some((ball, nb)) => {
@@ -1225,6 +1390,7 @@ impl Engine<'_> {
                 (group, Shape::Union(parts))
             })
             .collect();
+        drop(grid);
         let mut round: i32 = 0;
         while !pending.is_empty() {
             // Every point of every shape must be in what was read.
@@ -1238,30 +1404,35 @@ impl Engine<'_> {
                 up.clear();
                 load(&all, &mut ui, &mut up)?;
             }
-            let mut next = Vec::new();
-            for (group, shape) in pending {
-                let mut li: Vec<u64> = group.iter().map(|f| f.0 .0).collect();
-                let mut lp: Vec<Vec3> = group.iter().map(|f| f.0 .1).collect();
-                let skip: HashSet<u64> = li.iter().copied().collect();
-                let sb = shape.bbox();
-                for (id, p) in ui.iter().zip(&up) {
-                    if (0..3).all(|a| p[a] >= sb.min[a] && p[a] <= sb.max[a])
-                        && shape.holds(p)
-                        && !skip.contains(id)
-                    {
-                        li.push(*id);
-                        lp.push(*p);
+            let grid = PointGrid::new(&up, reach.max(self.diagonal() * 1e-9));
+            let cap = reach * 2f64.powi(round);
+            let built: Vec<_> = pending
+                .into_par_iter()
+                .map(|(group, shape)| {
+                    let mut li: Vec<u64> = group.iter().map(|f| f.0 .0).collect();
+                    let mut lp: Vec<Vec3> = group.iter().map(|f| f.0 .1).collect();
+                    let skip: HashSet<u64> = li.iter().copied().collect();
+                    for j in grid.gather(&shape) {
+                        let id = ui[j as usize];
+                        if !skip.contains(&id) {
+                            li.push(id);
+                            lp.push(up[j as usize]);
+                        }
                     }
-                }
-                let n = group.len();
-                let (state, again, lacking) =
-                    self.region_from(&li, &lp, n, &shape, k_eff, reach * 2f64.powi(round));
+                    let n = group.len();
+                    let (state, again, lacking) = self.region_from(&li, &lp, n, &shape, k_eff, cap);
+                    (group, shape, li.len(), state, again, lacking)
+                })
+                .collect();
+            drop(grid);
+            let mut next = Vec::new();
+            for (group, shape, n_loaded, state, again, lacking) in built {
                 stats.1 += 1;
                 if debug() {
                     let bb = shape.bbox();
                     eprintln!(
-                        "fallback t={t} round={round} group={n} loaded={} kept={} failed={} extent={:?} r={:?}",
-                        li.len(),
+                        "fallback t={t} round={round} group={} loaded={n_loaded} kept={} failed={} extent={:?} r={:?}",
+                        group.len(),
                         state.as_ref().map_or(0, |s| s.ids.len()),
                         again.len(),
                         [0, 1, 2].map(|a| (bb.max[a] - bb.min[a]).round()),
@@ -1374,6 +1545,7 @@ impl Engine<'_> {
             prefetch(
                 this.plan.tiles.len(),
                 |t| {
+                    let tl = Instant::now();
                     let (mut li, mut lp) = this.read_tile(t)?;
                     let n_int = li.len();
                     let Some(bounds) = Aabb::of(lp.iter().copied()) else {
@@ -1382,23 +1554,29 @@ impl Engine<'_> {
                     let w =
                         (HOPS + 1) as f64 * 1.25 * this.radius_estimate(t, this.k_eff(settings.k));
                     let shape = Shape::Box(this.expand(&bounds, w));
+                    let tr = tl.elapsed().as_secs_f64();
                     this.load_shape(&shape, None, Some(t), None, &mut li, &mut lp)?;
+                    morton_sort(&mut li, &mut lp, n_int);
+                    if debug() {
+                        eprintln!(
+                            "load {t}: read_tile {tr:.3}s total {:.3}s n_int {n_int} loaded {}",
+                            tl.elapsed().as_secs_f64(),
+                            li.len()
+                        );
+                    }
                     Ok((li, lp, n_int, shape))
                 },
                 |t, (li, lp, n_int, shape)| {
                     let t0 = Instant::now();
                     let mut inner = 0.0f64;
-                    this.build_tile(t, li, lp, n_int, shape, settings.k, stats, &mut |st| {
+                    this.build_tile(t, li, lp, n_int, shape, settings.k, stats, &mut |mut st| {
                         let t1 = Instant::now();
-                        let mut r = st.region();
+                        let pos0 = std::mem::take(&mut st.pos0);
                         for i in 0..st.n_interior {
-                            cur_s[st.ids[i] as usize] = st.pos0[i];
+                            cur_s[st.ids[i] as usize] = pos0[i];
                         }
-                        if iterations > 0 {
-                            r.estimate_range();
-                            *sum = merge(*sum, r.bandwidth_terms());
-                        } else {
-                            let ranges = range::estimate(&st.pos0, &st.graph);
+                        if iterations == 0 {
+                            let ranges = range::estimate(&pos0, &st.graph);
                             for i in 0..st.n_interior {
                                 normals_s[st.ids[i] as usize] = ranges[i].n;
                             }
@@ -1407,12 +1585,17 @@ impl Engine<'_> {
                         let key = states.add_key();
                         let t2 = Instant::now();
                         let res = states.append(key, st.encode());
+                        let t3 = Instant::now();
+                        if iterations > 0 {
+                            let mut r = st.into_region(pos0);
+                            r.estimate_range();
+                            *sum = merge(*sum, r.bandwidth_terms());
+                        }
                         if debug() {
                             eprintln!(
-                                "  state n={} s0 {:.3}s store {:.3}s",
-                                st.ids.len(),
-                                t2.duration_since(t1).as_secs_f64(),
-                                t2.elapsed().as_secs_f64()
+                                "  state store {:.3}s s0 {:.3}s",
+                                t3.duration_since(t2).as_secs_f64(),
+                                t3.elapsed().as_secs_f64()
                             );
                         }
                         inner += t1.elapsed().as_secs_f64();
@@ -1468,34 +1651,35 @@ impl Engine<'_> {
                         RegionState::decode(block)
                     },
                     |_, st| {
-                        let mut r = st.region();
-                        r.positions = st.ids.iter().map(|&id| cur_s[id as usize]).collect();
+                        let positions = st.ids.iter().map(|&id| cur_s[id as usize]).collect();
+                        let n_interior = st.n_interior;
+                        let mut r = st.into_region(positions);
                         r.estimate_range();
                         r.filter_pass(&settings, bw, last);
                         let complete = r.complete();
-                        if let Some(i) = (0..st.n_interior).find(|&i| !complete[i]) {
+                        if let Some(i) = (0..n_interior).find(|&i| !complete[i]) {
                             return Err(Error::InvalidParameter {
                                 name: "out-of-core",
                                 what: format!(
                                     "internal: point {} incomplete in its region (halo rule out of date)",
-                                    st.ids[i]
+                                    r.ids[i]
                                 ),
                             });
                         }
-                        for i in 0..st.n_interior {
-                            next_s[st.ids[i] as usize] = r.positions[i];
+                        for i in 0..n_interior {
+                            next_s[r.ids[i] as usize] = r.positions[i];
                         }
                         if last {
-                            for i in 0..st.n_interior {
-                                normals_s[st.ids[i] as usize] = r.normals[i];
+                            for i in 0..n_interior {
+                                normals_s[r.ids[i] as usize] = r.normals[i];
                             }
                             if let (Some(ls), Some(rl)) = (labels_s.as_mut(), r.labels.as_ref()) {
-                                for i in 0..st.n_interior {
-                                    ls[st.ids[i] as usize] = rl[i];
+                                for i in 0..n_interior {
+                                    ls[r.ids[i] as usize] = rl[i];
                                 }
-                                for i in st.n_interior..st.ids.len() {
+                                for i in n_interior..r.ids.len() {
                                     {
-                                        codec::put_u64(&mut pair_buf, st.ids[i]);
+                                        codec::put_u64(&mut pair_buf, r.ids[i]);
                                         codec::put_u64(&mut pair_buf, rl[i]);
                                     }
                                 }
@@ -1507,7 +1691,7 @@ impl Engine<'_> {
                             r.estimate_range();
                             next_sum = merge(next_sum, r.bandwidth_terms());
                         }
-                        progress.advance(st.n_interior as u64);
+                        progress.advance(n_interior as u64);
                         Ok(())
                     },
                 )?;
@@ -1618,7 +1802,6 @@ fn permute(
     graph: KnnGraph,
     order: &[u32],
     n_interior: usize,
-    loaded: Aabb,
 ) -> RegionState {
     let n = order.len();
     let mut inv = vec![0u32; n];
@@ -1636,7 +1819,6 @@ fn permute(
         ids: order.iter().map(|&o| ids[o as usize]).collect(),
         pos0: order.iter().map(|&o| pos[o as usize]).collect(),
         n_interior,
-        loaded,
         graph: KnnGraph {
             k,
             neighbors,
