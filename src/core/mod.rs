@@ -256,6 +256,22 @@ impl Region {
         self.range_valid = hop(&self.valid, &self.graph);
     }
 
+    /// The range `p_i^r` of each point, as last estimated or set.
+    pub fn ranges(&self) -> &[Range] {
+        &self.ranges
+    }
+
+    /// Step 1 with ranges computed elsewhere at the current positions (out
+    /// of core: by the regions owning the points, which saw their whole
+    /// neighbourhoods). The spacing and the completeness flags are derived
+    /// as [`Region::estimate_range`] derives them.
+    pub fn set_ranges(&mut self, ranges: Vec<Range>) {
+        assert_eq!(ranges.len(), self.positions.len());
+        self.ranges = ranges;
+        self.spacing = range::mean_neighbor_distance(&self.positions, &self.graph);
+        self.range_valid = hop(&self.valid, &self.graph);
+    }
+
     /// This region's part of the automatic bandwidth: the exact sum of
     /// `L∞^i` over its interior points (those whose terms are complete).
     pub fn bandwidth_terms(&self) -> BandwidthSum {

@@ -164,6 +164,11 @@ impl BandwidthSum {
         (PAPER_K as f64 / k.max(1) as f64).sqrt().min(1.0)
     }
 
+    /// Number of points whose terms are in the sum.
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
     /// The sum of two partial sums (associative and commutative).
     pub fn merge(self, other: BandwidthSum) -> BandwidthSum {
         BandwidthSum {

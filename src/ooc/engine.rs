@@ -51,7 +51,7 @@ use super::store::Store;
 use crate::core::geom::{self, Vec3};
 use crate::core::neighbors::{KnnGraph, NeighborIndex};
 use crate::core::noise::{self, NoiseEstimate};
-use crate::core::range::{self, Bandwidth, BandwidthSum};
+use crate::core::range::{self, Bandwidth, BandwidthSum, Range};
 use crate::core::{Aabb, Clustering, Method, Params, Region, Settings};
 use crate::{Error, Result};
 use rayon::prelude::*;
@@ -417,40 +417,53 @@ impl Shape {
 /// Loaded points bucketed in a uniform grid, so that the points of a small
 /// shape are found without testing every loaded point (a tile's fallback
 /// groups each gather theirs from the whole tile's points).
-struct PointGrid<'a> {
-    pos: &'a [Vec3],
+struct PointGrid {
     cell: f64,
-    cells: HashMap<[i64; 3], Vec<u32>>,
+    /// Point indices sorted by cell.
+    sorted: Vec<u32>,
+    /// Each occupied cell's range in `sorted`.
+    cells: HashMap<[i64; 3], (u32, u32)>,
     /// Smallest and largest occupied cell per axis.
     lo: [i64; 3],
     hi: [i64; 3],
 }
 
-impl<'a> PointGrid<'a> {
-    fn new(pos: &'a [Vec3], cell: f64) -> PointGrid<'a> {
+impl PointGrid {
+    fn new(pos: &[Vec3], cell: f64) -> PointGrid {
         let cell = cell.max(f64::MIN_POSITIVE);
-        let mut cells: HashMap<[i64; 3], Vec<u32>> = HashMap::new();
+        let key = |p: &Vec3| p.map(|v| (v / cell).floor() as i64);
+        let mut keyed: Vec<([i64; 3], u32)> = pos
+            .par_iter()
+            .enumerate()
+            .map(|(i, p)| (key(p), i as u32))
+            .collect();
+        keyed.par_sort_unstable();
+        let mut cells = HashMap::new();
         let (mut lo, mut hi) = ([i64::MAX; 3], [i64::MIN; 3]);
-        for (i, p) in pos.iter().enumerate() {
-            let c = p.map(|v| (v / cell).floor() as i64);
-            for a in 0..3 {
-                lo[a] = lo[a].min(c[a]);
-                hi[a] = hi[a].max(c[a]);
+        let mut start = 0usize;
+        for i in 1..=keyed.len() {
+            if i == keyed.len() || keyed[i].0 != keyed[start].0 {
+                let c = keyed[start].0;
+                for a in 0..3 {
+                    lo[a] = lo[a].min(c[a]);
+                    hi[a] = hi[a].max(c[a]);
+                }
+                cells.insert(c, (start as u32, i as u32));
+                start = i;
             }
-            cells.entry(c).or_default().push(i as u32);
         }
         PointGrid {
-            pos,
             cell,
+            sorted: keyed.into_iter().map(|(_, i)| i).collect(),
             cells,
             lo,
             hi,
         }
     }
 
-    /// Indices of the points in `shape`, ascending (the order a scan of
-    /// all points would give them in).
-    fn gather(&self, shape: &Shape) -> Vec<u32> {
+    /// Indices of the points of `pos` (the positions the grid was built
+    /// on) in `shape`, ascending (the order a scan of all points gives).
+    fn gather(&self, pos: &[Vec3], shape: &Shape) -> Vec<u32> {
         let mut parts = Vec::new();
         shape.primitives(&mut parts);
         let mut out = Vec::new();
@@ -468,25 +481,26 @@ impl<'a> PointGrid<'a> {
                 continue;
             }
             let span: u128 = (0..3).map(|a| (c1[a] - c0[a] + 1) as u128).product();
-            let mut take = |idx: &[u32]| {
+            let mut take = |&(s, e): &(u32, u32)| {
                 out.extend(
-                    idx.iter()
+                    self.sorted[s as usize..e as usize]
+                        .iter()
                         .copied()
-                        .filter(|&i| part.holds(&self.pos[i as usize])),
+                        .filter(|&i| part.holds(&pos[i as usize])),
                 );
             };
             if span > self.cells.len() as u128 {
-                for (c, idx) in &self.cells {
+                for (c, range) in &self.cells {
                     if (0..3).all(|a| c0[a] <= c[a] && c[a] <= c1[a]) {
-                        take(idx);
+                        take(range);
                     }
                 }
             } else {
                 for z in c0[2]..=c1[2] {
                     for y in c0[1]..=c1[1] {
                         for x in c0[0]..=c1[0] {
-                            if let Some(idx) = self.cells.get(&[x, y, z]) {
-                                take(idx);
+                            if let Some(range) = self.cells.get(&[x, y, z]) {
+                                take(range);
                             }
                         }
                     }
@@ -496,6 +510,20 @@ impl<'a> PointGrid<'a> {
         out.sort_unstable();
         out.dedup();
         out
+    }
+}
+
+/// Loaded points with their grid.
+struct GriddedPoints {
+    ids: Vec<u64>,
+    pos: Vec<Vec3>,
+    grid: PointGrid,
+}
+
+impl GriddedPoints {
+    fn new(ids: Vec<u64>, pos: Vec<Vec3>, cell: f64) -> GriddedPoints {
+        let grid = PointGrid::new(&pos, cell);
+        GriddedPoints { ids, pos, grid }
     }
 }
 
@@ -517,10 +545,36 @@ struct Bins {
     /// Bounds of each tile's points (local).
     bounds: Vec<Option<Aabb>>,
     counts: Vec<u64>,
+    /// Bins decoded lately: a tile's load reads its bins and those around,
+    /// and the next tile, its neighbour in the plan, reads most of them again.
+    cache: std::sync::Mutex<BinCache>,
+}
+
+/// A decoded bin: ids and local positions.
+type Decoded = std::sync::Arc<(Vec<u64>, Vec<Vec3>)>;
+
+/// The last bins decoded, up to a number of points (least recently used
+/// out first).
+#[derive(Default)]
+struct BinCache {
+    capacity: usize,
+    held: usize,
+    order: std::collections::VecDeque<usize>,
+    map: HashMap<usize, Decoded>,
 }
 
 impl Bins {
-    fn read(&self, t: usize) -> Result<(Vec<u64>, Vec<Vec3>)> {
+    fn read(&self, t: usize) -> Result<Decoded> {
+        {
+            let mut c = self.cache.lock().unwrap_or_else(|p| p.into_inner());
+            if let Some(d) = c.map.get(&t).cloned() {
+                if let Some(at) = c.order.iter().position(|&x| x == t) {
+                    c.order.remove(at);
+                }
+                c.order.push_back(t);
+                return Ok(d);
+            }
+        }
         let n = self.counts[t] as usize;
         let mut ids = Vec::with_capacity(n);
         let mut pos = Vec::with_capacity(n);
@@ -531,7 +585,32 @@ impl Bins {
                 pos.push([r.f64(), r.f64(), r.f64()]);
             }
         }
-        Ok((ids, pos))
+        let d: Decoded = std::sync::Arc::new((ids, pos));
+        let mut c = self.cache.lock().unwrap_or_else(|p| p.into_inner());
+        if n <= c.capacity && !c.map.contains_key(&t) {
+            while c.held + n > c.capacity {
+                let Some(old) = c.order.pop_front() else {
+                    break;
+                };
+                if let Some(o) = c.map.remove(&old) {
+                    c.held -= o.0.len();
+                }
+            }
+            c.held += n;
+            c.order.push_back(t);
+            c.map.insert(t, d.clone());
+        }
+        Ok(d)
+    }
+
+    /// Empties the cache (its memory goes back to the sweeps).
+    fn forget(&self) {
+        let mut c = self.cache.lock().unwrap_or_else(|p| p.into_inner());
+        let capacity = c.capacity;
+        *c = BinCache {
+            capacity,
+            ..Default::default()
+        };
     }
 }
 
@@ -803,6 +882,11 @@ fn bin(
         blocks,
         bounds,
         counts,
+        // A sixteenth of the budget, at 32 bytes a decoded point.
+        cache: std::sync::Mutex::new(BinCache {
+            capacity: (memory / 16 / RECORD as u64) as usize,
+            ..Default::default()
+        }),
     })
 }
 
@@ -852,6 +936,44 @@ fn morton_sort(ids: &mut Vec<u64>, pos: &mut Vec<Vec3>, n_int: usize) {
     rayon::join(|| a.par_sort_unstable(), || b.par_sort_unstable());
     *ids = keyed.iter().map(|&(_, i)| ids[i as usize]).collect();
     *pos = keyed.iter().map(|&(_, i)| pos[i as usize]).collect();
+}
+
+/// A range as stored between sweeps.
+#[inline]
+fn pack_range(r: &Range) -> [f64; 4] {
+    [r.n[0], r.n[1], r.n[2], r.h]
+}
+
+#[inline]
+fn unpack_range(v: &[f64; 4]) -> Range {
+    Range {
+        n: [v[0], v[1], v[2]],
+        h: v[3],
+    }
+}
+
+/// The error when the state writer stopped (its own error is reported).
+fn writer_gone() -> Error {
+    Error::InvalidParameter {
+        name: "out-of-core",
+        what: "internal: the region state writer stopped".into(),
+    }
+}
+
+/// Every interior point of a region must give its bandwidth terms: a
+/// missing one would change the global bandwidth silently.
+fn check_terms(terms: &BandwidthSum, r: &Region) -> Result<()> {
+    if terms.count() == r.n_interior as u64 {
+        return Ok(());
+    }
+    Err(Error::InvalidParameter {
+        name: "out-of-core",
+        what: format!(
+            "internal: {} of {} interior points lack bandwidth terms (halo rule out of date)",
+            r.n_interior as u64 - terms.count().min(r.n_interior as u64),
+            r.n_interior
+        ),
+    })
 }
 
 /// Bandwidth sums are exact integers: order-free.
@@ -915,8 +1037,8 @@ impl Engine<'_> {
             if !intersects(tb, &b) {
                 continue;
             }
-            let (ti, tp) = self.bins.read(t)?;
-            for (id, p) in ti.into_iter().zip(tp) {
+            let d = self.bins.read(t)?;
+            for (&id, &p) in d.0.iter().zip(&d.1) {
                 if shape.holds(&p)
                     && !skip.is_some_and(|s| s.contains(&id))
                     && skip_tile
@@ -940,8 +1062,8 @@ impl Engine<'_> {
             if !(0..3).all(|a| bt.lo[a] < tile.hi[a] && tile.lo[a] < bt.hi[a]) {
                 continue;
             }
-            let (bi, bp) = self.bins.read(b)?;
-            for (id, p) in bi.into_iter().zip(bp) {
+            let d = self.bins.read(b)?;
+            for (&id, &p) in d.0.iter().zip(&d.1) {
                 if self.plan.cell_tile[g.index(g.cell_of(p))] as usize == t {
                     ids.push(id);
                     pos.push(p);
@@ -982,7 +1104,8 @@ impl Engine<'_> {
             prefetch(
                 nt,
                 |t| {
-                    let (ids, pos) = this.bins.read(t)?;
+                    let d = this.bins.read(t)?;
+                    let (ids, pos) = (d.0.clone(), d.1.clone());
                     let samples: Vec<(u64, Vec3)> = ids
                         .iter()
                         .zip(&pos)
@@ -1277,16 +1400,15 @@ impl Engine<'_> {
         p: Vec3,
         r: f64,
         k_eff: usize,
-        ui: &[u64],
-        grid: &PointGrid,
+        src: &GriddedPoints,
     ) -> Option<(Shape, Aabb)> {
         let ball = Shape::Ball(p, r * (1.0 + 4.0 * RADIUS_SLACK) + 1e-9);
         let (mut li, mut lp) = (vec![id], vec![p]);
-        for j in grid.gather(&ball) {
-            let q = ui[j as usize];
+        for j in src.grid.gather(&src.pos, &ball) {
+            let q = src.ids[j as usize];
             if q != id {
                 li.push(q);
-                lp.push(grid.pos[j as usize]);
+                lp.push(src.pos[j as usize]);
             }
         }
         let g = NeighborIndex::new(&lp, &li).graph_of(&[0], k_eff);
@@ -1326,26 +1448,24 @@ impl Engine<'_> {
             Shape::Box(b) => Some(*b),
             _ => None,
         };
-        let tile_points = (li, lp);
-        let load = |b: &Aabb, ui: &mut Vec<u64>, up: &mut Vec<Vec3>| -> Result<()> {
+        let reach = HOPS as f64 * 1.25 * self.radius_estimate(t, k_eff);
+        let cell = reach.max(self.diagonal() * 1e-9);
+        let tile_points = GriddedPoints::new(li, lp, cell);
+        // The points inside box `b`: the tile's, or read from the bins.
+        let fetch = |b: &Aabb| -> Result<Option<GriddedPoints>> {
             match tile_box {
-                Some(tb) if covers(&tb, b) => {
-                    for (id, p) in tile_points.0.iter().zip(&tile_points.1) {
-                        if (0..3).all(|a| p[a] >= b.min[a] && p[a] <= b.max[a]) {
-                            ui.push(*id);
-                            up.push(*p);
-                        }
-                    }
-                    Ok(())
+                Some(tb) if covers(&tb, b) => Ok(None),
+                _ => {
+                    let (mut ui, mut up) = (Vec::new(), Vec::new());
+                    self.load_shape(&Shape::Box(*b), None, None, None, &mut ui, &mut up)?;
+                    Ok(Some(GriddedPoints::new(ui, up, cell)))
                 }
-                _ => self.load_shape(&Shape::Box(*b), None, None, None, ui, up),
             }
         };
         // The rest, grouped by cubes a few reaches wide (an isolated outlier
         // gets its own group), each in a region made of its points' own
         // k-NN balls and a box around their true neighbours; a group that
         // still fails grows by exactly the balls its incomplete rows lack.
-        let reach = HOPS as f64 * 1.25 * self.radius_estimate(t, k_eff);
         let cube = 4.0 * reach.max(self.diagonal() * 1e-9);
         let mut groups: HashMap<[i64; 3], Vec<Failed>> = HashMap::new();
         for f in failed {
@@ -1355,15 +1475,14 @@ impl Engine<'_> {
         let union = failed_bbox(&groups, 1.0, reach);
         let mut keyed: Vec<([i64; 3], Vec<Failed>)> = groups.drain().collect();
         keyed.sort_unstable_by_key(|(key, _)| *key);
-        let (mut ui, mut up) = (Vec::new(), Vec::new());
-        load(&union, &mut ui, &mut up)?;
+        let extra = fetch(&union)?;
+        let src = extra.as_ref().unwrap_or(&tile_points);
         let widen = |b: Aabb, w: f64| Aabb {
             min: b.min.map(|v| v - w),
             max: b.max.map(|v| v + w),
         };
         // Groups are independent: each is built on its own, in parallel;
         // their regions are handed on in group order.
-        let grid = PointGrid::new(&up, reach.max(self.diagonal() * 1e-9));
         let mut pending: Vec<(Vec<Failed>, Shape)> = keyed
             .into_par_iter()
             .map(|(_, group)| {
@@ -1371,7 +1490,7 @@ impl Engine<'_> {
                 let mut near: Option<Aabb> = None;
                 for &((id, p), r) in &group {
                     let b = match (r > 0.0)
-                        .then(|| self.true_neighbours(id, p, r, k_eff, &ui, &grid))
+                        .then(|| self.true_neighbours(id, p, r, k_eff, src))
                         .flatten()
                     {
                         Some((ball, nb)) => {
@@ -1390,7 +1509,7 @@ impl Engine<'_> {
                 (group, Shape::Union(parts))
             })
             .collect();
-        drop(grid);
+        drop(extra);
         let mut round: i32 = 0;
         while !pending.is_empty() {
             // Every point of every shape must be in what was read.
@@ -1399,12 +1518,8 @@ impl Engine<'_> {
                 .map(|(_, s)| s.bbox())
                 .reduce(|a, b| bbox_union(&a, &b))
                 .expect("non-empty");
-            if round > 0 || !covers(&union, &all) {
-                ui.clear();
-                up.clear();
-                load(&all, &mut ui, &mut up)?;
-            }
-            let grid = PointGrid::new(&up, reach.max(self.diagonal() * 1e-9));
+            let extra = fetch(&all)?;
+            let src = extra.as_ref().unwrap_or(&tile_points);
             let cap = reach * 2f64.powi(round);
             let built: Vec<_> = pending
                 .into_par_iter()
@@ -1412,11 +1527,11 @@ impl Engine<'_> {
                     let mut li: Vec<u64> = group.iter().map(|f| f.0 .0).collect();
                     let mut lp: Vec<Vec3> = group.iter().map(|f| f.0 .1).collect();
                     let skip: HashSet<u64> = li.iter().copied().collect();
-                    for j in grid.gather(&shape) {
-                        let id = ui[j as usize];
+                    for j in src.grid.gather(&src.pos, &shape) {
+                        let id = src.ids[j as usize];
                         if !skip.contains(&id) {
                             li.push(id);
-                            lp.push(up[j as usize]);
+                            lp.push(src.pos[j as usize]);
                         }
                     }
                     let n = group.len();
@@ -1424,7 +1539,7 @@ impl Engine<'_> {
                     (group, shape, li.len(), state, again, lacking)
                 })
                 .collect();
-            drop(grid);
+            drop(extra);
             let mut next = Vec::new();
             for (group, shape, n_loaded, state, again, lacking) in built {
                 stats.1 += 1;
@@ -1526,6 +1641,27 @@ impl Engine<'_> {
         } else {
             None
         };
+        // The ranges of the current positions, written by each point's own
+        // region (where its neighbourhood is complete) at the end of a
+        // sweep, read by every region holding the point in the next: step 1
+        // is computed once per pass, as in memory, not again at the start
+        // of each sweep.
+        let range_store = |name: &str| -> Result<Store<[f64; 4]>> {
+            match &dir {
+                Some(d) => Store::file(&d.join(name), n),
+                None => Store::anon(n),
+            }
+        };
+        let mut ranges_cur = if iterations > 0 {
+            range_store("ranges-a")?
+        } else {
+            Store::anon(0)?
+        };
+        let mut ranges_next = if iterations > 1 {
+            range_store("ranges-b")?
+        } else {
+            Store::anon(0)?
+        };
         // Region states are written once and read every sweep, on the critical
         // path: zstd's fast negative level.
         let mut states = Blocks::new(dir.as_deref(), "regions", 0)?.with_level(-3);
@@ -1538,81 +1674,97 @@ impl Engine<'_> {
         {
             let this = &self;
             let cur_s = cur.as_mut_slice();
+            let ranges_s = ranges_cur.as_mut_slice();
             let normals_s = normals.as_mut_slice();
             let states = &mut states;
             let stats = &mut stats;
             let sum = &mut sum;
-            prefetch(
-                this.plan.tiles.len(),
-                |t| {
-                    let tl = Instant::now();
-                    let (mut li, mut lp) = this.read_tile(t)?;
-                    let n_int = li.len();
-                    let Some(bounds) = Aabb::of(lp.iter().copied()) else {
-                        return Ok((li, lp, 0, Shape::Box(UNBOUNDED)));
-                    };
-                    let w =
-                        (HOPS + 1) as f64 * 1.25 * this.radius_estimate(t, this.k_eff(settings.k));
-                    let shape = Shape::Box(this.expand(&bounds, w));
-                    let tr = tl.elapsed().as_secs_f64();
-                    this.load_shape(&shape, None, Some(t), None, &mut li, &mut lp)?;
-                    morton_sort(&mut li, &mut lp, n_int);
-                    if debug() {
-                        eprintln!(
-                            "load {t}: read_tile {tr:.3}s total {:.3}s n_int {n_int} loaded {}",
-                            tl.elapsed().as_secs_f64(),
-                            li.len()
-                        );
-                    }
-                    Ok((li, lp, n_int, shape))
-                },
-                |t, (li, lp, n_int, shape)| {
-                    let t0 = Instant::now();
-                    let mut inner = 0.0f64;
-                    this.build_tile(t, li, lp, n_int, shape, settings.k, stats, &mut |mut st| {
-                        let t1 = Instant::now();
-                        let pos0 = std::mem::take(&mut st.pos0);
-                        for i in 0..st.n_interior {
-                            cur_s[st.ids[i] as usize] = pos0[i];
-                        }
-                        if iterations == 0 {
-                            let ranges = range::estimate(&pos0, &st.graph);
-                            for i in 0..st.n_interior {
-                                normals_s[st.ids[i] as usize] = ranges[i].n;
-                            }
-                        }
-                        progress.advance(st.n_interior as u64);
+            // States are encoded, compressed and written by their own
+            // thread, beside the next region's k-NN work; a bounded channel
+            // of one keeps at most two copies in memory.
+            std::thread::scope(|s| -> Result<()> {
+                let (tx, rx) = crossbeam::channel::bounded::<RegionState>(1);
+                let writer = s.spawn(move || -> Result<()> {
+                    for st in rx {
                         let key = states.add_key();
-                        let t2 = Instant::now();
-                        let res = states.append(key, st.encode());
-                        let t3 = Instant::now();
-                        if iterations > 0 {
-                            let mut r = st.into_region(pos0);
-                            r.estimate_range();
-                            *sum = merge(*sum, r.bandwidth_terms());
-                        }
-                        if debug() {
-                            eprintln!(
-                                "  state store {:.3}s s0 {:.3}s",
-                                t3.duration_since(t2).as_secs_f64(),
-                                t3.elapsed().as_secs_f64()
-                            );
-                        }
-                        inner += t1.elapsed().as_secs_f64();
-                        res
-                    })?;
-                    if debug() {
-                        eprintln!(
-                            "tile {t}: build {:.3}s (of which s0+store {:.3}s)",
-                            t0.elapsed().as_secs_f64(),
-                            inner
-                        );
+                        states.append(key, st.encode())?;
                     }
                     Ok(())
-                },
-            )?;
+                });
+                let built = prefetch(
+                    this.plan.tiles.len(),
+                    |t| {
+                        let (mut li, mut lp) = this.read_tile(t)?;
+                        let n_int = li.len();
+                        let Some(bounds) = Aabb::of(lp.iter().copied()) else {
+                            return Ok((li, lp, 0, Shape::Box(UNBOUNDED)));
+                        };
+                        let w = (HOPS + 1) as f64
+                            * 1.25
+                            * this.radius_estimate(t, this.k_eff(settings.k));
+                        let shape = Shape::Box(this.expand(&bounds, w));
+                        this.load_shape(&shape, None, Some(t), None, &mut li, &mut lp)?;
+                        morton_sort(&mut li, &mut lp, n_int);
+                        Ok((li, lp, n_int, shape))
+                    },
+                    |t, (li, lp, n_int, shape)| {
+                        let t0 = Instant::now();
+                        this.build_tile(
+                            t,
+                            li,
+                            lp,
+                            n_int,
+                            shape,
+                            settings.k,
+                            stats,
+                            &mut |mut st| {
+                                let pos0 = std::mem::take(&mut st.pos0);
+                                for i in 0..st.n_interior {
+                                    cur_s[st.ids[i] as usize] = pos0[i];
+                                }
+                                if iterations == 0 {
+                                    let ranges = range::estimate(&pos0, &st.graph);
+                                    for i in 0..st.n_interior {
+                                        normals_s[st.ids[i] as usize] = ranges[i].n;
+                                    }
+                                }
+                                progress.advance(st.n_interior as u64);
+                                if iterations == 0 {
+                                    return tx.send(st).map_err(|_| writer_gone());
+                                }
+                                let copy = RegionState {
+                                    ids: st.ids.clone(),
+                                    pos0: Vec::new(),
+                                    n_interior: st.n_interior,
+                                    graph: st.graph.clone(),
+                                };
+                                tx.send(copy).map_err(|_| writer_gone())?;
+                                let mut r = st.into_region(pos0);
+                                r.estimate_range();
+                                let terms = r.bandwidth_terms();
+                                check_terms(&terms, &r)?;
+                                *sum = merge(*sum, terms);
+                                let rs = r.ranges();
+                                for i in 0..r.n_interior {
+                                    ranges_s[r.ids[i] as usize] = pack_range(&rs[i]);
+                                }
+                                Ok(())
+                            },
+                        )?;
+                        if debug() {
+                            eprintln!("tile {t}: build {:.3}s", t0.elapsed().as_secs_f64());
+                        }
+                        Ok(())
+                    },
+                );
+                drop(tx);
+                // The writer's own error (a full disk) explains a closed channel.
+                let written = writer.join().unwrap_or_else(|_| Err(writer_gone()));
+                written.and(built)
+            })?;
         }
         progress.end();
+        self.bins.forget();
         self.report.reprocessed_points = stats.0;
         self.report.fallback_regions = stats.1;
         self.report.loaded_points = stats.2;
@@ -1636,6 +1788,8 @@ impl Engine<'_> {
             {
                 let cur_s = cur.as_slice();
                 let next_s = next.as_mut_slice();
+                let ranges_s = ranges_cur.as_slice();
+                let ranges_next_s = ranges_next.as_mut_slice();
                 let normals_s = normals.as_mut_slice();
                 let mut labels_s = labels.as_mut().map(|l| l.as_mut_slice());
                 let states = &states;
@@ -1653,8 +1807,13 @@ impl Engine<'_> {
                     |_, st| {
                         let positions = st.ids.iter().map(|&id| cur_s[id as usize]).collect();
                         let n_interior = st.n_interior;
+                        let ranges = st
+                            .ids
+                            .iter()
+                            .map(|&id| unpack_range(&ranges_s[id as usize]))
+                            .collect();
                         let mut r = st.into_region(positions);
-                        r.estimate_range();
+                        r.set_ranges(ranges);
                         r.filter_pass(&settings, bw, last);
                         let complete = r.complete();
                         if let Some(i) = (0..n_interior).find(|&i| !complete[i]) {
@@ -1689,7 +1848,13 @@ impl Engine<'_> {
                             }
                         } else {
                             r.estimate_range();
-                            next_sum = merge(next_sum, r.bandwidth_terms());
+                            let terms = r.bandwidth_terms();
+                            check_terms(&terms, &r)?;
+                            next_sum = merge(next_sum, terms);
+                            let rs = r.ranges();
+                            for i in 0..n_interior {
+                                ranges_next_s[r.ids[i] as usize] = pack_range(&rs[i]);
+                            }
                         }
                         progress.advance(n_interior as u64);
                         Ok(())
@@ -1701,6 +1866,9 @@ impl Engine<'_> {
             }
             progress.end();
             std::mem::swap(&mut cur, &mut next);
+            std::mem::swap(&mut ranges_cur, &mut ranges_next);
+            ranges_cur.release(file_backed);
+            ranges_next.release(file_backed);
             cur.release(file_backed);
             next.release(file_backed);
             sum = next_sum;
@@ -1809,12 +1977,18 @@ fn permute(
         inv[old as usize] = new as u32;
     }
     let k = graph.k;
-    let mut neighbors = Vec::with_capacity(n * k);
-    let mut radius2 = Vec::with_capacity(n);
-    for &old in order {
-        neighbors.extend(graph.of(old as usize).iter().map(|&j| inv[j as usize]));
-        radius2.push(graph.radius2[old as usize]);
+    let mut neighbors = vec![0u32; n * k];
+    if k > 0 {
+        neighbors
+            .par_chunks_mut(k)
+            .zip(order.par_iter())
+            .for_each(|(row, &old)| {
+                for (x, &j) in row.iter_mut().zip(graph.of(old as usize)) {
+                    *x = inv[j as usize];
+                }
+            });
     }
+    let radius2 = order.iter().map(|&o| graph.radius2[o as usize]).collect();
     RegionState {
         ids: order.iter().map(|&o| ids[o as usize]).collect(),
         pos0: order.iter().map(|&o| pos[o as usize]).collect(),

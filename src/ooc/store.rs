@@ -16,6 +16,7 @@ use std::path::Path;
 pub unsafe trait Plain: Copy + Send + Sync + 'static {}
 unsafe impl Plain for u64 {}
 unsafe impl Plain for [f64; 3] {}
+unsafe impl Plain for [f64; 4] {}
 
 /// Allocates the file's blocks now. A memory-mapped write to a block the
 /// file system cannot allocate (a full disk) is not an error but a SIGBUS
