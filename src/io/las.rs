@@ -1024,8 +1024,8 @@ pub(crate) type RecordSink<'a> = dyn FnMut(&[[f64; 3]], &[u8]) -> Result<()> + '
 /// Streams the positions and the raw point records of a LAS/LAZ file in
 /// batches, validated as [`read`] validates them (the out-of-core engine
 /// caches both of a LAZ file, so that it is decoded once). Returns the
-/// number of points and the record length.
-pub(crate) fn for_each_record_batch(path: &Path, f: &mut RecordSink<'_>) -> Result<(u64, usize)> {
+/// number of points and the header.
+pub(crate) fn for_each_record_batch(path: &Path, f: &mut RecordSink<'_>) -> Result<(u64, Header)> {
     let mut buf: Vec<[f64; 3]> = Vec::new();
     let (h, n) = stream_points(path, &mut |pts| {
         buf.clear();
@@ -1037,7 +1037,7 @@ pub(crate) fn for_each_record_batch(path: &Path, f: &mut RecordSink<'_>) -> Resu
         );
         f(&buf, pts.raw_bytes())
     })?;
-    Ok((n, h.point_format().len() as usize))
+    Ok((n, h))
 }
 
 /// The positions of raw records, as the `las` crate computes them

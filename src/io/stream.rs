@@ -386,33 +386,28 @@ fn las_streamed(
     w.finish(output)
 }
 
-/// Decodes a LAS/LAZ file once: its positions to `positions` (one per
-/// point, in order) and its raw point records appended to `records`.
-/// Returns the number of points.
+/// Decodes a LAS/LAZ file once (validated as [`crate::io::read`]
+/// validates it) and appends its raw point records to `records`, in point
+/// order: what [`LasRecords::Cached`] reads, and a body whose positions
+/// [`record_positions`] gives. Returns the number of points and the
+/// header.
 pub fn cache_las_records(
     input: &Path,
-    positions: &mut [[f64; 3]],
     records: &mut dyn std::io::Write,
     records_path: &Path,
-) -> Result<u64> {
-    let mut at = 0usize;
-    let n_max = positions.len();
-    let (n, _) = las::for_each_record_batch(input, &mut |pos, raw| {
-        let end = at + pos.len();
-        if end > n_max {
-            return Err(Error::malformed(
-                input,
-                format!("more than the {n_max} points the header announces"),
-            ));
-        }
-        positions[at..end].copy_from_slice(pos);
+) -> Result<(u64, ::las::Header)> {
+    las::for_each_record_batch(input, &mut |_, raw| {
         records
             .write_all(raw)
-            .map_err(|e| Error::io(records_path, e))?;
-        at = end;
-        Ok(())
-    })?;
-    Ok(n)
+            .map_err(|e| Error::io(records_path, e))
+    })
+}
+
+/// The positions of raw LAS records of a file with header `header` (the
+/// `las` crate's arithmetic: scale times the integer plus offset), into
+/// `out`.
+pub fn record_positions(header: &::las::Header, records: &[u8], out: &mut Vec<[f64; 3]>) {
+    las::record_positions(header, records, out)
 }
 
 #[cfg(test)]
@@ -632,11 +627,13 @@ mod tests {
         let p = pts(300);
         let f = d.join("in.laz");
         las(&f, &p);
-        let mut pos = vec![[0.0; 3]; 300];
         let rec = d.join("records");
         let mut w = std::fs::File::create(&rec).unwrap();
-        assert_eq!(cache_las_records(&f, &mut pos, &mut w, &rec).unwrap(), 300);
+        let (n, h) = cache_las_records(&f, &mut w, &rec).unwrap();
+        assert_eq!(n, 300);
         drop(w);
+        let mut pos = Vec::new();
+        record_positions(&h, &std::fs::read(&rec).unwrap(), &mut pos);
         assert_eq!(pos, io::read(&f).unwrap().positions());
         let new = moved(&pos);
         let seg: Vec<u64> = (0..300).collect();

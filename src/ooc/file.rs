@@ -177,56 +177,164 @@ impl Positions {
     }
 }
 
-/// An input streamed once (LAZ, ASCII PLY, XYZ); its positions kept in a
-/// file in the temp directory for the later passes, and for LAZ its
-/// decoded point records too, so that the output pass does not decode the
-/// file again.
-struct Cached {
-    positions: Positions,
-    /// The raw LAS records file, for LAZ.
-    records: Option<PathBuf>,
+/// A LAZ input decoded once: its raw point records written to a file in
+/// the temp directory and mapped; the engine's passes read the positions
+/// from the records (the `las` crate's arithmetic, as for a LAS input) and
+/// the output pass reads the records, so the file is decoded once.
+struct CachedLaz {
+    path: PathBuf,
+    map: Option<memmap2::Mmap>,
+    header: ::las::Header,
+    n: u64,
+    record_len: usize,
 }
 
-impl Cached {
-    fn laz(path: &Path, dir: &Path) -> Result<Cached> {
-        use std::io::Write;
-        let rec_path = dir.join("input-records");
-        let f = std::fs::File::create(&rec_path).map_err(|e| Error::io(&rec_path, e))?;
+impl CachedLaz {
+    fn decode(input: &Path, dir: &Path) -> Result<CachedLaz> {
+        let path = dir.join("input-records");
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(&path)
+            .map_err(|e| Error::io(&path, e))?;
         let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
-        let positions = Positions::write(&dir.join("input-positions"), |sink| {
-            crate::io::las::for_each_record_batch(path, &mut |pos, raw| {
-                w.write_all(raw).map_err(|e| Error::io(&rec_path, e))?;
-                sink(pos)
-            })
-            .map(|_| ())
-        })?;
-        w.flush().map_err(|e| Error::io(&rec_path, e))?;
-        Ok(Cached {
-            positions,
-            records: Some(rec_path),
-        })
+        let (n, header) = stream::cache_las_records(input, &mut w, &path)?;
+        let f = w
+            .into_inner()
+            .map_err(|e| Error::io(&path, e.into_error()))?;
+        let record_len = header.point_format().len() as usize;
+        let map = if n == 0 {
+            None
+        } else {
+            // SAFETY: our own file in our private temp directory, complete
+            // and no longer written.
+            Some(unsafe { memmap2::Mmap::map(&f) }.map_err(|e| Error::io(&path, e))?)
+        };
+        if map.as_ref().map_or(0, |m| m.len()) as u64 != n * record_len as u64 {
+            return Err(Error::malformed(
+                input,
+                format!("LAS header announces {n} points of {record_len} bytes; decoded a different amount"),
+            ));
+        }
+        let c = CachedLaz {
+            path,
+            map,
+            header,
+            n,
+            record_len,
+        };
+        c.release(0, usize::MAX);
+        Ok(c)
     }
 
-    /// ASCII PLY or XYZ: parsed once, as [`crate::io::read`] parses it.
-    fn text(path: &Path, dir: &Path) -> Result<Cached> {
-        let positions = Positions::write(&dir.join("input-positions"), |sink| {
-            stream::text_positions(path, &mut |_, batch| sink(batch)).map(|_| ())
-        })?;
-        Ok(Cached {
-            positions,
-            records: None,
-        })
+    fn release(&self, from: usize, to: usize) {
+        if let Some(m) = &self.map {
+            let a = from / 4096 * 4096;
+            let to = to.min(m.len());
+            if to > a {
+                // SAFETY: a read-only file map: dropped pages are read
+                // again from the file if touched.
+                let _ = unsafe {
+                    m.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, a, to - a)
+                };
+            }
+        }
     }
 }
 
-impl PointSource for Cached {
+impl PointSource for CachedLaz {
     fn len(&self) -> u64 {
-        self.positions.len as u64
+        self.n
     }
     fn for_each_chunk(&self, f: &mut dyn FnMut(u64, &[Vec3]) -> Result<()>) -> Result<()> {
-        Slice(self.positions.as_slice()).for_each_chunk(f)?;
-        self.positions.release();
+        let Some(m) = &self.map else { return Ok(()) };
+        let step = CHUNK * self.record_len;
+        let mut buf = Vec::with_capacity(CHUNK);
+        let mut released = 0;
+        for (c, recs) in m.chunks(step).enumerate() {
+            stream::record_positions(&self.header, recs, &mut buf);
+            f((c * CHUNK) as u64, &buf)?;
+            let to = c * step + recs.len();
+            if to - released >= 64 << 20 {
+                self.release(released, to);
+                released = to;
+            }
+        }
+        self.release(released, usize::MAX);
         Ok(())
+    }
+}
+
+/// An ASCII PLY or XYZ input parsed once (by the parser and checks of
+/// [`crate::io::read`]); its positions kept in a file in the temp
+/// directory for the engine's passes.
+struct CachedText(Positions);
+
+impl CachedText {
+    fn parse(input: &Path, dir: &Path) -> Result<CachedText> {
+        Ok(CachedText(Positions::write(
+            &dir.join("input-positions"),
+            |sink| stream::text_positions(input, &mut |_, batch| sink(batch)).map(|_| ()),
+        )?))
+    }
+}
+
+impl PointSource for CachedText {
+    fn len(&self) -> u64 {
+        self.0.len as u64
+    }
+    fn for_each_chunk(&self, f: &mut dyn FnMut(u64, &[Vec3]) -> Result<()>) -> Result<()> {
+        Slice(self.0.as_slice()).for_each_chunk(f)?;
+        self.0.release();
+        Ok(())
+    }
+}
+
+/// Samples resident memory every 20 ms on a thread while alive: the
+/// engine measures at its stage ends, and the read and write stages here
+/// have peaks of their own.
+struct Sampler {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<(u64, u64)>>,
+}
+
+impl Sampler {
+    fn start() -> Sampler {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = std::sync::Arc::clone(&stop);
+        let thread = std::thread::Builder::new()
+            .name("rss-sampler".into())
+            .spawn(move || {
+                let (mut anon, mut file) = (0u64, 0u64);
+                loop {
+                    let (a, f, _) = engine::rss();
+                    anon = anon.max(a);
+                    file = file.max(f);
+                    if flag.load(std::sync::atomic::Ordering::Relaxed) {
+                        return (anon, file);
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(20));
+                }
+            })
+            .ok();
+        Sampler { stop, thread }
+    }
+
+    /// Peak (anonymous, file-backed) resident bytes seen so far.
+    fn finish(mut self) -> (u64, u64) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.thread
+            .take()
+            .and_then(|t| t.join().ok())
+            .unwrap_or((0, 0))
+    }
+}
+
+impl Drop for Sampler {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
     }
 }
 
@@ -234,6 +342,7 @@ impl PointSource for Cached {
 /// and writes the report JSON when asked.
 pub fn denoise_file(job: &FileJob<'_>) -> Result<()> {
     let start = Instant::now();
+    let sampler = Sampler::start();
     let in_format = Format::from_path(job.input)?;
     let out_format = Format::from_path(job.output)?;
     let mut options = job.options.clone();
@@ -265,17 +374,21 @@ pub fn denoise_file(job: &FileJob<'_>) -> Result<()> {
     } else {
         None
     };
-    let cached = match (&cache_dir, in_format) {
-        (Some(d), Format::Laz) => Some(Cached::laz(job.input, d.path())?),
-        (Some(d), _) => Some(Cached::text(job.input, d.path())?),
+    let laz = match (&cache_dir, in_format) {
+        (Some(d), Format::Laz) => Some(CachedLaz::decode(job.input, d.path())?),
+        _ => None,
+    };
+    let text = match (&cache_dir, in_format) {
+        (Some(d), Format::Ply | Format::Xyz) => Some(CachedText::parse(job.input, d.path())?),
         _ => None,
     };
     let cache_bytes = cache_dir.as_ref().map_or(0, |d| d.disk_usage());
     let read_seconds = start.elapsed().as_secs_f64();
-    let source: &dyn PointSource = match (&map, &ply_map, &cached) {
-        (Some(m), _, _) => m,
-        (_, Some(p), _) => p,
-        (_, _, Some(c)) => c,
+    let source: &dyn PointSource = match (&map, &ply_map, &laz, &text) {
+        (Some(m), _, _, _) => m,
+        (_, Some(p), _, _) => p,
+        (_, _, Some(c), _) => c,
+        (_, _, _, Some(c)) => c,
         _ => unreachable!("one source per input format"),
     };
     let outcome: Outcome = engine::run(source, &job.params, &options, &progress)?;
@@ -311,8 +424,8 @@ pub fn denoise_file(job: &FileJob<'_>) -> Result<()> {
             normal,
             displacement: job.write_displacement,
         };
-        let records = match cached.as_ref().and_then(|c| c.records.as_deref()) {
-            Some(p) => LasRecords::Cached(p),
+        let records = match &laz {
+            Some(c) => LasRecords::Cached(&c.path),
             None => LasRecords::Decode,
         };
         stream::write_streamed(job.input, job.output, positions, &fields, records)?;
@@ -336,6 +449,8 @@ pub fn denoise_file(job: &FileJob<'_>) -> Result<()> {
     }
     let write_seconds = t.elapsed().as_secs_f64();
     let (anon, file, hwm) = engine::rss();
+    let (sampled_anon, sampled_file) = sampler.finish();
+    let (anon, file) = (anon.max(sampled_anon), file.max(sampled_file));
     let r = &outcome.report;
     let s = &outcome.settings;
     let wall = start.elapsed().as_secs_f64();
@@ -386,6 +501,8 @@ pub fn denoise_file(job: &FileJob<'_>) -> Result<()> {
             "seconds_read": read_seconds,
             "seconds_write": write_seconds,
             "seconds_wall": wall,
+            "peak_rss_anon_bytes": r.peak_rss_anon_bytes.max(anon),
+            "peak_rss_file_bytes": r.peak_rss_file_bytes.max(file),
             "threads": rayon::current_num_threads(),
             "memory_budget_bytes": options.memory,
             "settings": s,
@@ -395,7 +512,8 @@ pub fn denoise_file(job: &FileJob<'_>) -> Result<()> {
         std::fs::write(path, text).map_err(|e| Error::io(path, e))?;
     }
     drop(outcome);
-    drop(cached);
+    drop(laz);
+    drop(text);
     drop(cache_dir);
     Ok(())
 }
