@@ -64,19 +64,33 @@ impl Trilateral {
         };
         let vi = positions[i];
         let hi = ranges[i].h;
-        let (mut num, mut den) = (0.0, 0.0);
-        for (&j, &member) in nb.iter().zip(in_region) {
-            if !member {
-                continue;
+        // Eq. 14's exponent and the offset per neighbour in full precision,
+        // LANES at a time; the weights in single precision, a loop that
+        // vectorises (the exponential is most of the cost). Members outside
+        // `Q_i` get an exponent of -∞: a weight of exactly 0.
+        const LANES: usize = 8;
+        let (mut num, mut den) = ([0.0f32; LANES], [0.0f32; LANES]);
+        for (nb, in_region) in nb.chunks(LANES).zip(in_region.chunks(LANES)) {
+            let (mut arg, mut t) = ([f32::NEG_INFINITY; LANES], [0.0f32; LANES]);
+            for (l, (&j, &member)) in nb.iter().zip(in_region).enumerate() {
+                if !member {
+                    continue;
+                }
+                let d = geom::sub(positions[j as usize], vi);
+                let tj = geom::dot(n, d);
+                let dh = hi - ranges[j as usize].h;
+                // Eq. 14: spatial × offset × curvature Gaussians, as one exp.
+                arg[l] = (-(geom::norm2(d) * inv_d + tj * tj * inv_h + dh * dh * inv_c)) as f32;
+                t[l] = tj as f32;
             }
-            let d = geom::sub(positions[j as usize], vi);
-            let t = geom::dot(n, d);
-            let dh = hi - ranges[j as usize].h;
-            // Eq. 14: spatial × offset × curvature Gaussians, as one exp.
-            let g = geom::exp_weight(-(geom::norm2(d) * inv_d + t * t * inv_h + dh * dh * inv_c));
-            num += g * t;
-            den += g;
+            for l in 0..LANES {
+                let g = geom::exp_weight_f32(arg[l]);
+                num[l] += g * t[l];
+                den[l] += g;
+            }
         }
+        let num: f64 = num.iter().map(|&v| v as f64).sum();
+        let den: f64 = den.iter().map(|&v| v as f64).sum();
         if den > 0.0 {
             num / den
         } else {

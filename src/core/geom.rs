@@ -102,6 +102,45 @@ pub fn exp_weight(x: f64) -> f64 {
     }
 }
 
+/// `exp(x)` in single precision for the kernel weights, `x <= 0`, to a
+/// relative error below 4e-7 (a few f32 ulps): the same range reduction as
+/// [`exp_weight`] and a degree-7 Taylor polynomial. The weights only steer
+/// means of normals and offsets, so single precision is ample, and it
+/// doubles the SIMD lanes on baseline x86-64 (4 f32 against 2 f64 in SSE2).
+/// The float-to-int step is `cvttps2dq`, which SSE2 vectorises. Plain IEEE
+/// arithmetic (Rust never contracts to FMA), so every machine gives the
+/// same bits. Below `-87` (where `e^x` leaves the normal f32 range), for
+/// `-∞` and for NaN it returns 0.
+#[inline(always)]
+#[allow(clippy::excessive_precision)]
+pub fn exp_weight_f32(x: f32) -> f32 {
+    const LN2_HI: f32 = 0.693_359_375; // exact in 9 bits, as in cephes
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23
+    let valid = x >= -87.0; // false for NaN and -∞: a weight of nothing
+    let x = if valid { x } else { -87.0 };
+    let x = if x > 0.0 { 0.0 } else { x };
+    let shifted = x * std::f32::consts::LOG2_E + ROUND;
+    let k = shifted - ROUND;
+    let k_int = shifted.to_bits().wrapping_sub(ROUND.to_bits()) as i32;
+    let r = (x - k * LN2_HI) - k * LN2_LO;
+    let mut p = 1.0 / 5_040.0;
+    p = p * r + 1.0 / 720.0;
+    p = p * r + 1.0 / 120.0;
+    p = p * r + 1.0 / 24.0;
+    p = p * r + 1.0 / 6.0;
+    p = p * r + 0.5;
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    // k >= -126 here, so 2^k is a normal number.
+    let v = p * f32::from_bits(((k_int + 127) as u32) << 23);
+    if valid {
+        v
+    } else {
+        0.0
+    }
+}
+
 /// A symmetric 3×3 matrix stored as its upper triangle
 /// `[a00, a01, a02, a11, a12, a22]`.
 pub type Sym3 = [f64; 6];
@@ -312,6 +351,23 @@ mod tests {
         assert_eq!(exp_weight(-1000.0), 0.0);
         assert_eq!(exp_weight(f64::NEG_INFINITY), 0.0);
         assert_eq!(exp_weight(f64::NAN), 0.0);
+    }
+
+    #[test]
+    fn exp_weight_f32_matches_std_exp() {
+        let mut worst = 0.0f64;
+        for i in 0..200_000 {
+            let x = -(i as f32) * 87.0 / 200_000.0;
+            let e = (x as f64).exp();
+            let rel = (exp_weight_f32(x) as f64 - e).abs() / e;
+            worst = worst.max(rel);
+        }
+        assert!(worst < 4e-7, "worst relative error {worst}");
+        assert_eq!(exp_weight_f32(0.0), 1.0);
+        assert_eq!(exp_weight_f32(1.0), 1.0);
+        assert_eq!(exp_weight_f32(-100.0), 0.0);
+        assert_eq!(exp_weight_f32(f32::NEG_INFINITY), 0.0);
+        assert_eq!(exp_weight_f32(f32::NAN), 0.0);
     }
 
     #[test]

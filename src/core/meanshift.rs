@@ -51,9 +51,9 @@ impl MeanShift {
     ) -> Mode {
         c.gather(ranges, i, nb);
         match self.kernel {
-            Kernel::Gaussian => {
-                self.shift(positions, i, nb, c, |rho2| geom::exp_weight(-0.5 * rho2))
-            }
+            Kernel::Gaussian => self.shift(positions, i, nb, c, |rho2| {
+                geom::exp_weight_f32(-0.5 * rho2)
+            }),
             Kernel::Epanechnikov => {
                 self.shift(
                     positions,
@@ -74,33 +74,23 @@ impl MeanShift {
         i: usize,
         nb: &[u32],
         c: &mut Candidates,
-        g: impl Fn(f64) -> f64,
+        g: impl Fn(f32) -> f32,
     ) -> Mode {
         let (inv_n2, inv_h2) = (
             1.0 / (self.bandwidth.normal * self.bandwidth.normal),
             1.0 / (self.bandwidth.curvature * self.bandwidth.curvature),
         );
-        let mut m = Range {
-            n: [c.nx[0], c.ny[0], c.nz[0]],
-            h: c.h[0],
-        };
+        // Single-precision factors for the weights, finite so that a zero
+        // difference never meets an infinite factor.
+        let (inv_n2_32, inv_h2_32) = ((inv_n2 as f32).min(f32::MAX), (inv_h2 as f32).min(f32::MAX));
+        let mut m = c.first;
         let mut steps = 0;
         let mut empty_window = false;
         let eps2 = self.epsilon * self.epsilon;
         while steps < self.max_steps {
             // Eq. 2: weights at the current mean-shift point M, for every
-            // candidate at once. For unit normals, |M_n - (±n_q)|² =
-            // 2 - 2 |M_n · n_q| with the sign that aligns n_q to M_n.
-            c.weigh(m, inv_n2, inv_h2, &g);
-            let (mut sw, mut sn, mut sh) = (0.0, [0.0; 3], 0.0);
-            for j in 0..c.len() {
-                let (w, ws) = (c.w[j], c.ws[j]);
-                sw += w;
-                sn[0] += ws * c.nx[j];
-                sn[1] += ws * c.ny[j];
-                sn[2] += ws * c.nz[j];
-                sh += w * c.h[j];
-            }
+            // candidate at once, and their weighted sums.
+            let (sw, sn, sh) = c.weigh(m, inv_n2_32, inv_h2_32, &g);
             if sw <= 0.0 {
                 empty_window = true;
                 break; // No candidate in the window: M stays where it is.
@@ -129,11 +119,11 @@ impl MeanShift {
             o
         } else {
             if empty_window {
-                c.weigh(c.last, inv_n2, inv_h2, &g);
+                c.weigh(c.last, inv_n2_32, inv_h2_32, &g);
             }
-            let (mut sw, mut sx) = (c.w[0], [0.0; 3]);
+            let (mut sw, mut sx) = (c.w[0] as f64, [0.0; 3]);
             for (slot, &j) in nb.iter().enumerate() {
-                let w = c.w[slot + 1];
+                let w = c.w[slot + 1] as f64;
                 let d = geom::sub(positions[j as usize], o);
                 sw += w;
                 sx = geom::add(sx, geom::scale(d, w));
@@ -162,56 +152,106 @@ impl MeanShift {
     }
 }
 
+/// Lanes of the weight loops: two SSE registers of f32, so the loop bodies
+/// below compile to vector code on baseline x86-64 (and wider on others).
+const LANES: usize = 8;
+
 /// The candidates `N_k(i) ∪ {i}` of one mean shift, their range parts in
-/// columns so that the weights of all candidates are computed in one
-/// vectorisable loop.
+/// single-precision columns padded to a whole number of lanes, so that the
+/// weights and weighted sums of all candidates are computed in one
+/// vectorised loop. Padding slots have `h = f32::MAX`: their range distance
+/// is infinite and their weight 0 under either kernel.
 #[derive(Default)]
 struct Candidates {
-    nx: Vec<f64>,
-    ny: Vec<f64>,
-    nz: Vec<f64>,
-    h: Vec<f64>,
+    nx: Vec<f32>,
+    ny: Vec<f32>,
+    nz: Vec<f32>,
+    h: Vec<f32>,
     /// Weight of each candidate at the current step, and the same with the
     /// sign that aligns its normal to `M`'s.
-    w: Vec<f64>,
-    ws: Vec<f64>,
+    w: Vec<f32>,
+    ws: Vec<f32>,
+    /// `p_i^r` in full precision: where M starts.
+    first: Range,
     /// `M` before the last update.
     last: Range,
 }
 
 impl Candidates {
-    fn len(&self) -> usize {
-        self.h.len()
-    }
-
     fn gather(&mut self, ranges: &[Range], i: usize, nb: &[u32]) {
         for v in [&mut self.nx, &mut self.ny, &mut self.nz, &mut self.h] {
             v.clear();
         }
         for q in std::iter::once(i).chain(nb.iter().map(|&j| j as usize)) {
             let r = &ranges[q];
-            self.nx.push(r.n[0]);
-            self.ny.push(r.n[1]);
-            self.nz.push(r.n[2]);
-            self.h.push(r.h);
+            self.nx.push(r.n[0] as f32);
+            self.ny.push(r.n[1] as f32);
+            self.nz.push(r.n[2] as f32);
+            self.h.push(r.h as f32);
         }
-        self.w.resize(self.h.len(), 0.0);
-        self.ws.resize(self.h.len(), 0.0);
+        let padded = self.h.len().div_ceil(LANES) * LANES;
+        self.nx.resize(padded, 0.0);
+        self.ny.resize(padded, 0.0);
+        self.nz.resize(padded, 0.0);
+        self.h.resize(padded, f32::MAX);
+        self.w.resize(padded, 0.0);
+        self.ws.resize(padded, 0.0);
+        self.first = ranges[i];
     }
 
+    /// Weights at `m` into `self.w`, and the sums `Σ w`, `Σ w ±n_q` (each
+    /// normal with the sign that aligns it to `M_n`) and `Σ w H_q`.
+    ///
+    /// For unit normals, `|M_n - (±n_q)|² = 2 - 2 |M_n · n_q|`. The sums are
+    /// kept per lane and the lanes added in a fixed order at the end, so the
+    /// result does not depend on anything but the candidates.
     #[inline(always)]
-    fn weigh(&mut self, m: Range, inv_n2: f64, inv_h2: f64, g: &impl Fn(f64) -> f64) {
+    fn weigh(
+        &mut self,
+        m: Range,
+        inv_n2: f32,
+        inv_h2: f32,
+        g: &impl Fn(f32) -> f32,
+    ) -> (f64, Vec3, f64) {
+        let (mx, my, mz, mh) = (m.n[0] as f32, m.n[1] as f32, m.n[2] as f32, m.h as f32);
         let n = self.h.len();
         let (nx, ny, nz, h) = (&self.nx[..n], &self.ny[..n], &self.nz[..n], &self.h[..n]);
         let (w, ws) = (&mut self.w[..n], &mut self.ws[..n]);
+        // Element-wise first (this loop vectorises), sums second.
         for j in 0..n {
-            let d = m.n[0] * nx[j] + m.n[1] * ny[j] + m.n[2] * nz[j];
-            let dh = m.h - h[j];
-            let rho2 = (2.0 - 2.0 * d.abs()).max(0.0) * inv_n2 + dh * dh * inv_h2;
-            let wj = g(rho2);
-            w[j] = wj;
-            ws[j] = if d < 0.0 { -wj } else { wj };
+            let d = mx * nx[j] + my * ny[j] + mz * nz[j];
+            let dh = mh - h[j];
+            let dn2 = 2.0 - 2.0 * d.abs();
+            let dn2 = if dn2 > 0.0 { dn2 } else { 0.0 };
+            let wl = g(dn2 * inv_n2 + dh * dh * inv_h2);
+            w[j] = wl;
+            ws[j] = if d < 0.0 { -wl } else { wl };
         }
+        let mut acc = [[0.0f32; LANES]; 5];
+        for c in 0..n / LANES {
+            let r = c * LANES..(c + 1) * LANES;
+            let (w, ws, nx, ny, nz, h) = (
+                &w[r.clone()],
+                &ws[r.clone()],
+                &nx[r.clone()],
+                &ny[r.clone()],
+                &nz[r.clone()],
+                &h[r],
+            );
+            for l in 0..LANES {
+                acc[0][l] += w[l];
+                acc[1][l] += ws[l] * nx[l];
+                acc[2][l] += ws[l] * ny[l];
+                acc[3][l] += ws[l] * nz[l];
+                acc[4][l] += w[l] * h[l];
+            }
+        }
+        let sum = |a: &[f32; LANES]| a.iter().map(|&v| v as f64).sum::<f64>();
+        (
+            sum(&acc[0]),
+            [sum(&acc[1]), sum(&acc[2]), sum(&acc[3])],
+            sum(&acc[4]),
+        )
     }
 }
 
