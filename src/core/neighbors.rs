@@ -36,7 +36,8 @@ fn tree_coords(p: Vec3) -> Vec3 {
     ]
 }
 
-/// Up to this k a plain k-NN query is the faster one; above it, a radius
+/// For queries outside a block (see [`BLOCK`]): up to this k a plain k-NN
+/// query is the faster one; above it, a radius
 /// query around a guessed radius (measured on fandisk, 100 000 points,
 /// k = 70, one thread: 0.61 s for k-NN queries, 0.30 s for radius queries;
 /// `benches/pipeline.rs`, `knn_bare_kiddo/70` against `step1_knn_graph/70`).
@@ -99,14 +100,120 @@ pub struct NeighborIndex<'a> {
     tree: Option<ImmutableKdTree<f64, 3>>,
 }
 
+/// A candidate neighbour: squared distance, global id, local index.
+type Cand = (f64, u64, u32);
+
 /// Per-thread query state: kiddo's scratch, a candidate buffer, and the
 /// squared k-NN radius of the previous query (a guess for the next one:
-/// queries come in spatial order).
+/// queries come in spatial order); buffers for [`smallest_sorted`].
 type Scratch = (
     kiddo::QueryScratch<kiddo::Eytzinger, f64, 3>,
-    Vec<(f64, u64, u32)>,
+    Vec<Cand>,
     f64,
+    (Vec<u64>, Vec<Cand>),
+    Block,
 );
+
+/// Queries answered together from one shared candidate set (see
+/// [`NeighborIndex::query_block`]). Measured on a noisy sphere of 100 000
+/// points, one thread: the graph at k = 12 in 0.11 s and at k = 68 in
+/// 0.28 s, against 0.17 s and 0.53 s with one tree query per point; 8 and
+/// 32 were no better.
+const BLOCK: usize = 16;
+
+/// The shared candidates of a block of queries, in columns.
+#[derive(Default)]
+struct Block {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    id: Vec<u64>,
+    local: Vec<u32>,
+    /// The largest squared k-NN radius of the previous block: the guess
+    /// for the next one.
+    reach2: f64,
+}
+
+/// Margin (on squared radii) of the block's guess.
+const BLOCK_MARGIN: f64 = 1.3;
+
+/// The order of `N_k(i)`: by distance, ties by global id.
+#[inline]
+fn by_key(a: &Cand, b: &Cand) -> std::cmp::Ordering {
+    a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
+}
+
+/// Bits of a sort key that hold the candidate's position in the list.
+const IDX_BITS: u32 = 20;
+const IDX_MASK: u64 = (1 << IDX_BITS) - 1;
+
+/// Leaves in `cand` its `k` smallest elements by [`by_key`], in that order
+/// (all of them if there are fewer).
+///
+/// Sorting 24-byte tuples through a comparator was half the cost of a
+/// k = 68 graph. Here the sort runs on `u64` keys: the squared distance's
+/// bits (monotonic for non-negative floats) with the low `IDX_BITS`
+/// replaced by the candidate's position, which Rust sorts with its fast
+/// integer paths. Truncation can only merge distances within a relative
+/// 2^-32 of each other, never reorder them; an insertion pass with the full
+/// key then fixes the order inside such groups, and the selection keeps
+/// every candidate whose truncated key ties with the k-th.
+fn smallest_sorted(cand: &mut Vec<Cand>, k: usize, buf: &mut (Vec<u64>, Vec<Cand>)) {
+    let (keys, out) = buf;
+    if cand.len() > IDX_MASK as usize {
+        if cand.len() > k {
+            cand.select_nth_unstable_by(k - 1, by_key);
+            cand.truncate(k);
+        }
+        cand.sort_unstable_by(by_key);
+        return;
+    }
+    keys.clear();
+    keys.extend(cand.iter().enumerate().map(|(i, c)| sort_key(c.0, i)));
+    smallest_of_keys(keys, k, |j| cand[j], out);
+    std::mem::swap(cand, out);
+}
+
+/// The truncated sort key of [`smallest_sorted`] for distance `d2` of the
+/// candidate at position `pos < 2^IDX_BITS`.
+#[inline(always)]
+fn sort_key(d2: f64, pos: usize) -> u64 {
+    (d2.to_bits() & !IDX_MASK) | pos as u64
+}
+
+/// The core of [`smallest_sorted`]: `keys` are [`sort_key`]s of candidates
+/// `get(pos)`; leaves the `k` smallest candidates by [`by_key`] in `out`.
+#[inline(always)]
+fn smallest_of_keys(
+    keys: &mut Vec<u64>,
+    k: usize,
+    get: impl Fn(usize) -> Cand,
+    out: &mut Vec<Cand>,
+) {
+    if keys.len() > k && k > 0 {
+        keys.select_nth_unstable(k - 1);
+        let t = keys[k - 1] & !IDX_MASK;
+        let mut m = k;
+        for r in k..keys.len() {
+            if keys[r] & !IDX_MASK == t {
+                keys.swap(m, r);
+                m += 1;
+            }
+        }
+        keys.truncate(m);
+    }
+    keys.sort_unstable();
+    out.clear();
+    out.extend(keys.iter().map(|&x| get((x & IDX_MASK) as usize)));
+    for a in 1..out.len() {
+        let mut b = a;
+        while b > 0 && by_key(&out[b - 1], &out[b]).is_gt() {
+            out.swap(b - 1, b);
+            b -= 1;
+        }
+    }
+    out.truncate(k);
+}
 
 impl<'a> NeighborIndex<'a> {
     /// Builds the tree. Every position must be finite.
@@ -123,7 +230,7 @@ impl<'a> NeighborIndex<'a> {
             Some(t) => t.create_scratch::<SquaredEuclidean<f64>>(),
             None => Default::default(),
         };
-        (s, Vec::new(), 0.0)
+        (s, Vec::new(), 0.0, Default::default(), Block::default())
     }
 
     /// Writes `N_k(i)` into `out` (length k, k < number of points) and
@@ -137,12 +244,12 @@ impl<'a> NeighborIndex<'a> {
     fn query(&self, i: usize, out: &mut [u32], scratch: &mut Scratch) -> f64 {
         let k = out.len();
         let Some(tree) = &self.tree else { return 0.0 };
-        let (scratch, cand, guess) = scratch;
+        let (scratch, cand, guess, buf, _) = scratch;
         let q = &self.rotated[i];
         let (ids, pts) = (self.ids, &self.rotated);
         // Candidates as (squared distance, global id, local index), the
         // point itself left out.
-        let collect = |cand: &mut Vec<(f64, u64, u32)>, found: &[QueryResultItem<(), u32, f64>]| {
+        let collect = |cand: &mut Vec<Cand>, found: &[QueryResultItem<(), u32, f64>]| {
             cand.clear();
             cand.extend(found.iter().filter(|r| r.item as usize != i).map(|r| {
                 let p = &pts[r.item as usize];
@@ -150,20 +257,14 @@ impl<'a> NeighborIndex<'a> {
                 (dx * dx + dy * dy + dz * dz, ids[r.item as usize], r.item)
             }));
         };
-        let by_key =
-            |a: &(f64, u64, u32), b: &(f64, u64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
         // Sorts the candidates and keeps the first k if every point that
         // could beat the k-th is surely among them: kiddo returned every
         // point within `covered` (its own rounding aside).
-        let settle = |cand: &mut Vec<(f64, u64, u32)>, covered: f64| -> bool {
+        let mut settle = |cand: &mut Vec<Cand>, covered: f64| -> bool {
             if cand.len() < k {
                 return false;
             }
-            if cand.len() > k {
-                cand.select_nth_unstable_by(k - 1, by_key);
-                cand.truncate(k);
-            }
-            cand.sort_unstable_by(by_key);
+            smallest_sorted(cand, k, buf);
             cand[k - 1].0 < covered * (1.0 - SLACK)
         };
 
@@ -225,10 +326,145 @@ impl<'a> NeighborIndex<'a> {
         self.emit(cand, out, guess)
     }
 
+    /// `N_k(i)` for a block of queries that are close together (in the
+    /// in-memory driver, consecutive in Morton order), each written as
+    /// [`NeighborIndex::query`] would; returns nothing, fills `out` (k per
+    /// query) and `r2`.
+    ///
+    /// One radius query around the block's centre `c`, with radius `R` =
+    /// the block's own radius plus the previous query's k-NN radius (with
+    /// margin), collects every point within `R - |q - c|` of each query `q`
+    /// (triangle inequality). Each query then only filters that shared list
+    /// by its own distance; its result is exact by the same argument as a
+    /// radius query of its own, with `covered = min(guess, (R - |q - c|)²)`.
+    /// A block that is not compact (cut across a jump of the Morton curve)
+    /// is halved.
+    /// A query for which the list does not settle falls back to
+    /// [`NeighborIndex::query`]. The result is the same whichever path is
+    /// taken, so it does not depend on how queries are grouped.
+    fn query_block(&self, rows: &[u32], out: &mut [u32], r2: &mut [f64], scratch: &mut Scratch) {
+        let k = out.len() / rows.len().max(1);
+        let per_point = |scratch: &mut Scratch, out: &mut [u32], r2: &mut [f64]| {
+            for ((&i, o), r) in rows.iter().zip(out.chunks_mut(k)).zip(r2.iter_mut()) {
+                *r = self.query(i as usize, o, scratch);
+            }
+            scratch.4.reach2 = r2.iter().fold(0.0, |m: f64, &v| m.max(v));
+        };
+        let Some(tree) = &self.tree else {
+            return per_point(scratch, out, r2);
+        };
+        let block_guess = scratch.4.reach2;
+        if block_guess <= 0.0 || rows.len() < 2 {
+            return per_point(scratch, out, r2);
+        }
+        let pts = &self.rotated;
+        let mut c = [0.0; 3];
+        for &i in rows {
+            let p = pts[i as usize];
+            c = [c[0] + p[0], c[1] + p[1], c[2] + p[2]];
+        }
+        let inv = 1.0 / rows.len() as f64;
+        c = [c[0] * inv, c[1] * inv, c[2] * inv];
+        let dist_c = |p: &Vec3| {
+            let (dx, dy, dz) = (p[0] - c[0], p[1] - c[1], p[2] - c[2]);
+            (dx * dx + dy * dy + dz * dz).sqrt()
+        };
+        let rb = rows
+            .iter()
+            .fold(0.0f64, |m, &i| m.max(dist_c(&pts[i as usize])));
+        let reach = (block_guess * BLOCK_MARGIN).sqrt();
+        // A block cut across a jump of the Morton curve is not compact: its
+        // shared list would be mostly wasted.
+        if rb > 2.0 * reach {
+            if rows.len() >= 4 {
+                let h = rows.len() / 2;
+                let (o1, o2) = out.split_at_mut(h * k);
+                let (r1, r2b) = r2.split_at_mut(h);
+                self.query_block(&rows[..h], o1, r1, scratch);
+                self.query_block(&rows[h..], o2, r2b, scratch);
+                return;
+            }
+            return per_point(scratch, out, r2);
+        }
+        let big_r = (rb + reach) * (1.0 + 4.0 * SLACK);
+        let found = tree
+            .query(&c)
+            .within::<SquaredEuclidean<f64>>(big_r * big_r)
+            .unsorted()
+            .execute();
+        if found.len() > IDX_MASK as usize {
+            return per_point(scratch, out, r2);
+        }
+        let (_, _, guess, buf, b) = scratch;
+        b.x.clear();
+        b.y.clear();
+        b.z.clear();
+        b.id.clear();
+        b.local.clear();
+        for r in &found {
+            let p = &pts[r.item as usize];
+            b.x.push(p[0]);
+            b.y.push(p[1]);
+            b.z.push(p[2]);
+            b.id.push(self.ids[r.item as usize]);
+            b.local.push(r.item);
+        }
+        let mut failed = Vec::new();
+        for (slot, ((&i, o), r)) in rows
+            .iter()
+            .zip(out.chunks_mut(k))
+            .zip(r2.iter_mut())
+            .enumerate()
+        {
+            let q = pts[i as usize];
+            // Shrunk by the same relative margin the radius was grown by,
+            // and by the rounding of |q - c|.
+            let rho = (big_r * (1.0 - 8.0 * SLACK) - dist_c(&q) * (1.0 + SLACK)).max(0.0);
+            let covered = (block_guess * BLOCK_MARGIN).min(rho * rho);
+            // Distances as `query` computes them (the same expression, so
+            // the same bits); the keys of the candidates within `covered`,
+            // compacted without branches.
+            let (keys, out_c) = &mut *buf;
+            keys.resize(b.x.len(), 0);
+            let mut m = 0;
+            for j in 0..b.x.len() {
+                let (dx, dy, dz) = (b.x[j] - q[0], b.y[j] - q[1], b.z[j] - q[2]);
+                let d2 = dx * dx + dy * dy + dz * dz;
+                keys[m] = sort_key(d2, j);
+                m += (d2 <= covered && b.local[j] != i) as usize;
+            }
+            keys.truncate(m);
+            if m >= k {
+                let bx = &*b;
+                smallest_of_keys(
+                    keys,
+                    k,
+                    |j| {
+                        let (dx, dy, dz) = (bx.x[j] - q[0], bx.y[j] - q[1], bx.z[j] - q[2]);
+                        (dx * dx + dy * dy + dz * dz, bx.id[j], bx.local[j])
+                    },
+                    out_c,
+                );
+                if out_c[k - 1].0 < covered * (1.0 - SLACK) {
+                    *r = self.emit(out_c, o, guess);
+                    continue;
+                }
+            }
+            failed.push(slot);
+        }
+        for slot in failed {
+            r2[slot] = self.query(
+                rows[slot] as usize,
+                &mut out[slot * k..(slot + 1) * k],
+                scratch,
+            );
+        }
+    }
+
     /// Writes the first `out.len()` candidates' local indices (repeating the
     /// last if there are fewer, which a consistent tree never gives); their
     /// k-th squared distance is the next query's guess and the return value.
-    fn emit(&self, cand: &[(f64, u64, u32)], out: &mut [u32], guess: &mut f64) -> f64 {
+    fn emit(&self, cand: &[Cand], out: &mut [u32], guess: &mut f64) -> f64 {
         let Some(last) = cand.get(out.len().min(cand.len()).wrapping_sub(1)).copied() else {
             return 0.0;
         };
@@ -259,12 +495,12 @@ impl<'a> NeighborIndex<'a> {
         let mut neighbors = vec![0u32; queries.len() * k];
         let mut radius2 = vec![0.0f64; queries.len()];
         neighbors
-            .par_chunks_mut(k)
-            .zip(radius2.par_iter_mut())
-            .zip(queries.par_iter())
+            .par_chunks_mut(k * BLOCK)
+            .zip(radius2.par_chunks_mut(BLOCK))
+            .zip(queries.par_chunks(BLOCK))
             .for_each_init(
                 || self.scratch(),
-                |scratch, ((out, r2), &i)| *r2 = self.query(i as usize, out, scratch),
+                |scratch, ((out, r2), rows)| self.query_block(rows, out, r2, scratch),
             );
         KnnGraph {
             k,
@@ -329,6 +565,40 @@ mod tests {
             let g = KnnGraph::build(&pts, &ids, k);
             for i in 0..pts.len() {
                 assert_eq!(g.of(i), &brute(&pts, &ids, i, k)[..], "k={k} i={i}");
+            }
+        }
+    }
+
+    #[test]
+    fn blocks_of_queries_match_brute_force_in_any_query_order() {
+        // A jittered lattice: shared block lists, near-ties, and blocks cut
+        // across jumps of the query order. The rows must not depend on
+        // which queries share a block.
+        let mut x = 7u64;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut pts = Vec::new();
+        for a in 0..40 {
+            for b in 0..40 {
+                pts.push([a as f64 + 0.2 * rnd(), b as f64 + 0.2 * rnd(), 0.1 * rnd()]);
+            }
+        }
+        let ids: Vec<u64> = (0..pts.len() as u64).map(|i| (i * 7919) % 1601).collect();
+        let index = NeighborIndex::new(&pts, &ids);
+        let scrambled: Vec<u32> = (0..pts.len() as u32).map(|i| (i * 37) % 1600).collect();
+        for k in [3, 12, 30] {
+            let g = index.graph(k);
+            let s = index.graph_of(&scrambled, k);
+            for i in 0..pts.len() {
+                assert_eq!(g.of(i), &brute(&pts, &ids, i, k)[..], "k={k} i={i}");
+            }
+            for (row, &i) in scrambled.iter().enumerate() {
+                assert_eq!(s.of(row), g.of(i as usize), "k={k} i={i}");
+                assert_eq!(s.radius2[row], g.radius2[i as usize]);
             }
         }
     }
