@@ -251,8 +251,7 @@ impl Region {
 
     /// Step 1 at the current positions: ranges and local spacing.
     pub fn estimate_range(&mut self) {
-        self.ranges = range::estimate(&self.positions, &self.graph);
-        self.spacing = range::mean_neighbor_distance(&self.positions, &self.graph);
+        (self.ranges, self.spacing) = range::estimate_with_spacing(&self.positions, &self.graph);
         self.range_valid = hop(&self.valid, &self.graph);
     }
 

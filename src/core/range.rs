@@ -42,30 +42,48 @@ impl Bandwidth {
 /// PCA over a set of points given by a centre and its neighbours: returns
 /// the range and the covariance's eigenvalues (ascending).
 pub fn pca(positions: &[Vec3], centre: usize, neighbors: &[u32]) -> (Range, [f64; 3]) {
+    let (r, ev, _) = pca_and_spacing(positions, centre, neighbors);
+    (r, ev)
+}
+
+/// [`pca`] and the mean distance from the centre to its neighbours, from
+/// one read of the neighbours' positions (they are the cache misses).
+#[inline(always)]
+fn pca_and_spacing(positions: &[Vec3], centre: usize, neighbors: &[u32]) -> (Range, [f64; 3], f64) {
     let count = (neighbors.len() + 1) as f64;
     // Centre on v_i before summing: the covariance of points that are far
-    // from the origin loses digits otherwise.
+    // from the origin loses digits otherwise. With d = q - v_i (0 for v_i
+    // itself), Eq. 5's C_i = Σ (d - d̄)(d - d̄)^T = Σ d d^T - count d̄ d̄^T:
+    // one pass. The neighbourhood's mean offset is at most its radius, so
+    // the subtraction costs no more than a digit.
     let o = positions[centre];
-    let mut mean = [0.0; 3];
+    let (mut s1, mut s2, mut dist) = ([0.0; 3], [0.0; 6], 0.0);
     for &j in neighbors {
-        mean = geom::add(mean, geom::sub(positions[j as usize], o));
+        let d = geom::sub(positions[j as usize], o);
+        s1 = geom::add(s1, d);
+        s2[0] += d[0] * d[0];
+        s2[1] += d[0] * d[1];
+        s2[2] += d[0] * d[2];
+        s2[3] += d[1] * d[1];
+        s2[4] += d[1] * d[2];
+        s2[5] += d[2] * d[2];
+        dist += geom::norm(d);
     }
-    mean = geom::scale(mean, 1.0 / count);
-    // Eq. 5: C_i = sum (q - v̄)(q - v̄)^T over N_k(i) ∪ {i}.
-    let mut c: Sym3 = [0.0; 6];
-    let mut accumulate = |d: Vec3| {
-        c[0] += d[0] * d[0];
-        c[1] += d[0] * d[1];
-        c[2] += d[0] * d[2];
-        c[3] += d[1] * d[1];
-        c[4] += d[1] * d[2];
-        c[5] += d[2] * d[2];
+    let spacing = if neighbors.is_empty() {
+        0.0
+    } else {
+        dist / neighbors.len() as f64
     };
-    accumulate(geom::scale(mean, -1.0));
-    for &j in neighbors {
-        accumulate(geom::sub(geom::sub(positions[j as usize], o), mean));
-    }
-    match geom::sym3_eigen(&c) {
+    let m = geom::scale(s1, 1.0 / count);
+    let c: Sym3 = [
+        s2[0] - count * m[0] * m[0],
+        s2[1] - count * m[0] * m[1],
+        s2[2] - count * m[0] * m[2],
+        s2[3] - count * m[1] * m[1],
+        s2[4] - count * m[1] * m[2],
+        s2[5] - count * m[2] * m[2],
+    ];
+    let (r, ev) = match geom::sym3_eigen(&c) {
         Some(e) => {
             let [l1, l2, l3] = e.values;
             let total = l1 + l2 + l3;
@@ -86,7 +104,8 @@ pub fn pca(positions: &[Vec3], centre: usize, neighbors: &[u32]) -> (Range, [f64
             },
             [0.0; 3],
         ),
-    }
+    };
+    (r, ev, spacing)
 }
 
 /// Step 1 for every point of the region: `p_i^r` from the current positions.
@@ -95,6 +114,18 @@ pub fn estimate(positions: &[Vec3], graph: &KnnGraph) -> Vec<Range> {
         .into_par_iter()
         .map(|i| pca(positions, i, graph.of(i)).0)
         .collect()
+}
+
+/// [`estimate`] and [`mean_neighbor_distance`] together, with the same
+/// results, reading each neighbourhood once.
+pub fn estimate_with_spacing(positions: &[Vec3], graph: &KnnGraph) -> (Vec<Range>, Vec<f64>) {
+    (0..positions.len())
+        .into_par_iter()
+        .map(|i| {
+            let (r, _, s) = pca_and_spacing(positions, i, graph.of(i));
+            (r, s)
+        })
+        .unzip()
 }
 
 /// Mean distance from each point to its neighbours at the current
@@ -268,6 +299,21 @@ mod tests {
             "{}",
             large.h
         );
+    }
+
+    #[test]
+    fn fused_estimate_equals_the_separate_ones() {
+        let pts: Vec<Vec3> = (0..500)
+            .map(|i| {
+                let t = i as f64 * 0.37;
+                [t.sin() * 3.0, t.cos() * 2.0, (t * 0.1).sin()]
+            })
+            .collect();
+        let ids: Vec<u64> = (0..pts.len() as u64).collect();
+        let g = KnnGraph::build(&pts, &ids, 12);
+        let (r, s) = estimate_with_spacing(&pts, &g);
+        assert_eq!(r, estimate(&pts, &g));
+        assert_eq!(s, mean_neighbor_distance(&pts, &g));
     }
 
     #[test]
