@@ -129,6 +129,8 @@ struct Block {
     z: Vec<f64>,
     id: Vec<u64>,
     local: Vec<u32>,
+    /// Squared distances of the candidates to the current query.
+    d2: Vec<f64>,
     /// The largest squared k-NN radius of the previous block: the guess
     /// for the next one.
     reach2: f64,
@@ -409,6 +411,7 @@ impl<'a> NeighborIndex<'a> {
             b.id.push(self.ids[r.item as usize]);
             b.local.push(r.item);
         }
+        b.d2.resize(b.x.len(), 0.0);
         let mut failed = Vec::new();
         for (slot, ((&i, o), r)) in rows
             .iter()
@@ -425,26 +428,20 @@ impl<'a> NeighborIndex<'a> {
             // the same bits); the keys of the candidates within `covered`,
             // compacted without branches.
             let (keys, out_c) = &mut *buf;
-            keys.resize(b.x.len(), 0);
+            for (((d2, &x), &y), &z) in b.d2.iter_mut().zip(&b.x).zip(&b.y).zip(&b.z) {
+                let (dx, dy, dz) = (x - q[0], y - q[1], z - q[2]);
+                *d2 = dx * dx + dy * dy + dz * dz;
+            }
+            keys.resize(b.d2.len(), 0);
             let mut m = 0;
-            for j in 0..b.x.len() {
-                let (dx, dy, dz) = (b.x[j] - q[0], b.y[j] - q[1], b.z[j] - q[2]);
-                let d2 = dx * dx + dy * dy + dz * dz;
+            for (j, (&d2, &l)) in b.d2.iter().zip(&b.local).enumerate() {
                 keys[m] = sort_key(d2, j);
-                m += (d2 <= covered && b.local[j] != i) as usize;
+                m += (d2 <= covered && l != i) as usize;
             }
             keys.truncate(m);
             if m >= k {
                 let bx = &*b;
-                smallest_of_keys(
-                    keys,
-                    k,
-                    |j| {
-                        let (dx, dy, dz) = (bx.x[j] - q[0], bx.y[j] - q[1], bx.z[j] - q[2]);
-                        (dx * dx + dy * dy + dz * dz, bx.id[j], bx.local[j])
-                    },
-                    out_c,
-                );
+                smallest_of_keys(keys, k, |j| (bx.d2[j], bx.id[j], bx.local[j]), out_c);
                 if out_c[k - 1].0 < covered * (1.0 - SLACK) {
                     *r = self.emit(out_c, o, guess);
                     continue;
