@@ -120,6 +120,10 @@ type Scratch = (
 /// 0.28 s, against 0.17 s and 0.53 s with one tree query per point; 8 and
 /// 32 were no better.
 const BLOCK: usize = 16;
+/// A block whose points spread farther than this many guessed k-NN radii
+/// from their centre is halved: each query filters the whole shared list,
+/// which grows with the square of the block's radius plus the k-NN radius.
+const BLOCK_SPREAD: f64 = 1.0;
 
 /// The shared candidates of a block of queries, in columns.
 #[derive(Default)]
@@ -377,7 +381,7 @@ impl<'a> NeighborIndex<'a> {
         let reach = (block_guess * BLOCK_MARGIN).sqrt();
         // A block cut across a jump of the Morton curve is not compact: its
         // shared list would be mostly wasted.
-        if rb > 2.0 * reach {
+        if rb > BLOCK_SPREAD * reach {
             if rows.len() >= 4 {
                 let h = rows.len() / 2;
                 let (o1, o2) = out.split_at_mut(h * k);
