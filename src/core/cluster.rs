@@ -14,6 +14,7 @@ use super::neighbors::KnnGraph;
 use super::params::Clustering;
 use super::range::Bandwidth;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 
 /// `Q_i` for every point: one flag per slot of `N_k(i)`.
 #[derive(Clone, Debug)]
@@ -106,22 +107,61 @@ impl ModeSimilarity {
     }
 }
 
-/// Disjoint sets over local indices with the smallest global id as the name
-/// of each set.
-pub struct Segments {
-    parent: Vec<u32>,
+/// Connected components of the mode-similarity graph, named by the
+/// smallest global id in each.
+pub struct Segments;
+
+/// Concurrent disjoint sets over local indices. A root is only ever linked
+/// below a smaller index, so `parent[a] <= a` always holds and the forest
+/// cannot form a cycle whatever order threads link in; the components are
+/// the same in every order, and so is each one's smallest global id, which
+/// is the only thing read out. The output therefore does not depend on the
+/// number of threads.
+struct Forest {
+    parent: Vec<AtomicU32>,
+}
+
+impl Forest {
+    fn find(&self, mut a: u32) -> u32 {
+        loop {
+            let p = self.parent[a as usize].load(Ordering::Acquire);
+            if p == a {
+                return a;
+            }
+            // Path halving: point `a` at its grandparent (still <= a).
+            let gp = self.parent[p as usize].load(Ordering::Acquire);
+            if gp != p {
+                let _ = self.parent[a as usize].compare_exchange_weak(
+                    p,
+                    gp,
+                    Ordering::AcqRel,
+                    Ordering::Acquire,
+                );
+            }
+            a = p;
+        }
+    }
+
+    fn union(&self, a: u32, b: u32) {
+        loop {
+            let (ra, rb) = (self.find(a), self.find(b));
+            if ra == rb {
+                return;
+            }
+            let (hi, lo) = if ra > rb { (ra, rb) } else { (rb, ra) };
+            // Fails only if another thread linked `hi` meanwhile: retry
+            // from the new roots.
+            if self.parent[hi as usize]
+                .compare_exchange(hi, lo, Ordering::AcqRel, Ordering::Acquire)
+                .is_ok()
+            {
+                return;
+            }
+        }
+    }
 }
 
 impl Segments {
-    fn find(&mut self, mut a: u32) -> u32 {
-        while self.parent[a as usize] != a {
-            let p = self.parent[a as usize];
-            self.parent[a as usize] = self.parent[p as usize];
-            a = p;
-        }
-        a
-    }
-
     /// Connected components of the graph with an edge `i–j` for every
     /// `j ∈ Q_i` (and only for points with `include[i]`); returns for each
     /// point the smallest global id of its component.
@@ -129,30 +169,83 @@ impl Segments {
         graph: &KnnGraph,
         regions: &InfluenceRegions,
         ids: &[u64],
-        include: impl Fn(usize) -> bool,
+        include: impl Fn(usize) -> bool + Sync,
     ) -> Vec<u64> {
         let n = graph.len();
-        let mut s = Segments {
-            parent: (0..n as u32).collect(),
+        let f = Forest {
+            parent: (0..n as u32).map(AtomicU32::new).collect(),
         };
-        for i in 0..n {
-            if !include(i) {
-                continue;
-            }
-            for (slot, &j) in graph.of(i).iter().enumerate() {
-                if regions.contains(i, slot) {
-                    let (a, b) = (s.find(i as u32), s.find(j));
-                    if a != b {
-                        // Union by smaller global id: the root is the name.
-                        if ids[a as usize] < ids[b as usize] {
-                            s.parent[b as usize] = a;
-                        } else {
-                            s.parent[a as usize] = b;
-                        }
+        (0..n).into_par_iter().for_each(|i| {
+            if include(i) {
+                for (&j, &member) in graph.of(i).iter().zip(regions.of(i)) {
+                    if member {
+                        f.union(i as u32, j);
                     }
                 }
             }
+        });
+        let smallest: Vec<AtomicU64> = (0..n).map(|_| AtomicU64::new(u64::MAX)).collect();
+        (0..n).into_par_iter().for_each(|i| {
+            smallest[f.find(i as u32) as usize].fetch_min(ids[i], Ordering::Relaxed);
+        });
+        (0..n)
+            .into_par_iter()
+            .map(|i| smallest[f.find(i as u32) as usize].load(Ordering::Relaxed))
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn labels_are_the_smallest_id_of_each_component_in_any_thread_count() {
+        let mut x = 99u64;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let (n, k) = (3000usize, 6usize);
+        let graph = KnnGraph {
+            k,
+            neighbors: (0..n * k).map(|_| (rnd() % n as u64) as u32).collect(),
+            radius2: vec![0.0; n],
+        };
+        // Sparse edges: many components of many sizes.
+        let regions = InfluenceRegions {
+            k,
+            member: (0..n * k).map(|_| rnd() % 7 == 0).collect(),
+        };
+        let ids: Vec<u64> = (0..n as u64).map(|i| (i * 7919) % 3001).collect();
+        let include = |i: usize| i % 11 != 0;
+        // Reference: sequential relabelling until nothing changes.
+        let mut want = ids.clone();
+        loop {
+            let mut changed = false;
+            for i in (0..n).filter(|&i| include(i)) {
+                for (slot, &j) in graph.of(i).iter().enumerate() {
+                    let j = j as usize;
+                    if regions.contains(i, slot) && want[i] != want[j] {
+                        let m = want[i].min(want[j]);
+                        (want[i], want[j]) = (m, m);
+                        changed = true;
+                    }
+                }
+            }
+            if !changed {
+                break;
+            }
         }
-        (0..n as u32).map(|i| ids[s.find(i) as usize]).collect()
+        for threads in [1, 2, 4] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let got = pool.install(|| Segments::labels(&graph, &regions, &ids, include));
+            assert_eq!(got, want, "{threads} threads");
+        }
     }
 }
