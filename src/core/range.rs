@@ -176,12 +176,16 @@ impl BandwidthSum {
         selected
             .map(|i| {
                 let ri = &ranges[i];
-                let (mut dn, mut dh) = (0.0f64, 0.0f64);
+                // The largest |n_i - n_j| is the root of the largest square
+                // (sqrt is monotonic and correctly rounded: the same bits,
+                // one root per point instead of one per neighbour).
+                let (mut dn2, mut dh) = (0.0f64, 0.0f64);
                 for &j in graph.of(i) {
                     let rj = &ranges[j as usize];
-                    dn = dn.max(geom::norm(geom::sub(ri.n, geom::aligned(rj.n, ri.n))));
+                    dn2 = dn2.max(geom::norm2(geom::sub(ri.n, geom::aligned(rj.n, ri.n))));
                     dh = dh.max((ri.h - rj.h).abs());
                 }
+                let dn = dn2.sqrt();
                 BandwidthSum {
                     normal: (dn * FIXED_POINT).round() as u128,
                     curvature: (dh * FIXED_POINT).round() as u128,
