@@ -69,14 +69,12 @@ fn steps(c: &mut Criterion) {
         let graph = KnnGraph::build(&pts, &ids, K);
         g.bench_function(BenchmarkId::new("step1_range", K), |b| {
             b.iter(|| {
-                let r = range::estimate(&pts, &graph);
-                let s = range::mean_neighbor_distance(&pts, &graph);
+                let (r, s) = range::estimate_with_spacing(&pts, &graph);
                 let bw = BandwidthSum::accumulate(&r, &graph, (0..n).into_par_iter()).bandwidth(K);
                 (r, s, bw)
             })
         });
-        let ranges = range::estimate(&pts, &graph);
-        let spacing = range::mean_neighbor_distance(&pts, &graph);
+        let (ranges, spacing) = range::estimate_with_spacing(&pts, &graph);
         let bw = BandwidthSum::accumulate(&ranges, &graph, (0..n).into_par_iter()).bandwidth(K);
         let ms = MeanShift {
             kernel: Kernel::Gaussian,
