@@ -121,9 +121,9 @@ impl MeanShift {
             if empty_window {
                 c.weigh(c.last, inv_n2_32, inv_h2_32, &g);
             }
-            let (mut sw, mut sx) = (c.w[0] as f64, [0.0; 3]);
+            let (mut sw, mut sx) = (c.w0 as f64, [0.0; 3]);
             for (slot, &j) in nb.iter().enumerate() {
-                let w = c.w[slot + 1] as f64;
+                let w = c.w[slot] as f64;
                 let d = geom::sub(positions[j as usize], o);
                 sw += w;
                 sx = geom::add(sx, geom::scale(d, w));
@@ -172,8 +172,12 @@ struct Candidates {
     /// sign that aligns its normal to `M`'s.
     w: Vec<f32>,
     ws: Vec<f32>,
-    /// `p_i^r` in full precision: where M starts.
+    /// `p_i^r` in full precision: where M starts. The point itself is kept
+    /// out of the columns and its terms are added in double precision, so
+    /// that a point alone in its window stays exactly where it is.
     first: Range,
+    /// Its weight at the current step.
+    w0: f32,
     /// `M` before the last update.
     last: Range,
 }
@@ -183,8 +187,8 @@ impl Candidates {
         for v in [&mut self.nx, &mut self.ny, &mut self.nz, &mut self.h] {
             v.clear();
         }
-        for q in std::iter::once(i).chain(nb.iter().map(|&j| j as usize)) {
-            let r = &ranges[q];
+        for &q in nb {
+            let r = &ranges[q as usize];
             self.nx.push(r.n[0] as f32);
             self.ny.push(r.n[1] as f32);
             self.nz.push(r.n[2] as f32);
@@ -215,18 +219,24 @@ impl Candidates {
         g: &impl Fn(f32) -> f32,
     ) -> (f64, Vec3, f64) {
         let (mx, my, mz, mh) = (m.n[0] as f32, m.n[1] as f32, m.n[2] as f32, m.h as f32);
+        // The point itself, by the same formula as the columns below.
+        let weight = |nx: f32, ny: f32, nz: f32, h: f32| {
+            let d = mx * nx + my * ny + mz * nz;
+            let dh = mh - h;
+            let dn2 = 2.0 - 2.0 * d.abs();
+            let dn2 = if dn2 > 0.0 { dn2 } else { 0.0 };
+            let wl = g(dn2 * inv_n2 + dh * dh * inv_h2);
+            (wl, if d < 0.0 { -wl } else { wl })
+        };
+        let f = &self.first;
+        let (w0, ws0) = weight(f.n[0] as f32, f.n[1] as f32, f.n[2] as f32, f.h as f32);
+        self.w0 = w0;
         let n = self.h.len();
         let (nx, ny, nz, h) = (&self.nx[..n], &self.ny[..n], &self.nz[..n], &self.h[..n]);
         let (w, ws) = (&mut self.w[..n], &mut self.ws[..n]);
         // Element-wise first (this loop vectorises), sums second.
         for j in 0..n {
-            let d = mx * nx[j] + my * ny[j] + mz * nz[j];
-            let dh = mh - h[j];
-            let dn2 = 2.0 - 2.0 * d.abs();
-            let dn2 = if dn2 > 0.0 { dn2 } else { 0.0 };
-            let wl = g(dn2 * inv_n2 + dh * dh * inv_h2);
-            w[j] = wl;
-            ws[j] = if d < 0.0 { -wl } else { wl };
+            (w[j], ws[j]) = weight(nx[j], ny[j], nz[j], h[j]);
         }
         let (mut a0, mut a1, mut a2, mut a3, mut a4) = (
             [0.0f32; LANES],
@@ -252,7 +262,16 @@ impl Candidates {
             }
         }
         let sum = |a: &[f32; LANES]| a.iter().map(|&v| v as f64).sum::<f64>();
-        (sum(&a0), [sum(&a1), sum(&a2), sum(&a3)], sum(&a4))
+        let (w0, ws0) = (w0 as f64, ws0 as f64);
+        (
+            w0 + sum(&a0),
+            [
+                ws0 * f.n[0] + sum(&a1),
+                ws0 * f.n[1] + sum(&a2),
+                ws0 * f.n[2] + sum(&a3),
+            ],
+            w0 * f.h + sum(&a4),
+        )
     }
 }
 
