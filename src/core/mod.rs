@@ -262,13 +262,14 @@ impl Region {
 
     /// Step 1 with ranges computed elsewhere at the current positions (out
     /// of core: by the regions owning the points, which saw their whole
-    /// neighbourhoods). The spacing and the completeness flags are derived
-    /// as [`Region::estimate_range`] derives them.
+    /// neighbourhoods), exact for every point: a range is complete wherever
+    /// the point itself is, without the hop [`Region::estimate_range`]
+    /// needs. The spacing is derived as there.
     pub fn set_ranges(&mut self, ranges: Vec<Range>) {
         assert_eq!(ranges.len(), self.positions.len());
         self.ranges = ranges;
         self.spacing = range::mean_neighbor_distance(&self.positions, &self.graph);
-        self.range_valid = hop(&self.valid, &self.graph);
+        self.range_valid = self.valid.clone();
     }
 
     /// This region's part of the automatic bandwidth: the exact sum of

@@ -60,10 +60,13 @@ use std::collections::{HashMap, HashSet};
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// Graph hops of completeness one sweep needs: range, mode and influence
-/// region for the filter (3), then range and bandwidth terms of the next
-/// pass (2). An upper bound for every method.
-pub const HOPS: usize = 5;
+/// Graph hops of completeness one sweep needs, counted the way the core
+/// counts them. A sweep's ranges come from the points' own regions, exact
+/// for every loaded point, so completeness starts at the trusted rows: mode
+/// and influence region for the filter (2), then range and bandwidth terms
+/// of the next pass (2). An upper bound for every method; a shortfall is
+/// an error, never a silent difference (see `check_terms`).
+pub const HOPS: usize = 4;
 
 /// Settings of the tiled engine.
 #[derive(Clone, Debug)]
@@ -329,6 +332,23 @@ fn hop(ok: &[bool], graph: &KnnGraph) -> Vec<bool> {
         .into_par_iter()
         .map(|i| ok[i] && graph.of(i).iter().all(|&j| ok[j as usize]))
         .collect()
+}
+
+/// How the cell box of tile `a` lies to that of tile `b`.
+enum CellRelation {
+    Inside,
+    Apart,
+    Partly,
+}
+
+fn cell_relation(a: &super::plan::Tile, b: &super::plan::Tile) -> CellRelation {
+    if (0..3).any(|x| a.hi[x] <= b.lo[x] || b.hi[x] <= a.lo[x]) {
+        CellRelation::Apart
+    } else if (0..3).all(|x| b.lo[x] <= a.lo[x] && a.hi[x] <= b.hi[x]) {
+        CellRelation::Inside
+    } else {
+        CellRelation::Partly
+    }
 }
 
 fn intersects(a: &Aabb, b: &Aabb) -> bool {
@@ -917,25 +937,27 @@ fn prefetch<T: Send>(
     })
 }
 
-/// Sorts the interior (`..n_int`) and the halo (`n_int..`) of loaded points
-/// each by Morton code: k-NN queries in spatial order run about three times
-/// faster than in scan-line order (DESIGN §4), and every later step reads
-/// neighbours that are near in memory. Results do not depend on the order
+/// Sorts the interior (`..n_int`) of loaded points by Morton code: k-NN
+/// queries in spatial order run about three times faster than in scan-line
+/// order (DESIGN §4), and every later step reads neighbours that are near
+/// in memory. (The halo is queried in the order the breadth-first search
+/// meets it, which follows the interior's.) Results do not depend on the order
 /// (neighbourhoods are ordered by global index on ties, labels are smallest
 /// ids, bandwidth sums are exact).
-fn morton_sort(ids: &mut Vec<u64>, pos: &mut Vec<Vec3>, n_int: usize) {
-    let Some(bounds) = Aabb::of(pos.iter().copied()) else {
+fn morton_sort(ids: &mut [u64], pos: &mut [Vec3], n_int: usize) {
+    let Some(bounds) = Aabb::of(pos[..n_int].iter().copied()) else {
         return;
     };
-    let mut keyed: Vec<(u64, u32)> = pos
+    let mut keyed: Vec<(u64, u32)> = pos[..n_int]
         .par_iter()
         .enumerate()
         .map(|(i, &p)| (crate::core::morton_code(p, &bounds), i as u32))
         .collect();
-    let (a, b) = keyed.split_at_mut(n_int);
-    rayon::join(|| a.par_sort_unstable(), || b.par_sort_unstable());
-    *ids = keyed.iter().map(|&(_, i)| ids[i as usize]).collect();
-    *pos = keyed.iter().map(|&(_, i)| pos[i as usize]).collect();
+    keyed.par_sort_unstable();
+    let sorted_ids: Vec<u64> = keyed.iter().map(|&(_, i)| ids[i as usize]).collect();
+    let sorted_pos: Vec<Vec3> = keyed.iter().map(|&(_, i)| pos[i as usize]).collect();
+    ids[..n_int].copy_from_slice(&sorted_ids);
+    pos[..n_int].copy_from_slice(&sorted_pos);
 }
 
 /// A range as stored between sweeps.
@@ -1037,11 +1059,23 @@ impl Engine<'_> {
             if !intersects(tb, &b) {
                 continue;
             }
+            // Bins and tiles are boxes of grid cells: whole bins settle
+            // the tile test, and a bin inside a box shape the shape test.
+            let bin_cells = &self.bin_plan.tiles[t];
+            let tile_test = match skip_tile {
+                Some(st) => match cell_relation(bin_cells, &self.plan.tiles[st]) {
+                    CellRelation::Inside => continue,
+                    CellRelation::Apart => None,
+                    CellRelation::Partly => Some(st),
+                },
+                None => None,
+            };
+            let all_hold = matches!(shape, Shape::Box(sb) if covers(sb, tb));
             let d = self.bins.read(t)?;
             for (&id, &p) in d.0.iter().zip(&d.1) {
-                if shape.holds(&p)
+                if (all_hold || shape.holds(&p))
                     && !skip.is_some_and(|s| s.contains(&id))
-                    && skip_tile
+                    && tile_test
                         .is_none_or(|st| self.plan.cell_tile[g.index(g.cell_of(p))] as usize != st)
                 {
                     ids.push(id);
@@ -1063,6 +1097,11 @@ impl Engine<'_> {
                 continue;
             }
             let d = self.bins.read(b)?;
+            if let CellRelation::Inside = cell_relation(bt, tile) {
+                ids.extend_from_slice(&d.0);
+                pos.extend_from_slice(&d.1);
+                continue;
+            }
             for (&id, &p) in d.0.iter().zip(&d.1) {
                 if self.plan.cell_tile[g.index(g.cell_of(p))] as usize == t {
                     ids.push(id);
@@ -1450,17 +1489,22 @@ impl Engine<'_> {
         };
         let reach = HOPS as f64 * 1.25 * self.radius_estimate(t, k_eff);
         let cell = reach.max(self.diagonal() * 1e-9);
-        let tile_points = GriddedPoints::new(li, lp, cell);
-        // The points inside box `b`: the tile's, or read from the bins.
-        let fetch = |b: &Aabb| -> Result<Option<GriddedPoints>> {
+        // The points inside box `b`, with a grid: the tile's, or read from
+        // the bins where the box reaches past the tile's.
+        let fetch = |b: &Aabb| -> Result<GriddedPoints> {
+            let (mut ui, mut up) = (Vec::new(), Vec::new());
             match tile_box {
-                Some(tb) if covers(&tb, b) => Ok(None),
-                _ => {
-                    let (mut ui, mut up) = (Vec::new(), Vec::new());
-                    self.load_shape(&Shape::Box(*b), None, None, None, &mut ui, &mut up)?;
-                    Ok(Some(GriddedPoints::new(ui, up, cell)))
+                Some(tb) if covers(&tb, b) => {
+                    for (id, p) in li.iter().zip(&lp) {
+                        if (0..3).all(|a| p[a] >= b.min[a] && p[a] <= b.max[a]) {
+                            ui.push(*id);
+                            up.push(*p);
+                        }
+                    }
                 }
+                _ => self.load_shape(&Shape::Box(*b), None, None, None, &mut ui, &mut up)?,
             }
+            Ok(GriddedPoints::new(ui, up, cell))
         };
         // The rest, grouped by cubes a few reaches wide (an isolated outlier
         // gets its own group), each in a region made of its points' own
@@ -1475,8 +1519,8 @@ impl Engine<'_> {
         let union = failed_bbox(&groups, 1.0, reach);
         let mut keyed: Vec<([i64; 3], Vec<Failed>)> = groups.drain().collect();
         keyed.sort_unstable_by_key(|(key, _)| *key);
-        let extra = fetch(&union)?;
-        let src = extra.as_ref().unwrap_or(&tile_points);
+        let src = fetch(&union)?;
+        let src = &src;
         let widen = |b: Aabb, w: f64| Aabb {
             min: b.min.map(|v| v - w),
             max: b.max.map(|v| v + w),
@@ -1509,7 +1553,6 @@ impl Engine<'_> {
                 (group, Shape::Union(parts))
             })
             .collect();
-        drop(extra);
         let mut round: i32 = 0;
         while !pending.is_empty() {
             // Every point of every shape must be in what was read.
@@ -1518,8 +1561,8 @@ impl Engine<'_> {
                 .map(|(_, s)| s.bbox())
                 .reduce(|a, b| bbox_union(&a, &b))
                 .expect("non-empty");
-            let extra = fetch(&all)?;
-            let src = extra.as_ref().unwrap_or(&tile_points);
+            let src = fetch(&all)?;
+            let src = &src;
             let cap = reach * 2f64.powi(round);
             let built: Vec<_> = pending
                 .into_par_iter()
@@ -1539,7 +1582,6 @@ impl Engine<'_> {
                     (group, shape, li.len(), state, again, lacking)
                 })
                 .collect();
-            drop(extra);
             let mut next = Vec::new();
             for (group, shape, n_loaded, state, again, lacking) in built {
                 stats.1 += 1;
@@ -1691,24 +1733,34 @@ impl Engine<'_> {
                     }
                     Ok(())
                 });
+                // The loader thread reads a tile and builds its regions (the
+                // k-NN work, fallbacks included) while this one finishes the
+                // previous tile's: their serial parts overlap each other's
+                // parallel ones.
                 let built = prefetch(
                     this.plan.tiles.len(),
                     |t| {
+                        let t0 = Instant::now();
                         let (mut li, mut lp) = this.read_tile(t)?;
                         let n_int = li.len();
+                        let mut built = Vec::new();
+                        let mut tile_stats = (0u64, 0usize, 0u64);
                         let Some(bounds) = Aabb::of(lp.iter().copied()) else {
-                            return Ok((li, lp, 0, Shape::Box(UNBOUNDED)));
+                            return Ok((built, tile_stats));
                         };
+                        // Twice and a half the estimated reach: the estimate
+                        // assumes an even surface density, and walls and
+                        // vegetation have larger k-NN radii. Measured on the
+                        // synthetic scenes at 1 M points: at 1.25x, 16 %
+                        // halo and 675 points in 41 fallback regions; at
+                        // 2.5x, 10 % and 3 points in 5 (the kept halo is
+                        // bounded by the hops, not by the box, from there on).
                         let w = (HOPS + 1) as f64
-                            * 1.25
+                            * 2.5
                             * this.radius_estimate(t, this.k_eff(settings.k));
                         let shape = Shape::Box(this.expand(&bounds, w));
                         this.load_shape(&shape, None, Some(t), None, &mut li, &mut lp)?;
                         morton_sort(&mut li, &mut lp, n_int);
-                        Ok((li, lp, n_int, shape))
-                    },
-                    |t, (li, lp, n_int, shape)| {
-                        let t0 = Instant::now();
                         this.build_tile(
                             t,
                             li,
@@ -1716,43 +1768,53 @@ impl Engine<'_> {
                             n_int,
                             shape,
                             settings.k,
-                            stats,
-                            &mut |mut st| {
-                                let pos0 = std::mem::take(&mut st.pos0);
-                                for i in 0..st.n_interior {
-                                    cur_s[st.ids[i] as usize] = pos0[i];
-                                }
-                                if iterations == 0 {
-                                    let ranges = range::estimate(&pos0, &st.graph);
-                                    for i in 0..st.n_interior {
-                                        normals_s[st.ids[i] as usize] = ranges[i].n;
-                                    }
-                                }
-                                progress.advance(st.n_interior as u64);
-                                if iterations == 0 {
-                                    return tx.send(st).map_err(|_| writer_gone());
-                                }
-                                let copy = RegionState {
-                                    ids: st.ids.clone(),
-                                    pos0: Vec::new(),
-                                    n_interior: st.n_interior,
-                                    graph: st.graph.clone(),
-                                };
-                                tx.send(copy).map_err(|_| writer_gone())?;
-                                let mut r = st.into_region(pos0);
-                                r.estimate_range();
-                                let terms = r.bandwidth_terms();
-                                check_terms(&terms, &r)?;
-                                *sum = merge(*sum, terms);
-                                let rs = r.ranges();
-                                for i in 0..r.n_interior {
-                                    ranges_s[r.ids[i] as usize] = pack_range(&rs[i]);
-                                }
+                            &mut tile_stats,
+                            &mut |st| {
+                                built.push(st);
                                 Ok(())
                             },
                         )?;
                         if debug() {
                             eprintln!("tile {t}: build {:.3}s", t0.elapsed().as_secs_f64());
+                        }
+                        Ok((built, tile_stats))
+                    },
+                    |_, (built, tile_stats)| {
+                        stats.0 += tile_stats.0;
+                        stats.1 += tile_stats.1;
+                        stats.2 += tile_stats.2;
+                        for mut st in built {
+                            let pos0 = std::mem::take(&mut st.pos0);
+                            for i in 0..st.n_interior {
+                                cur_s[st.ids[i] as usize] = pos0[i];
+                            }
+                            if iterations == 0 {
+                                let ranges = range::estimate(&pos0, &st.graph);
+                                for i in 0..st.n_interior {
+                                    normals_s[st.ids[i] as usize] = ranges[i].n;
+                                }
+                            }
+                            progress.advance(st.n_interior as u64);
+                            if iterations == 0 {
+                                tx.send(st).map_err(|_| writer_gone())?;
+                                continue;
+                            }
+                            let copy = RegionState {
+                                ids: st.ids.clone(),
+                                pos0: Vec::new(),
+                                n_interior: st.n_interior,
+                                graph: st.graph.clone(),
+                            };
+                            tx.send(copy).map_err(|_| writer_gone())?;
+                            let mut r = st.into_region(pos0);
+                            r.estimate_range();
+                            let terms = r.bandwidth_terms();
+                            check_terms(&terms, &r)?;
+                            *sum = merge(*sum, terms);
+                            let rs = r.ranges();
+                            for i in 0..r.n_interior {
+                                ranges_s[r.ids[i] as usize] = pack_range(&rs[i]);
+                            }
                         }
                         Ok(())
                     },
@@ -1804,7 +1866,19 @@ impl Engine<'_> {
                         })?;
                         RegionState::decode(block)
                     },
-                    |_, st| {
+                    |_, mut st| {
+                        if !last {
+                            // Every result this sweep keeps (interior
+                            // positions, ranges and bandwidth terms) reads
+                            // only rows the region was built to trust
+                            // (HOPS hops around the interior); the other
+                            // rows only feed halo results, which are
+                            // dropped. Trusting them all lets the core skip
+                            // its completeness hops. The last sweep keeps
+                            // them: halo labels must come from complete
+                            // rows only.
+                            st.graph.radius2.iter_mut().for_each(|r| *r = 0.0);
+                        }
                         let positions = st.ids.iter().map(|&id| cur_s[id as usize]).collect();
                         let n_interior = st.n_interior;
                         let ranges = st

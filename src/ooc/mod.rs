@@ -24,9 +24,12 @@
 //!   points live in a per-point array (file-backed out of core). A sweep
 //!   rebuilds each region from its stored graph and the current positions,
 //!   which are exact for every point, so the halo needs the reach of one pass
-//!   ([`engine::HOPS`] = 5 hops: range, mode, influence region, then range and
+//!   ([`engine::HOPS`] = 4 hops: mode, influence region, then range and
 //!   bandwidth terms of the next pass), not of all passes, and the k-NN search
-//!   runs once, as in memory. Recomputing instead would cost a k-NN search
+//!   runs once, as in memory. The ranges too are spilled: each point's own
+//!   region writes its range at the end of a sweep (where it is complete),
+//!   every region holding the point reads it in the next, so step 1 runs once
+//!   per pass and no hop is spent on it. Recomputing instead would cost a k-NN search
 //!   and all earlier passes per pass.
 //! - **Completeness is decided by the engine, not the core's box test.** A
 //!   region keeps only the points within HOPS hops of its interior (plus one
