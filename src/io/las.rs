@@ -520,6 +520,18 @@ fn validate(
     file_len: u64,
     raw: &::las::raw::Header,
 ) -> Result<Option<u64>> {
+    validate_chunks(path, file, file_len, raw, None)
+}
+
+/// [`validate`], also listing the chunks of a layered LAZ file (formats
+/// 6–10) in `chunks`: (offset, bytes, points) of each, as walked.
+fn validate_chunks(
+    path: &Path,
+    file: &mut File,
+    file_len: u64,
+    raw: &::las::raw::Header,
+    mut chunks_out: Option<&mut Vec<(u64, u64, u64)>>,
+) -> Result<Option<u64>> {
     let bad = |what: String| Error::malformed(path, what);
     let n = raw_point_count(raw);
     let rec_len = u64::from(raw.point_data_record_length);
@@ -743,6 +755,9 @@ fn validate(
                      chunk)",
                     table - pos - head
                 )));
+            }
+            if let Some(c) = chunks_out.as_deref_mut() {
+                c.push((pos, head + sizes, u64::from(u32_at(&h, items_size as usize))));
             }
             pos += head + sizes;
         }
@@ -1025,19 +1040,133 @@ pub(crate) type RecordSink<'a> = dyn FnMut(&[[f64; 3]], &[u8]) -> Result<()> + '
 /// batches, validated as [`read`] validates them (the out-of-core engine
 /// caches both of a LAZ file, so that it is decoded once). Returns the
 /// number of points and the header.
+///
+/// Layered LAZ is decoded with its chunks in parallel ([`par_layered`]);
+/// where that does not apply, or from the first chunk it fails on, the
+/// sequential decoder of [`read`] takes over (giving its errors).
 pub(crate) fn for_each_record_batch(path: &Path, f: &mut RecordSink<'_>) -> Result<(u64, Header)> {
+    let skip = match par_layered(path, f)? {
+        Par::Done(n, h) => return Ok((n, h)),
+        Par::Fallback { done } => done,
+    };
     let mut buf: Vec<[f64; 3]> = Vec::new();
+    let mut seen = 0u64;
     let (h, n) = stream_points(path, &mut |pts| {
+        // Points the parallel decoder already handed over.
+        let k = pts.len() as u64;
+        let from = skip.saturating_sub(seen).min(k) as usize;
+        seen += k;
+        if from == pts.len() {
+            return Ok(());
+        }
+        let rec = pts.record_len();
         buf.clear();
         buf.extend(
             pts.x()
                 .zip(pts.y())
                 .zip(pts.z())
-                .map(|((x, y), z)| [x, y, z]),
+                .map(|((x, y), z)| [x, y, z])
+                .skip(from),
         );
-        f(&buf, pts.raw_bytes())
+        f(&buf, &pts.raw_bytes()[from * rec..])
     })?;
     Ok((n, h))
+}
+
+/// What [`par_layered`] did.
+enum Par {
+    /// Every point decoded and handed over.
+    Done(u64, Header),
+    /// Not applicable, or a chunk failed: the first `done` points were
+    /// handed over, the rest is the sequential decoder's.
+    Fallback { done: u64 },
+}
+
+/// Decompressed bytes of layered LAZ decoded in parallel at a time.
+const PAR_GROUP_BYTES: u64 = 64 << 20;
+
+/// Decodes a layered LAZ file (point formats 6–10, the LAS 1.4 ones) with
+/// its chunks in parallel, handing the records to `f` in point order.
+/// The chunks are the ones [`validate_chunks`] walked (offset, size and
+/// point count from each chunk's own header), so nothing the `laz` crate
+/// would allocate comes from the unchecked chunk table; each chunk holds at
+/// most the VLR's chunk size and the counts must add up to the header's.
+/// `Ok(None)` when that does not hold, the file is not layered LAZ, or a
+/// chunk fails to decode (a panic of the decoder is caught): the caller
+/// then decodes sequentially, which gives [`read`]'s error.
+fn par_layered(path: &Path, f: &mut RecordSink<'_>) -> Result<Par> {
+    const NONE: Par = Par::Fallback { done: 0 };
+    let stream = PointStream::open(path)?;
+    let header = stream.header().clone();
+    drop(stream);
+    if !header.point_format().is_compressed || header.point_format().to_u8().map_or(true, |f| f < 6)
+    {
+        return Ok(NONE);
+    }
+    let Ok(vlr) = header.laz_vlr() else {
+        return Ok(NONE);
+    };
+    let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    let raw = ::las::raw::Header::read_from(BufReader::new(&mut file)).map_err(las_err(path))?;
+    let mut chunks = Vec::new();
+    validate_chunks(path, &mut file, file_len, &raw, Some(&mut chunks))?;
+    let n = raw_point_count(&raw);
+    let len = header.point_format().len() as u64;
+    let chunk_size = u64::from(vlr.chunk_size());
+    let total: u64 = chunks.iter().map(|c| c.2).sum();
+    if total != n
+        || vlr.uses_variable_size_chunks()
+        || chunk_size.saturating_mul(len) > PAR_GROUP_BYTES
+        || chunks.iter().any(|c| c.2 > chunk_size || c.2 == 0)
+    {
+        return Ok(NONE);
+    }
+    // SAFETY: a read-only map of an input we do not write.
+    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| Error::io(path, e))?;
+    let _ = map.advise(memmap2::Advice::Sequential);
+    let group = (PAR_GROUP_BYTES / (chunk_size * len)).max(1) as usize;
+    let mut out: Vec<u8> = Vec::new();
+    let mut positions = Vec::new();
+    let mut done = 0u64;
+    for g in chunks.chunks(group) {
+        let points: u64 = g.iter().map(|c| c.2).sum();
+        out.resize((points * len) as usize, 0);
+        let mut parts: Vec<&mut [u8]> = Vec::with_capacity(g.len());
+        let mut rest = &mut out[..];
+        for c in g {
+            let (a, b) = rest.split_at_mut((c.2 * len) as usize);
+            parts.push(a);
+            rest = b;
+        }
+        use rayon::prelude::*;
+        let ok = parts.into_par_iter().zip(g.par_iter()).all(|(dst, c)| {
+            let src = &map[c.0 as usize..(c.0 + c.1) as usize];
+            let entry = ::laz::laszip::ChunkTableEntry {
+                point_count: c.2,
+                byte_count: c.1,
+            };
+            // One chunk per call: decoded on this worker, whose panics
+            // `catch_quietly` keeps quiet.
+            matches!(
+                catch_quietly(|| ::laz::par_decompress(src, dst, &vlr, &[entry])),
+                Ok(Ok(()))
+            )
+        });
+        if !ok {
+            return Ok(Par::Fallback { done });
+        }
+        record_positions(&header, &out, &mut positions);
+        f(&positions, &out)?;
+        done += points;
+        let (from, to) = (g[0].0 as usize, (g[g.len() - 1].0 + g[g.len() - 1].1) as usize);
+        let a = from / 4096 * 4096;
+        // SAFETY: a read-only file map: dropped pages are read again if touched.
+        let _ = unsafe {
+            map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, a, to - a)
+        };
+    }
+    Ok(Par::Done(n, header))
 }
 
 /// The positions of raw records, as the `las` crate computes them
@@ -1702,6 +1831,59 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The out-of-core cache's decode (layered LAZ: chunks in parallel)
+    /// gives `read`'s records and positions; elsewhere, and on damaged
+    /// chunks, the sequential decoder and its errors.
+    #[test]
+    fn parallel_layered_decode_equals_read() {
+        let dir = tempfile::tempdir().unwrap();
+        for (format, n) in [(6u8, 120_000usize), (7, 50_000), (6, 1), (1, 70_000)] {
+            let path = dir.path().join(format!("p{format}-{n}.laz"));
+            write_laz(&path, format, n);
+            let (pos, data) = read(&path).unwrap();
+            let (mut p, mut r) = (Vec::new(), Vec::new());
+            let (m, _) = for_each_record_batch(&path, &mut |a, b| {
+                p.extend_from_slice(a);
+                r.extend_from_slice(b);
+                Ok(())
+            })
+            .unwrap();
+            assert_eq!(m as usize, n);
+            assert_eq!(p, pos, "format {format}");
+            assert!(r == data.points.raw_bytes(), "format {format}");
+            let used = matches!(par_layered(&path, &mut |_, _| Ok(())).unwrap(), Par::Done(..));
+            assert_eq!(used, format >= 6, "format {format}");
+        }
+        let full = dir.path().join("d6.laz");
+        write_laz(&full, 6, 120_000);
+        let bytes = std::fs::read(&full).unwrap();
+        let bad = dir.path().join("bad6.laz");
+        let mut seed = 0x1234_5678_9abc_def1u64;
+        let mut failed = 0;
+        for _ in 0..40 {
+            let mut b = bytes.clone();
+            for _ in 0..3 {
+                seed ^= seed << 13;
+                seed ^= seed >> 7;
+                seed ^= seed << 17;
+                let i = 2000 + (seed % (b.len() as u64 - 3000)) as usize;
+                b[i] = (seed >> 32) as u8;
+            }
+            std::fs::write(&bad, &b).unwrap();
+            let want = read(&bad).map(|(p, _)| p).map_err(|e| e.to_string());
+            let mut p = Vec::new();
+            let got = for_each_record_batch(&bad, &mut |a, _| {
+                p.extend_from_slice(a);
+                Ok(())
+            })
+            .map(|_| p)
+            .map_err(|e| e.to_string());
+            failed += usize::from(want.is_err());
+            assert_eq!(got, want);
+        }
+        assert!(failed > 0, "no damaged file was an error");
     }
 
     /// LAS and LAZ files with a damaged header or VLRs (bytes overwritten
