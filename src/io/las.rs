@@ -757,7 +757,11 @@ fn validate_chunks(
                 )));
             }
             if let Some(c) = chunks_out.as_deref_mut() {
-                c.push((pos, head + sizes, u64::from(u32_at(&h, items_size as usize))));
+                c.push((
+                    pos,
+                    head + sizes,
+                    u64::from(u32_at(&h, items_size as usize)),
+                ));
             }
             pos += head + sizes;
         }
@@ -1159,12 +1163,14 @@ fn par_layered(path: &Path, f: &mut RecordSink<'_>) -> Result<Par> {
         record_positions(&header, &out, &mut positions);
         f(&positions, &out)?;
         done += points;
-        let (from, to) = (g[0].0 as usize, (g[g.len() - 1].0 + g[g.len() - 1].1) as usize);
+        let (from, to) = (
+            g[0].0 as usize,
+            (g[g.len() - 1].0 + g[g.len() - 1].1) as usize,
+        );
         let a = from / 4096 * 4096;
         // SAFETY: a read-only file map: dropped pages are read again if touched.
-        let _ = unsafe {
-            map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, a, to - a)
-        };
+        let _ =
+            unsafe { map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, a, to - a) };
     }
     Ok(Par::Done(n, header))
 }
@@ -1853,7 +1859,10 @@ mod tests {
             assert_eq!(m as usize, n);
             assert_eq!(p, pos, "format {format}");
             assert!(r == data.points.raw_bytes(), "format {format}");
-            let used = matches!(par_layered(&path, &mut |_, _| Ok(())).unwrap(), Par::Done(..));
+            let used = matches!(
+                par_layered(&path, &mut |_, _| Ok(())).unwrap(),
+                Par::Done(..)
+            );
             assert_eq!(used, format >= 6, "format {format}");
         }
         let full = dir.path().join("d6.laz");
