@@ -15,6 +15,10 @@
 //! - [`cleanup`]: temporary paths removed on interruption.
 //! - [`error`]: typed errors.
 
+// Loops over the three axes index several arrays at once, as the equations
+// do; iterator chains would hide that.
+#![allow(clippy::needless_range_loop)]
+
 pub mod cleanup;
 pub mod core;
 pub mod error;

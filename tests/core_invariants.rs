@@ -1,5 +1,6 @@
 //! Invariants of the core: determinism across threads, tiles with halos
 //! giving the whole-cloud result, motion along the filtered normal only.
+#![allow(clippy::needless_range_loop)] // point-index loops compare several arrays
 
 mod common;
 

@@ -1077,7 +1077,8 @@ pub(crate) fn for_each_record_batch(path: &Path, f: &mut RecordSink<'_>) -> Resu
     Ok((n, h))
 }
 
-/// What [`par_layered`] did.
+/// What [`par_layered`] did (made once per file: its size does not matter).
+#[allow(clippy::large_enum_variant)]
 enum Par {
     /// Every point decoded and handed over.
     Done(u64, Header),

@@ -41,7 +41,7 @@
 //! smallest as root. The root of a point's label is then the smallest id of
 //! its whole-cloud component.
 
-#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+#![allow(clippy::too_many_arguments)]
 
 use super::plan::Plan;
 use super::scan::{finite, Scan};
