@@ -1487,6 +1487,10 @@ impl Engine<'_> {
             Shape::Box(b) => Some(*b),
             _ => None,
         };
+        let widen = |b: Aabb, w: f64| Aabb {
+            min: b.min.map(|v| v - w),
+            max: b.max.map(|v| v + w),
+        };
         let reach = HOPS as f64 * 1.25 * self.radius_estimate(t, k_eff);
         let cell = reach.max(self.diagonal() * 1e-9);
         // The points inside box `b`, with a grid: the tile's, or read from
@@ -1506,6 +1510,22 @@ impl Engine<'_> {
             }
             Ok(GriddedPoints::new(ui, up, cell))
         };
+        // What the fallback rounds read, kept: a round whose shapes lie in
+        // what the previous one read reads nothing again (the first round
+        // reads what the ball search read). Fetch time and count go to the
+        // debug output.
+        let fetched = std::cell::Cell::new((0usize, 0.0f64));
+        let mut held: Option<(Aabb, GriddedPoints)> = None;
+        let hold = |held: &mut Option<(Aabb, GriddedPoints)>, b: &Aabb| -> Result<()> {
+            if held.as_ref().is_some_and(|(h, _)| covers(h, b)) {
+                return Ok(());
+            }
+            let t0 = Instant::now();
+            *held = Some((*b, fetch(b)?));
+            let (n, s) = fetched.get();
+            fetched.set((n + 1, s + t0.elapsed().as_secs_f64()));
+            Ok(())
+        };
         // The rest, grouped by cubes a few reaches wide (an isolated outlier
         // gets its own group), each in a region made of its points' own
         // k-NN balls and a box around their true neighbours; a group that
@@ -1519,11 +1539,10 @@ impl Engine<'_> {
         let union = failed_bbox(&groups, 1.0, reach);
         let mut keyed: Vec<([i64; 3], Vec<Failed>)> = groups.drain().collect();
         keyed.sort_unstable_by_key(|(key, _)| *key);
-        let src = fetch(&union)?;
-        let src = &src;
-        let widen = |b: Aabb, w: f64| Aabb {
-            min: b.min.map(|v| v - w),
-            max: b.max.map(|v| v + w),
+        hold(&mut held, &union)?;
+        let src = match &held {
+            Some((_, g)) => g,
+            None => unreachable!("hold() fills it"),
         };
         // Groups are independent: each is built on its own, in parallel;
         // their regions are handed on in group order.
@@ -1561,8 +1580,11 @@ impl Engine<'_> {
                 .map(|(_, s)| s.bbox())
                 .reduce(|a, b| bbox_union(&a, &b))
                 .expect("non-empty");
-            let src = fetch(&all)?;
-            let src = &src;
+            hold(&mut held, &all)?;
+            let src = match &held {
+                Some((_, g)) => g,
+                None => unreachable!("hold() fills it"),
+            };
             let cap = reach * 2f64.powi(round);
             let built: Vec<_> = pending
                 .into_par_iter()
@@ -1625,6 +1647,10 @@ impl Engine<'_> {
                     what: format!("internal: tile {t}: fallback regions do not converge"),
                 });
             }
+        }
+        if debug() {
+            let (n, s) = fetched.get();
+            eprintln!("tile {t}: fallback rounds {round}, reads {n} ({s:.3}s)");
         }
         Ok(())
     }
@@ -1761,6 +1787,7 @@ impl Engine<'_> {
                         let shape = Shape::Box(this.expand(&bounds, w));
                         this.load_shape(&shape, None, Some(t), None, &mut li, &mut lp)?;
                         morton_sort(&mut li, &mut lp, n_int);
+                        let t_load = t0.elapsed().as_secs_f64();
                         this.build_tile(
                             t,
                             li,
@@ -1775,7 +1802,10 @@ impl Engine<'_> {
                             },
                         )?;
                         if debug() {
-                            eprintln!("tile {t}: build {:.3}s", t0.elapsed().as_secs_f64());
+                            eprintln!(
+                                "tile {t}: build {:.3}s (load {t_load:.3}s)",
+                                t0.elapsed().as_secs_f64()
+                            );
                         }
                         Ok((built, tile_stats))
                     },
