@@ -3,8 +3,9 @@
 # 1 M, 10 M and 100 M points through `msdenoise denoise --out-of-core` under
 # /usr/bin/time -v; prints points/s, peak RSS (anonymous and file-backed, from
 # the run's report), temp disk use and halo overhead; then one run under
-# `prlimit --data=` set to the budget plus a margin, and (optionally) the
-# in-memory path on the same input for the throughput ratio.
+# `prlimit --data=` set to the budget plus a margin (every out-of-core run,
+# so the timed runs are the ones that show the budget holds), and
+# (optionally) the in-memory path on the same input for the throughput ratio.
 #
 # Usage: tools/bench_ooc.sh [WORKDIR] [SIZES...]   (default: /tmp/msdenoise-bench 1000000 10000000 100000000)
 # Env:   MEMORY=1G (budget)  MARGIN_MB=256 (prlimit margin)  INMEM=1 (also run in memory up to 10 M)
@@ -27,12 +28,17 @@ bytes() { # 1G / 512M / 1024K / N -> bytes
 
 field() { python3 -c "import json,sys; r=json.load(open(sys.argv[1])); print(eval(sys.argv[2]))" "$@"; }
 
+limit=$(( $(bytes "$memory") + margin_mb * 1024 * 1024 ))
 printf '%-10s %10s %12s %10s %10s %10s %10s %8s %s\n' points seconds points/s anonMiB fileMiB hwmMiB tempMiB halo% notes
 for n in "${sizes[@]}"; do
   in="$work/scene-$n.las"
   [ -s "$in" ] || "$gen" --points "$n" -o "$in"
   out="$work/out-$n.las"; rep="$work/report-$n.json"; tv="$work/time-$n.txt"
-  /usr/bin/time -v "$bin" denoise "$in" -o "$out" --out-of-core --memory "$memory" -q --report "$rep" 2>"$tv"
+  if ! prlimit --data="$limit" /usr/bin/time -v "$bin" denoise "$in" -o "$out" --out-of-core \
+      --memory "$memory" -q --report "$rep" 2>"$tv"; then
+    echo "$n points: FAILED under prlimit --data=$limit (budget $memory + ${margin_mb} MiB); see $tv" >&2
+    exit 1
+  fi
   secs=$(field "$rep" "r['seconds_wall']")
   printf '%-10s %10.1f %12.0f %10.0f %10.0f %10.0f %10.0f %8.1f %s\n' "$n" "$secs" \
     "$(field "$rep" "r['ooc']['points']/r['seconds_wall']")" \
@@ -53,13 +59,4 @@ for n in "${sizes[@]}"; do
   rm -f "$out"
 done
 
-# The budget holds: the largest size again with the data segment limited.
-n="${sizes[-1]}"
-limit=$(( $(bytes "$memory") + margin_mb * 1024 * 1024 ))
-echo "prlimit --data=$limit (budget $memory + ${margin_mb} MiB), $n points:"
-if prlimit --data="$limit" "$bin" denoise "$work/scene-$n.las" -o "$work/out-limited.las" --out-of-core --memory "$memory" -q --report "$work/report-limited.json"; then
-  echo "  ok: $(field "$work/report-limited.json" "'%.1f s, anon peak %.0f MiB' % (r['seconds_wall'], r['ooc']['peak_rss_anon_bytes']/2**20)")"
-else
-  echo "  FAILED under the limit"
-fi
-rm -f "$work/out-limited.las"
+echo "every out-of-core run above ran under prlimit --data=$limit (budget $memory + ${margin_mb} MiB)"
