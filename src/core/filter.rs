@@ -14,7 +14,7 @@
 //! does not depend on the order points are visited in.
 
 use super::cluster::InfluenceRegions;
-use super::geom::{self, Vec3};
+use super::geom::{self, Isa, Vec3};
 use super::neighbors::KnnGraph;
 use super::range::Range;
 use rayon::prelude::*;
@@ -42,6 +42,73 @@ impl Trilateral {
     /// `N_k(i)` with the flags of `Q_i`, and its local spacing.
     #[allow(clippy::too_many_arguments)]
     pub fn offset_of(
+        &self,
+        positions: &[Vec3],
+        ranges: &[Range],
+        i: usize,
+        n: Vec3,
+        nb: &[u32],
+        in_region: &[bool],
+        spacing: f64,
+    ) -> f64 {
+        self.offset_on(
+            Isa::detect(),
+            positions,
+            ranges,
+            i,
+            n,
+            nb,
+            in_region,
+            spacing,
+        )
+    }
+
+    /// [`Trilateral::offset_with`] compiled for `isa`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn offset_on(
+        &self,
+        isa: Isa,
+        positions: &[Vec3],
+        ranges: &[Range],
+        i: usize,
+        n: Vec3,
+        nb: &[u32],
+        in_region: &[bool],
+        spacing: f64,
+    ) -> f64 {
+        match isa {
+            // SAFETY: `Isa::Avx2` is only ever detected (or listed as
+            // available) on a CPU that has AVX2.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe {
+                self.offset_avx2(positions, ranges, i, n, nb, in_region, spacing)
+            },
+            _ => self.offset_with(positions, ranges, i, n, nb, in_region, spacing),
+        }
+    }
+
+    /// [`Trilateral::offset_with`] compiled with AVX2: the exponentials of
+    /// eight neighbours in one register.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn offset_avx2(
+        &self,
+        positions: &[Vec3],
+        ranges: &[Range],
+        i: usize,
+        n: Vec3,
+        nb: &[u32],
+        in_region: &[bool],
+        spacing: f64,
+    ) -> f64 {
+        self.offset_with(positions, ranges, i, n, nb, in_region, spacing)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn offset_with(
         &self,
         positions: &[Vec3],
         ranges: &[Range],
@@ -110,11 +177,38 @@ impl Trilateral {
         regions: &InfluenceRegions,
         spacing: &[f64],
     ) -> (Vec<Vec3>, Vec<f64>) {
+        self.apply_on(
+            Isa::detect(),
+            positions,
+            ranges,
+            normals,
+            graph,
+            regions,
+            spacing,
+        )
+    }
+
+    /// [`Trilateral::apply`] with the kernel loop compiled for `isa`, which
+    /// must be one of [`Isa::available`]. The result is the same for every
+    /// `isa`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn apply_on(
+        &self,
+        isa: Isa,
+        positions: &[Vec3],
+        ranges: &[Range],
+        normals: &[Vec3],
+        graph: &KnnGraph,
+        regions: &InfluenceRegions,
+        spacing: &[f64],
+    ) -> (Vec<Vec3>, Vec<f64>) {
+        assert!(Isa::available().contains(&isa), "{isa:?} not available");
         (0..positions.len())
             .into_par_iter()
             .map(|i| {
                 let n = normals[i];
-                let w = self.offset_of(
+                let w = self.offset_on(
+                    isa,
                     positions,
                     ranges,
                     i,
@@ -143,4 +237,111 @@ pub fn laplacian(positions: &[Vec3], graph: &KnnGraph) -> Vec<Vec3> {
             geom::add(o, geom::scale(s, 1.0 / (nb.len() + 1) as f64))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::cluster::ModeSimilarity;
+    use crate::core::meanshift::MeanShift;
+    use crate::core::params::{Clustering, Kernel, Params};
+    use crate::core::range::{self, BandwidthSum};
+
+    /// A noisy cube surface (flat faces, sharp edges and corners): every
+    /// branch of the kernels is met.
+    fn noisy_cube(n: usize, sigma: f64) -> Vec<Vec3> {
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..n)
+            .map(|i| {
+                let (a, b) = (uniform(), uniform());
+                let face = i % 6;
+                let s = if face < 3 { 0.0 } else { 1.0 };
+                let mut p = match face % 3 {
+                    0 => [s, a, b],
+                    1 => [a, s, b],
+                    _ => [a, b, s],
+                };
+                // A Gaussian from two uniforms (Box–Muller).
+                let g = (-2.0 * uniform().max(1e-300).ln()).sqrt()
+                    * (2.0 * std::f64::consts::PI * uniform()).cos();
+                p[face % 3] += sigma * g;
+                p
+            })
+            .collect()
+    }
+
+    /// The AVX2 and baseline kernel loops give the same bits on a real
+    /// cloud: modes (mean shift, both kernels), influence regions and the
+    /// trilateral filter's positions and offsets.
+    #[test]
+    fn kernel_paths_agree_bit_for_bit() {
+        let pts = noisy_cube(6000, 0.01);
+        let ids: Vec<u64> = (0..pts.len() as u64).collect();
+        let k = 40;
+        let graph = KnnGraph::build(&pts, &ids, k);
+        let (ranges, spacing) = range::estimate_with_spacing(&pts, &graph);
+        let bw =
+            BandwidthSum::accumulate(&ranges, &graph, (0..pts.len()).into_par_iter()).bandwidth(k);
+        let isas = Isa::available();
+        eprintln!("instruction sets compared: {isas:?}");
+        for kernel in [Kernel::Gaussian, Kernel::Epanechnikov] {
+            let ms = MeanShift {
+                kernel,
+                bandwidth: bw,
+                max_steps: Params::default().max_shift_steps,
+                epsilon: Params::default().shift_epsilon,
+            };
+            let runs: Vec<_> = isas
+                .iter()
+                .map(|&isa| {
+                    let modes = ms.modes_on(isa, &pts, &ranges, &graph);
+                    let sim = ModeSimilarity {
+                        clustering: Clustering::Pairwise,
+                        bandwidth: bw,
+                        radius: Params::default().mode_radius,
+                    };
+                    let regions = sim.influence_regions(&modes, &spacing, &graph);
+                    let normals: Vec<Vec3> = modes.iter().map(|m| m.range.n).collect();
+                    let tri = Trilateral {
+                        spatial: 1.0,
+                        offset: 1.5,
+                        offset_floor: 0.0,
+                        curvature: 2.0 * bw.curvature,
+                    };
+                    let (next, w) =
+                        tri.apply_on(isa, &pts, &ranges, &normals, &graph, &regions, &spacing);
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    let mode_bits: Vec<_> = modes
+                        .iter()
+                        .map(|m| {
+                            let mut v = bits(&m.x);
+                            v.extend(bits(&m.range.n));
+                            v.push(m.range.h.to_bits());
+                            v.push(m.steps as u64);
+                            v
+                        })
+                        .collect();
+                    let next_bits: Vec<_> = next.iter().map(|p| bits(p)).collect();
+                    (mode_bits, regions.total(), next_bits, bits(&w))
+                })
+                .collect();
+            for (isa, run) in isas.iter().zip(&runs).skip(1) {
+                assert!(run.0 == runs[0].0, "{kernel:?}: modes differ on {isa:?}");
+                assert_eq!(run.1, runs[0].1, "{kernel:?}: regions differ on {isa:?}");
+                assert!(
+                    run.2 == runs[0].2,
+                    "{kernel:?}: positions differ on {isa:?}"
+                );
+                assert!(run.3 == runs[0].3, "{kernel:?}: offsets differ on {isa:?}");
+            }
+            // The run moved points: the comparison is not of trivia.
+            assert!(runs[0].3.iter().any(|&w| f64::from_bits(w) != 0.0));
+        }
+    }
 }

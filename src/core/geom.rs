@@ -141,6 +141,46 @@ pub fn exp_weight_f32(x: f32) -> f32 {
     }
 }
 
+/// The instruction set the single-precision kernel loops (mean-shift and
+/// trilateral weights) are compiled for. Each such loop exists twice: for
+/// baseline x86-64 (SSE2, four f32 lanes) and with AVX2 enabled (eight),
+/// picked at run time. Both are the same IEEE operations in the same order
+/// (AVX2 only, not FMA: no multiply-add is fused, so no rounding changes),
+/// so they give the same bits; the lane count of every sum is fixed in the
+/// source, not by the instruction set. Tests compare the two bit for bit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    /// What every x86-64 (and every other target) runs.
+    Baseline,
+    /// x86-64 with AVX2.
+    Avx2,
+}
+
+impl Isa {
+    /// The best this machine runs, detected once. The environment variable
+    /// `MSDENOISE_ISA=baseline` forces the baseline (for comparing the two
+    /// paths on a whole run).
+    pub fn detect() -> Isa {
+        static BEST: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+        *BEST.get_or_init(|| {
+            if std::env::var_os("MSDENOISE_ISA").is_some_and(|v| v == "baseline") {
+                return Isa::Baseline;
+            }
+            Isa::available().last().copied().unwrap_or(Isa::Baseline)
+        })
+    }
+
+    /// Every instruction set this machine runs, baseline first.
+    pub fn available() -> Vec<Isa> {
+        let mut v = vec![Isa::Baseline];
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            v.push(Isa::Avx2);
+        }
+        v
+    }
+}
+
 /// A symmetric 3×3 matrix stored as its upper triangle
 /// `[a00, a01, a02, a11, a12, a22]`.
 pub type Sym3 = [f64; 6];

@@ -8,7 +8,7 @@
 //! (Eqs. 2, 3). The weights depend on the range part alone; the spatial part
 //! follows along.
 
-use super::geom::{self, Vec3};
+use super::geom::{self, Isa, Vec3};
 use super::neighbors::KnnGraph;
 use super::params::Kernel;
 use super::range::{Bandwidth, Range};
@@ -38,9 +38,46 @@ pub struct MeanShift {
 impl MeanShift {
     /// The local mode of point `i`.
     pub fn mode_of(&self, positions: &[Vec3], ranges: &[Range], i: usize, nb: &[u32]) -> Mode {
-        self.mode_with(positions, ranges, i, nb, &mut Candidates::default())
+        let c = &mut Candidates::default();
+        self.mode_on(Isa::detect(), positions, ranges, i, nb, c)
     }
 
+    /// [`MeanShift::mode_with`] compiled for `isa`.
+    #[inline]
+    fn mode_on(
+        &self,
+        isa: Isa,
+        positions: &[Vec3],
+        ranges: &[Range],
+        i: usize,
+        nb: &[u32],
+        c: &mut Candidates,
+    ) -> Mode {
+        match isa {
+            // SAFETY: `Isa::Avx2` is only ever detected (or listed as
+            // available) on a CPU that has AVX2.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe { self.mode_avx2(positions, ranges, i, nb, c) },
+            _ => self.mode_with(positions, ranges, i, nb, c),
+        }
+    }
+
+    /// [`MeanShift::mode_with`], everything inlined into it compiled with
+    /// AVX2: the element-wise weight loop runs eight lanes at a time.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn mode_avx2(
+        &self,
+        positions: &[Vec3],
+        ranges: &[Range],
+        i: usize,
+        nb: &[u32],
+        c: &mut Candidates,
+    ) -> Mode {
+        self.mode_with(positions, ranges, i, nb, c)
+    }
+
+    #[inline(always)]
     fn mode_with(
         &self,
         positions: &[Vec3],
@@ -143,10 +180,24 @@ impl MeanShift {
 
     /// The local modes of every point of the region.
     pub fn modes(&self, positions: &[Vec3], ranges: &[Range], graph: &KnnGraph) -> Vec<Mode> {
+        self.modes_on(Isa::detect(), positions, ranges, graph)
+    }
+
+    /// [`MeanShift::modes`] with the kernel loops compiled for `isa`, which
+    /// must be one of [`Isa::available`]. The result is the same for every
+    /// `isa`.
+    pub fn modes_on(
+        &self,
+        isa: Isa,
+        positions: &[Vec3],
+        ranges: &[Range],
+        graph: &KnnGraph,
+    ) -> Vec<Mode> {
+        assert!(Isa::available().contains(&isa), "{isa:?} not available");
         (0..positions.len())
             .into_par_iter()
             .map_init(Candidates::default, |buf, i| {
-                self.mode_with(positions, ranges, i, graph.of(i), buf)
+                self.mode_on(isa, positions, ranges, i, graph.of(i), buf)
             })
             .collect()
     }
@@ -156,6 +207,13 @@ impl MeanShift {
 /// partial sums stay in registers on baseline x86-64 (8 lanes spilled them:
 /// mean shift 14 % slower on fandisk at k = 68).
 const LANES: usize = 4;
+
+/// The columns are padded to a multiple of this: whole AVX2 registers, so
+/// the element-wise loop has no scalar remainder. Padding slots have weight
+/// 0 and add exactly +0 to every lane's sum (a lane's sum is never -0), so
+/// the padding does not change any result.
+const PAD: usize = 8;
+const _: () = assert!(PAD % LANES == 0);
 
 /// The candidates `N_k(i) ∪ {i}` of one mean shift, their range parts in
 /// single-precision columns padded to a whole number of lanes, so that the
@@ -184,21 +242,28 @@ struct Candidates {
 
 impl Candidates {
     fn gather(&mut self, ranges: &[Range], i: usize, nb: &[u32]) {
-        for v in [&mut self.nx, &mut self.ny, &mut self.nz, &mut self.h] {
+        let padded = nb.len().div_ceil(PAD) * PAD;
+        for (v, pad) in [
+            (&mut self.nx, 0.0),
+            (&mut self.ny, 0.0),
+            (&mut self.nz, 0.0),
+            (&mut self.h, f32::MAX),
+        ] {
             v.clear();
+            v.resize(padded, pad);
         }
-        for &q in nb {
+        // Filled by index into columns already at length: no capacity
+        // check per element, as `push` had.
+        let cols = self
+            .nx
+            .iter_mut()
+            .zip(self.ny.iter_mut())
+            .zip(self.nz.iter_mut())
+            .zip(self.h.iter_mut());
+        for ((((x, y), z), h), &q) in cols.zip(nb) {
             let r = &ranges[q as usize];
-            self.nx.push(r.n[0] as f32);
-            self.ny.push(r.n[1] as f32);
-            self.nz.push(r.n[2] as f32);
-            self.h.push(r.h as f32);
+            (*x, *y, *z, *h) = (r.n[0] as f32, r.n[1] as f32, r.n[2] as f32, r.h as f32);
         }
-        let padded = self.h.len().div_ceil(LANES) * LANES;
-        self.nx.resize(padded, 0.0);
-        self.ny.resize(padded, 0.0);
-        self.nz.resize(padded, 0.0);
-        self.h.resize(padded, f32::MAX);
         self.w.resize(padded, 0.0);
         self.ws.resize(padded, 0.0);
         self.first = ranges[i];
@@ -238,29 +303,7 @@ impl Candidates {
         for j in 0..n {
             (w[j], ws[j]) = weight(nx[j], ny[j], nz[j], h[j]);
         }
-        let (mut a0, mut a1, mut a2, mut a3, mut a4) = (
-            [0.0f32; LANES],
-            [0.0; LANES],
-            [0.0; LANES],
-            [0.0; LANES],
-            [0.0; LANES],
-        );
-        let chunks = w
-            .chunks_exact(LANES)
-            .zip(ws.chunks_exact(LANES))
-            .zip(nx.chunks_exact(LANES))
-            .zip(ny.chunks_exact(LANES))
-            .zip(nz.chunks_exact(LANES))
-            .zip(h.chunks_exact(LANES));
-        for (((((w, ws), nx), ny), nz), h) in chunks {
-            for l in 0..LANES {
-                a0[l] += w[l];
-                a1[l] += ws[l] * nx[l];
-                a2[l] += ws[l] * ny[l];
-                a3[l] += ws[l] * nz[l];
-                a4[l] += w[l] * h[l];
-            }
-        }
+        let [a0, a1, a2, a3, a4] = lane_sums(w, ws, nx, ny, nz, h);
         let sum = |a: &[f32; LANES]| a.iter().map(|&v| v as f64).sum::<f64>();
         let (w0, ws0) = (w0 as f64, ws0 as f64);
         (
@@ -272,6 +315,71 @@ impl Candidates {
             ],
             w0 * f.h + sum(&a4),
         )
+    }
+}
+
+/// Per lane `l`, over the groups of LANES candidates in order: `Σ w`,
+/// `Σ ws nx`, `Σ ws ny`, `Σ ws nz`, `Σ w h` (all slices of one length, a
+/// multiple of LANES). Written with SSE intrinsics on x86-64, one register
+/// per sum, because LLVM left this loop scalar; every lane is the same
+/// IEEE multiply and add in the same order as the portable loop, so both
+/// give the same bits, and the SSE code runs as it is (VEX-encoded) inside
+/// the AVX2 functions.
+#[inline(always)]
+fn lane_sums(
+    w: &[f32],
+    ws: &[f32],
+    nx: &[f32],
+    ny: &[f32],
+    nz: &[f32],
+    h: &[f32],
+) -> [[f32; LANES]; 5] {
+    let n = w.len();
+    assert!(
+        n % LANES == 0 && [ws, nx, ny, nz, h].iter().all(|v| v.len() == n),
+        "columns of one whole-lane length"
+    );
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        const _: () = assert!(LANES == 4);
+        // SAFETY: SSE is part of baseline x86-64; every load reads
+        // `LANES` floats at `c < n`, `c + LANES <= n`, from slices of
+        // length `n` (asserted above).
+        unsafe {
+            let mut a = [_mm_setzero_ps(); 5];
+            let mut c = 0;
+            while c < n {
+                let ld = |v: &[f32]| _mm_loadu_ps(v.as_ptr().add(c));
+                let (wv, wsv) = (ld(w), ld(ws));
+                a[0] = _mm_add_ps(a[0], wv);
+                a[1] = _mm_add_ps(a[1], _mm_mul_ps(wsv, ld(nx)));
+                a[2] = _mm_add_ps(a[2], _mm_mul_ps(wsv, ld(ny)));
+                a[3] = _mm_add_ps(a[3], _mm_mul_ps(wsv, ld(nz)));
+                a[4] = _mm_add_ps(a[4], _mm_mul_ps(wv, ld(h)));
+                c += LANES;
+            }
+            let mut out = [[0.0f32; LANES]; 5];
+            for (o, v) in out.iter_mut().zip(a) {
+                _mm_storeu_ps(o.as_mut_ptr(), v);
+            }
+            out
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let mut a = [[0.0f32; LANES]; 5];
+        for c in (0..n).step_by(LANES) {
+            for l in 0..LANES {
+                let j = c + l;
+                a[0][l] += w[j];
+                a[1][l] += ws[j] * nx[j];
+                a[2][l] += ws[j] * ny[j];
+                a[3][l] += ws[j] * nz[j];
+                a[4][l] += w[j] * h[j];
+            }
+        }
+        a
     }
 }
 

@@ -54,7 +54,11 @@ pub fn sample_stride(n_total: u64) -> u64 {
 
 /// One sample point's contribution: `(σ_i, s_i)`.
 pub fn sample_terms(positions: &[Vec3], graph: &KnnGraph, row: usize, centre: usize) -> (f64, f64) {
-    let nb = graph.of(row);
+    terms_of(positions, graph.of(row), centre)
+}
+
+/// [`sample_terms`] for the point `centre` with neighbours `nb`.
+fn terms_of(positions: &[Vec3], nb: &[u32], centre: usize) -> (f64, f64) {
     if nb.is_empty() {
         return (0.0, 0.0);
     }
@@ -122,17 +126,28 @@ pub fn estimate(
         .filter(|&i| ids[i as usize] % stride == 0)
         .collect();
     let mut k = START_K;
+    // N_k(i) is the first k of one fixed order (distance, then id), so the
+    // neighbourhood at any k is a prefix of the one at a larger k: a graph
+    // queried once at a generous size answers every later, larger k up to
+    // it, with the same rows. The first round asks for exactly START_K (a
+    // low-noise cloud stops there); a retake asks for twice the k it needs,
+    // since the estimate creeps up over a few rounds (fandisk at σ = 0.5 %:
+    // k = 32, 48, 65, 78, 86, five queries of the sample before, two now).
+    let mut graph = index.graph_of(&sample, k);
     loop {
-        let graph = index.graph_of(&sample, k);
+        let kk = k.min(positions.len().saturating_sub(1));
+        if kk > graph.k {
+            graph = index.graph_of(&sample, (2 * k).min(MAX_K).max(k));
+        }
         let (mut sig, mut sp): (Vec<f64>, Vec<f64>) = sample
             .par_iter()
             .enumerate()
-            .map(|(row, &i)| sample_terms(positions, &graph, row, i as usize))
+            .map(|(row, &i)| terms_of(positions, &graph.of(row)[..kk], i as usize))
             .unzip();
         let e = NoiseEstimate {
             sigma: median(&mut sig),
             spacing: median(&mut sp),
-            k: graph.k,
+            k: kk,
             samples: sample.len(),
         };
         match next_k(&e) {
@@ -199,6 +214,50 @@ mod tests {
             }
         }
         pts
+    }
+
+    /// The estimate as first written: a new graph of the sample at every k.
+    fn estimate_by_rounds(pts: &[Vec3], ids: &[u64], index: &NeighborIndex) -> NoiseEstimate {
+        let stride = sample_stride(pts.len() as u64);
+        let sample: Vec<u32> = (0..pts.len() as u32)
+            .filter(|&i| ids[i as usize] % stride == 0)
+            .collect();
+        let mut k = START_K;
+        loop {
+            let graph = index.graph_of(&sample, k);
+            let (mut sig, mut sp): (Vec<f64>, Vec<f64>) = sample
+                .iter()
+                .enumerate()
+                .map(|(row, &i)| sample_terms(pts, &graph, row, i as usize))
+                .unzip();
+            let e = NoiseEstimate {
+                sigma: median(&mut sig),
+                spacing: median(&mut sp),
+                k: graph.k,
+                samples: sample.len(),
+            };
+            match next_k(&e) {
+                Some(bigger) if bigger < pts.len() => k = bigger,
+                _ => return e,
+            }
+        }
+    }
+
+    #[test]
+    fn prefix_rows_give_the_estimate_of_separate_graphs() {
+        // Noise from none (one round) to twice the spacing (several
+        // rounds, and retakes beyond the first graph's k).
+        for sigma in [0.0, 0.5, 1.0, 2.0] {
+            let pts = noisy_plane(120, 1.0, sigma);
+            let ids: Vec<u64> = (0..pts.len() as u64).map(|i| (i * 7919) % 14_401).collect();
+            let index = NeighborIndex::new(&pts, &ids);
+            let want = estimate_by_rounds(&pts, &ids, &index);
+            assert_eq!(
+                estimate(&pts, &ids, &index, pts.len() as u64),
+                want,
+                "σ={sigma}"
+            );
+        }
     }
 
     #[test]
