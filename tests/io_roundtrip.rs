@@ -1,5 +1,6 @@
 //! Round trips through `msdenoise::io`: PLY (ascii / binary LE / BE), XYZ,
 //! LAS point formats 0–10, LAZ, extra fields, cross-format writes, errors.
+mod common;
 
 use las::point::{Classification, Format as PointFormat, ScanDirection};
 use las::raw::point::Waveform;
@@ -586,51 +587,12 @@ fn las_point(format: u8, i: usize, extra: usize) -> Point {
     }
 }
 
-fn test_vlr() -> Vlr {
-    Vlr {
-        user_id: "msdenoise-test".into(),
-        record_id: 42,
-        description: "a test vlr".into(),
-        data: b"hello vlr".to_vec(),
-    }
-}
-
-fn test_evlrs() -> Vec<Vlr> {
-    vec![
-        Vlr {
-            user_id: "msdenoise-test".into(),
-            record_id: 43,
-            description: "first evlr".into(),
-            data: vec![1, 2, 3, 4, 5],
-        },
-        Vlr {
-            user_id: "msdenoise-test".into(),
-            record_id: 44,
-            description: "second evlr".into(),
-            data: b"the second one".to_vec(),
-        },
-    ]
-}
-
 /// Writes a LAS/LAZ test file (by extension) of `n` points.
 fn make_las(path: &Path, format: u8, n: usize, extra: &[(&str, u8)]) -> Vec<Point> {
     let mut b = Builder::from(version_for(format));
     b.point_format = PointFormat::new(format).unwrap();
-    b.transforms = las::Vector {
-        x: las::Transform {
-            scale: 0.01,
-            offset: 500_000.0,
-        },
-        y: las::Transform {
-            scale: 0.01,
-            offset: 4_000_000.0,
-        },
-        z: las::Transform {
-            scale: 0.001,
-            offset: 0.0,
-        },
-    };
-    b.vlrs.push(test_vlr());
+    b.transforms = common::las_transforms([0.01, 0.01, 0.001], 500_000.0, 4_000_000.0);
+    b.vlrs.push(common::test_vlr());
     let mut extra_len = 0;
     if !extra.is_empty() {
         let mut data = Vec::new();
@@ -655,7 +617,7 @@ fn make_las(path: &Path, format: u8, n: usize, extra: &[(&str, u8)]) -> Vec<Poin
         b.point_format.extra_bytes = extra_len as u16;
     }
     if format >= 6 {
-        b.evlrs = test_evlrs();
+        b.evlrs = common::test_evlrs();
     }
     let header = b.into_header().unwrap();
     let mut w = Writer::from_path(path, header).unwrap();
@@ -814,7 +776,7 @@ fn las_all_point_formats_roundtrip() {
         io::write(&output, &set, &new, &ExtraFields::default()).unwrap();
         compare_las(&input, &output, &new);
         if format >= 6 {
-            assert_eq!(all_evlrs(&output), test_evlrs(), "both EVLRs kept");
+            assert_eq!(all_evlrs(&output), common::test_evlrs(), "both EVLRs kept");
         }
     }
 }

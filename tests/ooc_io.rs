@@ -7,7 +7,7 @@
 mod common;
 
 use las::point::{Classification, Format as PointFormat};
-use las::{Builder, Point, Vlr, Writer};
+use las::{Builder, Point, Writer};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -239,40 +239,9 @@ fn write_las(path: &Path, pts: &[[f64; 3]], compressed: bool) {
     b.point_format = PointFormat::new(6).unwrap();
     b.point_format.extra_bytes = 4;
     b.point_format.is_compressed = compressed;
-    b.transforms = las::Vector {
-        x: las::Transform {
-            scale: 0.001,
-            offset: 500.0,
-        },
-        y: las::Transform {
-            scale: 0.001,
-            offset: 300.0,
-        },
-        z: las::Transform {
-            scale: 0.001,
-            offset: 0.0,
-        },
-    };
-    b.vlrs.push(Vlr {
-        user_id: "msdenoise-test".into(),
-        record_id: 42,
-        description: "a test vlr".into(),
-        data: b"hello vlr".to_vec(),
-    });
-    b.evlrs = vec![
-        Vlr {
-            user_id: "msdenoise-test".into(),
-            record_id: 43,
-            description: "first evlr".into(),
-            data: vec![1, 2, 3, 4, 5],
-        },
-        Vlr {
-            user_id: "msdenoise-test".into(),
-            record_id: 44,
-            description: "second evlr".into(),
-            data: b"the second one".to_vec(),
-        },
-    ];
+    b.transforms = common::las_transforms([0.001; 3], 500.0, 300.0);
+    b.vlrs.push(common::test_vlr());
+    b.evlrs = common::test_evlrs();
     let mut w = Writer::from_path(path, b.into_header().unwrap()).unwrap();
     for (i, p) in pts.iter().enumerate() {
         w.write_point(Point {

@@ -6,7 +6,7 @@
 mod common;
 
 use las::point::{Classification, Format as PointFormat};
-use las::{Builder, Point, Vlr, Writer};
+use las::{Builder, Point, Writer};
 use msdenoise::core::{self, Params, Silent};
 use msdenoise::io::{self, ExtraFields};
 use msdenoise::ooc::{self, las::LasMap, Options, PointSource};
@@ -18,40 +18,9 @@ fn make_las(path: &Path, n: usize) {
     let mut b = Builder::from((1, 4));
     b.point_format = PointFormat::new(6).unwrap();
     b.point_format.extra_bytes = 4;
-    b.transforms = las::Vector {
-        x: las::Transform {
-            scale: 0.001,
-            offset: 500_000.0,
-        },
-        y: las::Transform {
-            scale: 0.001,
-            offset: 4_000_000.0,
-        },
-        z: las::Transform {
-            scale: 0.001,
-            offset: 0.0,
-        },
-    };
-    b.vlrs.push(Vlr {
-        user_id: "msdenoise-test".into(),
-        record_id: 42,
-        description: "a test vlr".into(),
-        data: b"hello vlr".to_vec(),
-    });
-    b.evlrs = vec![
-        Vlr {
-            user_id: "msdenoise-test".into(),
-            record_id: 43,
-            description: "first evlr".into(),
-            data: vec![1, 2, 3, 4, 5],
-        },
-        Vlr {
-            user_id: "msdenoise-test".into(),
-            record_id: 44,
-            description: "second evlr".into(),
-            data: b"the second one".to_vec(),
-        },
-    ];
+    b.transforms = common::las_transforms([0.001; 3], 500_000.0, 4_000_000.0);
+    b.vlrs.push(common::test_vlr());
+    b.evlrs = common::test_evlrs();
     let mut w = Writer::from_path(path, b.into_header().unwrap()).unwrap();
     let mut rng = common::Rng::new(12);
     for i in 0..n {

@@ -34,23 +34,6 @@ pub enum Kernel {
     Epanechnikov,
 }
 
-impl Kernel {
-    /// The weight of a candidate at squared range distance `rho2`.
-    #[inline]
-    pub fn weight(self, rho2: f64) -> f64 {
-        match self {
-            Kernel::Gaussian => super::geom::exp_weight(-0.5 * rho2),
-            Kernel::Epanechnikov => {
-                if rho2 < 1.0 {
-                    1.0
-                } else {
-                    0.0
-                }
-            }
-        }
-    }
-}
-
 /// How step 3 decides that two modes are similar.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]

@@ -547,6 +547,19 @@ impl GriddedPoints {
     }
 }
 
+/// The points kept in `held` if they cover box `b`, else `fetch(b)`'s,
+/// kept in their place.
+fn points_covering<'h>(
+    held: &'h mut Option<(Aabb, GriddedPoints)>,
+    b: &Aabb,
+    fetch: impl FnOnce(&Aabb) -> Result<GriddedPoints>,
+) -> Result<&'h GriddedPoints> {
+    if !held.as_ref().is_some_and(|(h, _)| covers(h, b)) {
+        *held = Some((*b, fetch(b)?));
+    }
+    Ok(&held.as_ref().expect("filled above").1)
+}
+
 /// An interior point a region could not finish: (id, position) and its
 /// k-NN radius there (an upper bound of the true one; 0 if unknown).
 type Failed = ((u64, Vec3), f64);
@@ -1516,15 +1529,12 @@ impl Engine<'_> {
         // debug output.
         let fetched = std::cell::Cell::new((0usize, 0.0f64));
         let mut held: Option<(Aabb, GriddedPoints)> = None;
-        let hold = |held: &mut Option<(Aabb, GriddedPoints)>, b: &Aabb| -> Result<()> {
-            if held.as_ref().is_some_and(|(h, _)| covers(h, b)) {
-                return Ok(());
-            }
+        let timed_fetch = |b: &Aabb| -> Result<GriddedPoints> {
             let t0 = Instant::now();
-            *held = Some((*b, fetch(b)?));
+            let got = fetch(b)?;
             let (n, s) = fetched.get();
             fetched.set((n + 1, s + t0.elapsed().as_secs_f64()));
-            Ok(())
+            Ok(got)
         };
         // The rest, grouped by cubes a few reaches wide (an isolated outlier
         // gets its own group), each in a region made of its points' own
@@ -1539,11 +1549,7 @@ impl Engine<'_> {
         let union = failed_bbox(&groups, 1.0, reach);
         let mut keyed: Vec<([i64; 3], Vec<Failed>)> = groups.drain().collect();
         keyed.sort_unstable_by_key(|(key, _)| *key);
-        hold(&mut held, &union)?;
-        let src = match &held {
-            Some((_, g)) => g,
-            None => unreachable!("hold() fills it"),
-        };
+        let src = points_covering(&mut held, &union, timed_fetch)?;
         // Groups are independent: each is built on its own, in parallel;
         // their regions are handed on in group order.
         let mut pending: Vec<(Vec<Failed>, Shape)> = keyed
@@ -1580,11 +1586,7 @@ impl Engine<'_> {
                 .map(|(_, s)| s.bbox())
                 .reduce(|a, b| bbox_union(&a, &b))
                 .expect("non-empty");
-            hold(&mut held, &all)?;
-            let src = match &held {
-                Some((_, g)) => g,
-                None => unreachable!("hold() fills it"),
-            };
+            let src = points_covering(&mut held, &all, timed_fetch)?;
             let cap = reach * 2f64.powi(round);
             let built: Vec<_> = pending
                 .into_par_iter()

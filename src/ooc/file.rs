@@ -123,13 +123,7 @@ impl Positions {
     ) -> Result<Positions> {
         use std::io::Write;
         // Readable too: it is mapped when complete.
-        let f = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(path)
-            .map_err(|e| Error::io(path, e))?;
+        let f = super::spill::create_temp_file(path)?;
         let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
         let mut len = 0usize;
         let mut bytes = Vec::with_capacity(24 * CHUNK);
@@ -192,13 +186,7 @@ struct CachedLaz {
 impl CachedLaz {
     fn decode(input: &Path, dir: &Path) -> Result<CachedLaz> {
         let path = dir.join("input-records");
-        let f = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(&path)
-            .map_err(|e| Error::io(&path, e))?;
+        let f = super::spill::create_temp_file(&path)?;
         let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
         let (n, header) = stream::cache_las_records(input, &mut w, &path)?;
         let f = w

@@ -8,6 +8,18 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 
+/// Creates (or empties) the read-write temp file `path`: spill files and
+/// the maps the engine writes and reads back.
+pub fn create_temp_file(path: &Path) -> Result<File> {
+    OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .open(path)
+        .map_err(|e| Error::io(path, e))
+}
+
 /// A private directory for temp files, removed with everything in it when
 /// dropped — on success, on error and on panic unwinding alike.
 pub struct TempDir {
@@ -91,15 +103,7 @@ impl Blocks {
     pub fn new(dir: Option<&Path>, name: &str, keys: usize) -> Result<Blocks> {
         let path = dir.map(|d| d.join(name));
         let file = match &path {
-            Some(p) => Some(
-                OpenOptions::new()
-                    .read(true)
-                    .write(true)
-                    .create(true)
-                    .truncate(true)
-                    .open(p)
-                    .map_err(|e| Error::io(p, e))?,
-            ),
+            Some(p) => Some(create_temp_file(p)?),
             None => None,
         };
         let mut b = Blocks {

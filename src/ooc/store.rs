@@ -5,7 +5,7 @@
 
 use crate::{Error, Result};
 use memmap2::{MmapMut, MmapOptions, UncheckedAdvice};
-use std::fs::OpenOptions;
+
 use std::marker::PhantomData;
 use std::path::Path;
 
@@ -72,13 +72,7 @@ impl<T: Plain> Store<T> {
 
     /// Zero-filled, backed by a new file at `path`.
     pub fn file(path: &Path, len: usize) -> Result<Store<T>> {
-        let f = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(path)
-            .map_err(|e| Error::io(path, e))?;
+        let f = super::spill::create_temp_file(path)?;
         f.set_len(Self::bytes(len) as u64)
             .map_err(|e| Error::io(path, e))?;
         reserve_blocks(&f, Self::bytes(len) as u64).map_err(|e| Error::io(path, e))?;

@@ -147,3 +147,45 @@ pub fn write_cloud(path: &std::path::Path, points: &[Vec3]) {
     )
     .unwrap();
 }
+
+/// The VLR the LAS test files carry.
+pub fn test_vlr() -> las::Vlr {
+    las::Vlr {
+        user_id: "msdenoise-test".into(),
+        record_id: 42,
+        description: "a test vlr".into(),
+        data: b"hello vlr".to_vec(),
+    }
+}
+
+/// The two EVLRs the LAS 1.4 test files carry.
+pub fn test_evlrs() -> Vec<las::Vlr> {
+    vec![
+        las::Vlr {
+            user_id: "msdenoise-test".into(),
+            record_id: 43,
+            description: "first evlr".into(),
+            data: vec![1, 2, 3, 4, 5],
+        },
+        las::Vlr {
+            user_id: "msdenoise-test".into(),
+            record_id: 44,
+            description: "second evlr".into(),
+            data: b"the second one".to_vec(),
+        },
+    ]
+}
+
+/// LAS transforms: `scale` per axis, x and y offsets, z offset 0.
+pub fn las_transforms(
+    scale: [f64; 3],
+    x_offset: f64,
+    y_offset: f64,
+) -> las::Vector<las::Transform> {
+    let t = |scale, offset| las::Transform { scale, offset };
+    las::Vector {
+        x: t(scale[0], x_offset),
+        y: t(scale[1], y_offset),
+        z: t(scale[2], 0.0),
+    }
+}
