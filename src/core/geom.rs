@@ -102,6 +102,14 @@ pub fn exp_weight(x: f64) -> f64 {
     }
 }
 
+/// Constants of [`exp_weight_f32`] and [`exp_weight_lanes`].
+const EXP_MIN: f32 = -87.0;
+#[allow(clippy::excessive_precision)]
+const EXP_LN2_HI: f32 = 0.693_359_375; // exact in 9 bits, as in cephes
+#[allow(clippy::excessive_precision)]
+const EXP_LN2_LO: f32 = -2.121_944_4e-4;
+const EXP_ROUND: f32 = 12_582_912.0; // 1.5 · 2^23
+
 /// `exp(x)` in single precision for the kernel weights, `x <= 0`, to a
 /// relative error below 4e-7 (a few f32 ulps): the same range reduction as
 /// [`exp_weight`] and a degree-7 Taylor polynomial. The weights only steer
@@ -114,16 +122,13 @@ pub fn exp_weight(x: f64) -> f64 {
 #[inline(always)]
 #[allow(clippy::excessive_precision)]
 pub fn exp_weight_f32(x: f32) -> f32 {
-    const LN2_HI: f32 = 0.693_359_375; // exact in 9 bits, as in cephes
-    const LN2_LO: f32 = -2.121_944_4e-4;
-    const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23
-    let valid = x >= -87.0; // false for NaN and -∞: a weight of nothing
-    let x = if valid { x } else { -87.0 };
+    let valid = x >= EXP_MIN; // false for NaN and -∞: a weight of nothing
+    let x = if valid { x } else { EXP_MIN };
     let x = if x > 0.0 { 0.0 } else { x };
-    let shifted = x * std::f32::consts::LOG2_E + ROUND;
-    let k = shifted - ROUND;
-    let k_int = shifted.to_bits().wrapping_sub(ROUND.to_bits()) as i32;
-    let r = (x - k * LN2_HI) - k * LN2_LO;
+    let shifted = x * std::f32::consts::LOG2_E + EXP_ROUND;
+    let k = shifted - EXP_ROUND;
+    let k_int = shifted.to_bits().wrapping_sub(EXP_ROUND.to_bits()) as i32;
+    let r = (x - k * EXP_LN2_HI) - k * EXP_LN2_LO;
     let mut p = 1.0 / 5_040.0;
     p = p * r + 1.0 / 720.0;
     p = p * r + 1.0 / 120.0;
@@ -139,6 +144,376 @@ pub fn exp_weight_f32(x: f32) -> f32 {
     } else {
         0.0
     }
+}
+
+/// Eight single-precision lanes for the hand-vectorised kernel loops, one
+/// implementation per instruction set ([`Sse8`]: two SSE registers,
+/// [`Avx8`]: one AVX register, [`Scalar8`]: an array, for other targets).
+/// Every method is one IEEE operation per lane (no fused multiply-add, no
+/// approximation), so all implementations give the same bits; which one
+/// runs is a matter of speed only.
+///
+/// # Safety
+///
+/// The methods of [`Avx8`] need a CPU with AVX2; `load`/`store` read or
+/// write eight floats at the pointer.
+pub(crate) trait Lanes: Copy {
+    unsafe fn splat(v: f32) -> Self;
+    unsafe fn load(p: *const f32) -> Self;
+    unsafe fn store(self, p: *mut f32);
+    unsafe fn add(self, b: Self) -> Self;
+    unsafe fn sub(self, b: Self) -> Self;
+    unsafe fn mul(self, b: Self) -> Self;
+    /// Per lane `self > b ? self : b` (so `b` for NaN), as `maxps`.
+    unsafe fn max(self, b: Self) -> Self;
+    /// Per lane `self < b ? self : b` (so `b` for NaN), as `minps`.
+    unsafe fn min(self, b: Self) -> Self;
+    /// All ones where `self < b`, else zero (false for NaN).
+    unsafe fn lt(self, b: Self) -> Self;
+    unsafe fn and(self, b: Self) -> Self;
+    unsafe fn xor(self, b: Self) -> Self;
+    /// `2^k` for lanes whose bits are `k + ROUND.to_bits()` (the shifted
+    /// integer of [`exp_weight_f32`]), `k` in `-126..=0`.
+    unsafe fn pow2_of_shifted(self) -> Self;
+    unsafe fn to_array(self) -> [f32; 8];
+    /// All ones in the lanes of the eight flags at `p` that are `true`.
+    unsafe fn from_flags(p: *const bool) -> Self;
+    /// Per lane `mask ? a : b`, for a `mask` of all ones or zeros.
+    unsafe fn select(mask: Self, a: Self, b: Self) -> Self;
+    /// Whether the lane operations are AVX2's (for loops beside them that
+    /// have an AVX2 form too).
+    const AVX2: bool = false;
+}
+
+/// [`Lanes`] as two SSE registers: baseline x86-64.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+pub(crate) struct Sse8(std::arch::x86_64::__m128, std::arch::x86_64::__m128);
+
+#[cfg(target_arch = "x86_64")]
+impl Lanes for Sse8 {
+    #[inline(always)]
+    unsafe fn splat(v: f32) -> Self {
+        use std::arch::x86_64::*;
+        Sse8(_mm_set1_ps(v), _mm_set1_ps(v))
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> Self {
+        use std::arch::x86_64::*;
+        Sse8(_mm_loadu_ps(p), _mm_loadu_ps(p.add(4)))
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: *mut f32) {
+        use std::arch::x86_64::*;
+        _mm_storeu_ps(p, self.0);
+        _mm_storeu_ps(p.add(4), self.1);
+    }
+    #[inline(always)]
+    unsafe fn add(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Sse8(_mm_add_ps(self.0, b.0), _mm_add_ps(self.1, b.1))
+    }
+    #[inline(always)]
+    unsafe fn sub(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Sse8(_mm_sub_ps(self.0, b.0), _mm_sub_ps(self.1, b.1))
+    }
+    #[inline(always)]
+    unsafe fn mul(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Sse8(_mm_mul_ps(self.0, b.0), _mm_mul_ps(self.1, b.1))
+    }
+    #[inline(always)]
+    unsafe fn max(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Sse8(_mm_max_ps(self.0, b.0), _mm_max_ps(self.1, b.1))
+    }
+    #[inline(always)]
+    unsafe fn min(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Sse8(_mm_min_ps(self.0, b.0), _mm_min_ps(self.1, b.1))
+    }
+    #[inline(always)]
+    unsafe fn lt(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Sse8(_mm_cmplt_ps(self.0, b.0), _mm_cmplt_ps(self.1, b.1))
+    }
+    #[inline(always)]
+    unsafe fn and(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Sse8(_mm_and_ps(self.0, b.0), _mm_and_ps(self.1, b.1))
+    }
+    #[inline(always)]
+    unsafe fn xor(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Sse8(_mm_xor_ps(self.0, b.0), _mm_xor_ps(self.1, b.1))
+    }
+    #[inline(always)]
+    unsafe fn pow2_of_shifted(self) -> Self {
+        use std::arch::x86_64::*;
+        let bias = _mm_set1_epi32(127i32.wrapping_sub(EXP_ROUND.to_bits() as i32));
+        let f = |v: __m128| {
+            _mm_castsi128_ps(_mm_slli_epi32::<23>(_mm_add_epi32(
+                _mm_castps_si128(v),
+                bias,
+            )))
+        };
+        Sse8(f(self.0), f(self.1))
+    }
+    #[inline(always)]
+    unsafe fn to_array(self) -> [f32; 8] {
+        let mut a = [0.0; 8];
+        self.store(a.as_mut_ptr());
+        a
+    }
+    #[inline(always)]
+    unsafe fn from_flags(p: *const bool) -> Self {
+        use std::arch::x86_64::*;
+        let z = _mm_setzero_si128();
+        let b = _mm_unpacklo_epi8(_mm_loadl_epi64(p as *const __m128i), z);
+        let m = |v: __m128i| _mm_castsi128_ps(_mm_sub_epi32(z, v));
+        Sse8(m(_mm_unpacklo_epi16(b, z)), m(_mm_unpackhi_epi16(b, z)))
+    }
+    #[inline(always)]
+    unsafe fn select(mask: Self, a: Self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        let f = |m, a, b| _mm_or_ps(_mm_and_ps(m, a), _mm_andnot_ps(m, b));
+        Sse8(f(mask.0, a.0, b.0), f(mask.1, a.1, b.1))
+    }
+}
+
+/// [`Lanes`] as one AVX register; its methods need AVX2.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+pub(crate) struct Avx8(std::arch::x86_64::__m256);
+
+#[cfg(target_arch = "x86_64")]
+impl Lanes for Avx8 {
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn splat(v: f32) -> Self {
+        use std::arch::x86_64::*;
+        Avx8(_mm256_set1_ps(v))
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn load(p: *const f32) -> Self {
+        use std::arch::x86_64::*;
+        Avx8(_mm256_loadu_ps(p))
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn store(self, p: *mut f32) {
+        use std::arch::x86_64::*;
+        _mm256_storeu_ps(p, self.0)
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn add(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Avx8(_mm256_add_ps(self.0, b.0))
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn sub(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Avx8(_mm256_sub_ps(self.0, b.0))
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn mul(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Avx8(_mm256_mul_ps(self.0, b.0))
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn max(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Avx8(_mm256_max_ps(self.0, b.0))
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn min(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Avx8(_mm256_min_ps(self.0, b.0))
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn lt(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Avx8(_mm256_cmp_ps::<_CMP_LT_OQ>(self.0, b.0))
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn and(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Avx8(_mm256_and_ps(self.0, b.0))
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn xor(self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Avx8(_mm256_xor_ps(self.0, b.0))
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn pow2_of_shifted(self) -> Self {
+        use std::arch::x86_64::*;
+        let bias = _mm256_set1_epi32(127i32.wrapping_sub(EXP_ROUND.to_bits() as i32));
+        Avx8(_mm256_castsi256_ps(_mm256_slli_epi32::<23>(
+            _mm256_add_epi32(_mm256_castps_si256(self.0), bias),
+        )))
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn to_array(self) -> [f32; 8] {
+        let mut a = [0.0; 8];
+        self.store(a.as_mut_ptr());
+        a
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn from_flags(p: *const bool) -> Self {
+        use std::arch::x86_64::*;
+        let v = _mm256_cvtepu8_epi32(_mm_loadl_epi64(p as *const __m128i));
+        Avx8(_mm256_castsi256_ps(_mm256_sub_epi32(
+            _mm256_setzero_si256(),
+            v,
+        )))
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn select(mask: Self, a: Self, b: Self) -> Self {
+        use std::arch::x86_64::*;
+        Avx8(_mm256_blendv_ps(b.0, a.0, mask.0))
+    }
+    const AVX2: bool = true;
+}
+
+/// [`Lanes`] as a plain array: targets other than x86-64 (and the tests).
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[derive(Clone, Copy)]
+pub(crate) struct Scalar8([f32; 8]);
+
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+impl Scalar8 {
+    #[inline(always)]
+    fn map2(self, b: Self, f: impl Fn(f32, f32) -> f32) -> Self {
+        Scalar8(std::array::from_fn(|l| f(self.0[l], b.0[l])))
+    }
+}
+
+impl Lanes for Scalar8 {
+    #[inline(always)]
+    unsafe fn splat(v: f32) -> Self {
+        Scalar8([v; 8])
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> Self {
+        Scalar8(std::ptr::read_unaligned(p as *const [f32; 8]))
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: *mut f32) {
+        std::ptr::write_unaligned(p as *mut [f32; 8], self.0)
+    }
+    #[inline(always)]
+    unsafe fn add(self, b: Self) -> Self {
+        self.map2(b, |a, b| a + b)
+    }
+    #[inline(always)]
+    unsafe fn sub(self, b: Self) -> Self {
+        self.map2(b, |a, b| a - b)
+    }
+    #[inline(always)]
+    unsafe fn mul(self, b: Self) -> Self {
+        self.map2(b, |a, b| a * b)
+    }
+    #[inline(always)]
+    unsafe fn max(self, b: Self) -> Self {
+        self.map2(b, |a, b| if a > b { a } else { b })
+    }
+    #[inline(always)]
+    unsafe fn min(self, b: Self) -> Self {
+        self.map2(b, |a, b| if a < b { a } else { b })
+    }
+    #[inline(always)]
+    unsafe fn lt(self, b: Self) -> Self {
+        self.map2(b, |a, b| f32::from_bits(if a < b { u32::MAX } else { 0 }))
+    }
+    #[inline(always)]
+    unsafe fn and(self, b: Self) -> Self {
+        self.map2(b, |a, b| f32::from_bits(a.to_bits() & b.to_bits()))
+    }
+    #[inline(always)]
+    unsafe fn xor(self, b: Self) -> Self {
+        self.map2(b, |a, b| f32::from_bits(a.to_bits() ^ b.to_bits()))
+    }
+    #[inline(always)]
+    unsafe fn pow2_of_shifted(self) -> Self {
+        let bias = 127u32.wrapping_sub(EXP_ROUND.to_bits());
+        Scalar8(
+            self.0
+                .map(|v| f32::from_bits(v.to_bits().wrapping_add(bias) << 23)),
+        )
+    }
+    #[inline(always)]
+    unsafe fn to_array(self) -> [f32; 8] {
+        self.0
+    }
+    #[inline(always)]
+    unsafe fn from_flags(p: *const bool) -> Self {
+        let f = std::ptr::read_unaligned(p as *const [bool; 8]);
+        Scalar8(f.map(|b| f32::from_bits(if b { u32::MAX } else { 0 })))
+    }
+    #[inline(always)]
+    unsafe fn select(mask: Self, a: Self, b: Self) -> Self {
+        Scalar8(std::array::from_fn(|l| {
+            if mask.0[l].to_bits() != 0 {
+                a.0[l]
+            } else {
+                b.0[l]
+            }
+        }))
+    }
+}
+
+/// [`exp_weight_f32`] on eight lanes: the same operations, so the same
+/// bits as the scalar function in every lane (a test holds this).
+///
+/// # Safety
+///
+/// As for `V`'s methods.
+#[inline(always)]
+#[allow(clippy::excessive_precision)]
+pub(crate) unsafe fn exp_weight_lanes<V: Lanes>(x: V) -> V {
+    let lim = V::splat(EXP_MIN);
+    // `x >= -87` ⇔ `x >` the float just below -87 (false for NaN).
+    let valid = V::splat(f32::from_bits(EXP_MIN.to_bits() + 1)).lt(x);
+    // `if valid { x } else { -87 }`: maxps gives -87 for NaN too.
+    let x = x.max(lim);
+    // `if x > 0 { 0 } else { x }`: minps(0, x) keeps -0 as the scalar does.
+    let x = V::splat(0.0).min(x);
+    let shifted = x
+        .mul(V::splat(std::f32::consts::LOG2_E))
+        .add(V::splat(EXP_ROUND));
+    let k = shifted.sub(V::splat(EXP_ROUND));
+    let r = x
+        .sub(k.mul(V::splat(EXP_LN2_HI)))
+        .sub(k.mul(V::splat(EXP_LN2_LO)));
+    let mut p = V::splat(1.0 / 5_040.0);
+    for c in [
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = p.mul(r).add(V::splat(c));
+    }
+    let v = p.mul(shifted.pow2_of_shifted());
+    valid.and(v)
 }
 
 /// The instruction set the single-precision kernel loops (mean-shift and
@@ -408,6 +783,52 @@ mod tests {
         assert_eq!(exp_weight_f32(-100.0), 0.0);
         assert_eq!(exp_weight_f32(f32::NEG_INFINITY), 0.0);
         assert_eq!(exp_weight_f32(f32::NAN), 0.0);
+    }
+
+    /// [`exp_weight_lanes`] gives the bits of [`exp_weight_f32`] in every
+    /// lane, on every implementation this machine runs.
+    #[test]
+    fn exp_weight_lanes_is_the_scalar_function() {
+        let mut xs: Vec<f32> = (0..400_000)
+            .map(|i| -(i as f32) * 100.0 / 400_000.0)
+            .collect();
+        xs.extend([
+            0.0,
+            -0.0,
+            1.0,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -87.0,
+            f32::from_bits((-87.0f32).to_bits() + 1),
+            f32::from_bits((-87.0f32).to_bits() - 1),
+            -f32::MIN_POSITIVE,
+            -1e-45,
+            f32::MAX,
+            f32::MIN,
+        ]);
+        while xs.len() % 8 != 0 {
+            xs.push(-1.5);
+        }
+        let want: Vec<u32> = xs.iter().map(|&x| exp_weight_f32(x).to_bits()).collect();
+        fn run<V: Lanes>(xs: &[f32]) -> Vec<u32> {
+            xs.chunks(8)
+                .flat_map(|c| unsafe { exp_weight_lanes(V::load(c.as_ptr())).to_array() })
+                .map(f32::to_bits)
+                .collect()
+        }
+        assert!(run::<Scalar8>(&xs) == want, "Scalar8");
+        #[cfg(target_arch = "x86_64")]
+        {
+            assert!(run::<Sse8>(&xs) == want, "Sse8");
+            #[target_feature(enable = "avx2")]
+            unsafe fn avx(xs: &[f32]) -> Vec<u32> {
+                run::<Avx8>(xs)
+            }
+            if Isa::available().contains(&Isa::Avx2) {
+                assert!(unsafe { avx(&xs) } == want, "Avx8");
+            }
+        }
     }
 
     #[test]

@@ -8,7 +8,7 @@
 //! (Eqs. 2, 3). The weights depend on the range part alone; the spatial part
 //! follows along.
 
-use super::geom::{self, Isa, Vec3};
+use super::geom::{self, Isa, Lanes, Vec3};
 use super::neighbors::KnnGraph;
 use super::params::Kernel;
 use super::range::{Bandwidth, Range};
@@ -39,16 +39,19 @@ impl MeanShift {
     /// The local mode of point `i`.
     pub fn mode_of(&self, positions: &[Vec3], ranges: &[Range], i: usize, nb: &[u32]) -> Mode {
         let c = &mut Candidates::default();
-        self.mode_on(Isa::detect(), positions, ranges, i, nb, c)
+        let table = range_table(ranges);
+        self.mode_on(Isa::detect(), positions, ranges, &table, i, nb, c)
     }
 
     /// [`MeanShift::mode_with`] compiled for `isa`.
+    #[allow(clippy::too_many_arguments)]
     #[inline]
     fn mode_on(
         &self,
         isa: Isa,
         positions: &[Vec3],
         ranges: &[Range],
+        table: &[[f32; 4]],
         i: usize,
         nb: &[u32],
         c: &mut Candidates,
@@ -57,61 +60,62 @@ impl MeanShift {
             // SAFETY: `Isa::Avx2` is only ever detected (or listed as
             // available) on a CPU that has AVX2.
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => unsafe { self.mode_avx2(positions, ranges, i, nb, c) },
-            _ => self.mode_with(positions, ranges, i, nb, c),
+            Isa::Avx2 => unsafe { self.mode_avx2(positions, ranges, table, i, nb, c) },
+            // SAFETY: SSE2 is part of baseline x86-64.
+            #[cfg(target_arch = "x86_64")]
+            _ => unsafe { self.mode_with::<geom::Sse8>(positions, ranges, table, i, nb, c) },
+            // SAFETY: `Scalar8` is plain Rust.
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => unsafe { self.mode_with::<geom::Scalar8>(positions, ranges, table, i, nb, c) },
         }
     }
 
-    /// [`MeanShift::mode_with`], everything inlined into it compiled with
-    /// AVX2: the element-wise weight loop runs eight lanes at a time.
+    /// [`MeanShift::mode_with`] on AVX registers, everything inlined into it
+    /// compiled with AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn mode_avx2(
+    unsafe fn mode_avx2(
         &self,
         positions: &[Vec3],
         ranges: &[Range],
+        table: &[[f32; 4]],
         i: usize,
         nb: &[u32],
         c: &mut Candidates,
     ) -> Mode {
-        self.mode_with(positions, ranges, i, nb, c)
+        self.mode_with::<geom::Avx8>(positions, ranges, table, i, nb, c)
     }
 
+    /// The mode of point `i` with the weight loop on `V`'s eight lanes.
+    ///
+    /// # Safety
+    ///
+    /// As for `V`'s methods ([`geom::Lanes`]).
     #[inline(always)]
-    fn mode_with(
+    unsafe fn mode_with<V: Lanes>(
         &self,
         positions: &[Vec3],
         ranges: &[Range],
+        table: &[[f32; 4]],
         i: usize,
         nb: &[u32],
         c: &mut Candidates,
     ) -> Mode {
-        c.gather(ranges, i, nb);
+        c.gather(table, ranges, i, nb);
         match self.kernel {
-            Kernel::Gaussian => self.shift(positions, i, nb, c, |rho2| {
-                geom::exp_weight_f32(-0.5 * rho2)
-            }),
-            Kernel::Epanechnikov => {
-                self.shift(
-                    positions,
-                    i,
-                    nb,
-                    c,
-                    |rho2| if rho2 < 1.0 { 1.0 } else { 0.0 },
-                )
-            }
+            Kernel::Gaussian => self.shift::<V, Gaussian>(positions, i, nb, c),
+            Kernel::Epanechnikov => self.shift::<V, Epanechnikov>(positions, i, nb, c),
         }
     }
 
-    /// The mean-shift iteration for one point with kernel profile `g`.
+    /// The mean-shift iteration for one point with kernel profile `G`.
     #[inline(always)]
-    fn shift(
+    unsafe fn shift<V: Lanes, G: Profile>(
         &self,
         positions: &[Vec3],
         i: usize,
         nb: &[u32],
         c: &mut Candidates,
-        g: impl Fn(f32) -> f32,
     ) -> Mode {
         let (inv_n2, inv_h2) = (
             1.0 / (self.bandwidth.normal * self.bandwidth.normal),
@@ -127,7 +131,7 @@ impl MeanShift {
         while steps < self.max_steps {
             // Eq. 2: weights at the current mean-shift point M, for every
             // candidate at once, and their weighted sums.
-            let (sw, sn, sh) = c.weigh(m, inv_n2_32, inv_h2_32, &g);
+            let (sw, sn, sh) = c.weigh::<V, G>(m, inv_n2_32, inv_h2_32);
             if sw <= 0.0 {
                 empty_window = true;
                 break; // No candidate in the window: M stays where it is.
@@ -156,15 +160,9 @@ impl MeanShift {
             o
         } else {
             if empty_window {
-                c.weigh(c.last, inv_n2_32, inv_h2_32, &g);
+                c.weigh::<V, G>(c.last, inv_n2_32, inv_h2_32);
             }
-            let (mut sw, mut sx) = (c.w0 as f64, [0.0; 3]);
-            for (slot, &j) in nb.iter().enumerate() {
-                let w = c.w[slot] as f64;
-                let d = geom::sub(positions[j as usize], o);
-                sw += w;
-                sx = geom::add(sx, geom::scale(d, w));
-            }
+            let (sw, sx) = spatial_sums(positions, o, nb, &c.w, c.w0 as f64);
             if sw > 0.0 {
                 geom::add(o, geom::scale(sx, 1.0 / sw))
             } else {
@@ -194,42 +192,136 @@ impl MeanShift {
         graph: &KnnGraph,
     ) -> Vec<Mode> {
         assert!(Isa::available().contains(&isa), "{isa:?} not available");
+        let table = range_table(ranges);
         (0..positions.len())
             .into_par_iter()
             .map_init(Candidates::default, |buf, i| {
-                self.mode_on(isa, positions, ranges, i, graph.of(i), buf)
+                self.mode_on(isa, positions, ranges, &table, i, graph.of(i), buf)
             })
             .collect()
     }
 }
 
-/// Lanes of the weight sums: one SSE register of f32, so that the five
-/// partial sums stay in registers on baseline x86-64 (8 lanes spilled them:
-/// mean shift 14 % slower on fandisk at k = 68).
-const LANES: usize = 4;
+/// A kernel profile `g(rho²)`, in single precision and on eight lanes (the
+/// same operations). Types, not closures: a closure is a function of its
+/// own, compiled without AVX2, and the AVX lane operations it calls would
+/// not be inlined into it.
+trait Profile {
+    fn weight(rho2: f32) -> f32;
+    /// # Safety
+    ///
+    /// As for `V`'s methods.
+    unsafe fn weight_lanes<V: Lanes>(rho2: V) -> V;
+}
 
-/// The columns are padded to a multiple of this: whole AVX2 registers, so
-/// the element-wise loop has no scalar remainder. Padding slots have weight
-/// 0 and add exactly +0 to every lane's sum (a lane's sum is never -0), so
-/// the padding does not change any result.
-const PAD: usize = 8;
-const _: () = assert!(PAD % LANES == 0);
+/// `g(t) = exp(-t / 2)`.
+struct Gaussian;
+
+impl Profile for Gaussian {
+    #[inline(always)]
+    fn weight(rho2: f32) -> f32 {
+        geom::exp_weight_f32(-0.5 * rho2)
+    }
+    #[inline(always)]
+    unsafe fn weight_lanes<V: Lanes>(rho2: V) -> V {
+        geom::exp_weight_lanes(rho2.mul(V::splat(-0.5)))
+    }
+}
+
+/// `g(t) = 1` inside the window `t < 1`, else 0.
+struct Epanechnikov;
+
+impl Profile for Epanechnikov {
+    #[inline(always)]
+    fn weight(rho2: f32) -> f32 {
+        if rho2 < 1.0 {
+            1.0
+        } else {
+            0.0
+        }
+    }
+    #[inline(always)]
+    unsafe fn weight_lanes<V: Lanes>(rho2: V) -> V {
+        rho2.lt(V::splat(1.0)).and(V::splat(1.0))
+    }
+}
+
+/// The range parts in single precision, `[n_x, n_y, n_z, H]` per point,
+/// made once per pass: each point is a candidate of about k others, and
+/// gathering 16 bytes already converted is cheaper than converting 32 each
+/// time (mean shift 3.5 % of the instructions of a fandisk run in the
+/// conversion alone).
+fn range_table(ranges: &[Range]) -> Vec<[f32; 4]> {
+    ranges
+        .par_iter()
+        .map(|r| [r.n[0] as f32, r.n[1] as f32, r.n[2] as f32, r.h as f32])
+        .collect()
+}
+
+/// `(Σ w, Σ w (p_j - o))` over the candidates `nb` with weights `w` (in
+/// the order of `nb`), `Σ w` starting at `w0`: the spatial part of the mode,
+/// in double precision, as sequential sums in the order of `nb`.
+#[inline(always)]
+fn spatial_sums(positions: &[Vec3], o: Vec3, nb: &[u32], w: &[f32], w0: f64) -> (f64, Vec3) {
+    let w = &w[..nb.len()];
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE2 is part of baseline x86-64; every load reads a
+        // `Vec3` of `positions` (indexed with a bounds check) or `o`.
+        unsafe {
+            // Two registers (x, y) and (z, 1): the 1 - after subtracting
+            // -1 from the 0 that `_mm_load_sd` leaves in the high lane -
+            // makes the high lane of the second sum `Σ w`, the same IEEE
+            // additions as a separate scalar sum.
+            let oxy = _mm_loadu_pd(o.as_ptr());
+            let oz1 = _mm_set_pd(-1.0, o[2]);
+            let (mut xy, mut z1) = (_mm_setzero_pd(), _mm_set_pd(w0, 0.0));
+            for (&j, &w) in nb.iter().zip(w) {
+                let p = &positions[j as usize];
+                let w = _mm_set1_pd(w as f64);
+                let dxy = _mm_sub_pd(_mm_loadu_pd(p.as_ptr()), oxy);
+                let dz1 = _mm_sub_pd(_mm_load_sd(p.as_ptr().add(2)), oz1);
+                xy = _mm_add_pd(xy, _mm_mul_pd(dxy, w));
+                z1 = _mm_add_pd(z1, _mm_mul_pd(dz1, w));
+            }
+            let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
+            _mm_storeu_pd(a.as_mut_ptr(), xy);
+            _mm_storeu_pd(b.as_mut_ptr(), z1);
+            (b[1], [a[0], a[1], b[0]])
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let (mut sw, mut sx) = (w0, [0.0; 3]);
+        for (&j, &w) in nb.iter().zip(w) {
+            let w = w as f64;
+            let d = geom::sub(positions[j as usize], o);
+            sw += w;
+            sx = geom::add(sx, geom::scale(d, w));
+        }
+        (sw, sx)
+    }
+}
+
+/// Lanes of the weight sums: one AVX register of f32, two SSE registers.
+const LANES: usize = 8;
 
 /// The candidates `N_k(i) ∪ {i}` of one mean shift, their range parts in
 /// single-precision columns padded to a whole number of lanes, so that the
 /// weights and weighted sums of all candidates are computed in one
 /// vectorised loop. Padding slots have `h = f32::MAX`: their range distance
-/// is infinite and their weight 0 under either kernel.
+/// is infinite and their weight 0 under either kernel, and they add
+/// exactly +0 to every lane's sum (a lane's sum is never -0), so the
+/// padding does not change any result.
 #[derive(Default)]
 struct Candidates {
     nx: Vec<f32>,
     ny: Vec<f32>,
     nz: Vec<f32>,
     h: Vec<f32>,
-    /// Weight of each candidate at the current step, and the same with the
-    /// sign that aligns its normal to `M`'s.
+    /// Weight of each candidate at the current step.
     w: Vec<f32>,
-    ws: Vec<f32>,
     /// `p_i^r` in full precision: where M starts. The point itself is kept
     /// out of the columns and its terms are added in double precision, so
     /// that a point alone in its window stays exactly where it is.
@@ -241,31 +333,56 @@ struct Candidates {
 }
 
 impl Candidates {
-    fn gather(&mut self, ranges: &[Range], i: usize, nb: &[u32]) {
-        let padded = nb.len().div_ceil(PAD) * PAD;
-        for (v, pad) in [
-            (&mut self.nx, 0.0),
-            (&mut self.ny, 0.0),
-            (&mut self.nz, 0.0),
-            (&mut self.h, f32::MAX),
+    fn gather(&mut self, table: &[[f32; 4]], ranges: &[Range], i: usize, nb: &[u32]) {
+        let len = nb.len();
+        let padded = len.div_ceil(LANES) * LANES;
+        // Only resized (the buffer is reused from point to point): every
+        // slot is written below.
+        for v in [
+            &mut self.nx,
+            &mut self.ny,
+            &mut self.nz,
+            &mut self.h,
+            &mut self.w,
         ] {
-            v.clear();
-            v.resize(padded, pad);
+            v.resize(padded, 0.0);
         }
-        // Filled by index into columns already at length: no capacity
-        // check per element, as `push` had.
-        let cols = self
-            .nx
-            .iter_mut()
-            .zip(self.ny.iter_mut())
-            .zip(self.nz.iter_mut())
-            .zip(self.h.iter_mut());
-        for ((((x, y), z), h), &q) in cols.zip(nb) {
-            let r = &ranges[q as usize];
-            (*x, *y, *z, *h) = (r.n[0] as f32, r.n[1] as f32, r.n[2] as f32, r.h as f32);
+        let (nx, ny, nz, h) = (
+            &mut self.nx[..padded],
+            &mut self.ny[..padded],
+            &mut self.nz[..padded],
+            &mut self.h[..padded],
+        );
+        let mut s = 0;
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::*;
+            // Four candidates at a time: four rows loaded, transposed into
+            // four columns (the SSE 4×4 transpose), stored.
+            // SAFETY: SSE2 is part of baseline x86-64; each row is a
+            // `[f32; 4]` of `table` (indexed with a bounds check), each
+            // store writes slots `s..s + 4 <= len` of a column of length
+            // `padded >= len`.
+            unsafe {
+                for q in nb.chunks_exact(4) {
+                    let row = |k: usize| _mm_loadu_ps(table[q[k] as usize].as_ptr());
+                    let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
+                    let (t0, t1) = (_mm_unpacklo_ps(r0, r1), _mm_unpacklo_ps(r2, r3));
+                    let (t2, t3) = (_mm_unpackhi_ps(r0, r1), _mm_unpackhi_ps(r2, r3));
+                    _mm_storeu_ps(nx.as_mut_ptr().add(s), _mm_movelh_ps(t0, t1));
+                    _mm_storeu_ps(ny.as_mut_ptr().add(s), _mm_movehl_ps(t1, t0));
+                    _mm_storeu_ps(nz.as_mut_ptr().add(s), _mm_movelh_ps(t2, t3));
+                    _mm_storeu_ps(h.as_mut_ptr().add(s), _mm_movehl_ps(t3, t2));
+                    s += 4;
+                }
+            }
         }
-        self.w.resize(padded, 0.0);
-        self.ws.resize(padded, 0.0);
+        for (s, &q) in nb.iter().enumerate().skip(s) {
+            [nx[s], ny[s], nz[s], h[s]] = table[q as usize];
+        }
+        for s in len..padded {
+            (nx[s], ny[s], nz[s], h[s]) = (0.0, 0.0, 0.0, f32::MAX);
+        }
         self.first = ranges[i];
     }
 
@@ -273,113 +390,91 @@ impl Candidates {
     /// normal with the sign that aligns it to `M_n`) and `Σ w H_q`.
     ///
     /// For unit normals, `|M_n - (±n_q)|² = 2 - 2 |M_n · n_q|`. The sums are
-    /// kept per lane and the lanes added in a fixed order at the end, so the
-    /// result does not depend on anything but the candidates.
+    /// kept per lane (candidate `s` in lane `s % LANES`) and the lanes added
+    /// in a fixed order at the end, so the result does not depend on
+    /// anything but the candidates.
+    ///
+    /// # Safety
+    ///
+    /// As for `V`'s methods.
     #[inline(always)]
-    fn weigh(
+    unsafe fn weigh<V: Lanes, G: Profile>(
         &mut self,
         m: Range,
         inv_n2: f32,
         inv_h2: f32,
-        g: &impl Fn(f32) -> f32,
     ) -> (f64, Vec3, f64) {
         let (mx, my, mz, mh) = (m.n[0] as f32, m.n[1] as f32, m.n[2] as f32, m.h as f32);
-        // The point itself, by the same formula as the columns below.
-        let weight = |nx: f32, ny: f32, nz: f32, h: f32| {
+        // The point itself, by the same formula as the lanes below.
+        let f = &self.first;
+        let (w0, ws0) = {
+            let (nx, ny, nz, h) = (f.n[0] as f32, f.n[1] as f32, f.n[2] as f32, f.h as f32);
             let d = mx * nx + my * ny + mz * nz;
             let dh = mh - h;
             let dn2 = 2.0 - 2.0 * d.abs();
             let dn2 = if dn2 > 0.0 { dn2 } else { 0.0 };
-            let wl = g(dn2 * inv_n2 + dh * dh * inv_h2);
+            let wl = G::weight(dn2 * inv_n2 + dh * dh * inv_h2);
             (wl, if d < 0.0 { -wl } else { wl })
         };
-        let f = &self.first;
-        let (w0, ws0) = weight(f.n[0] as f32, f.n[1] as f32, f.n[2] as f32, f.h as f32);
         self.w0 = w0;
         let n = self.h.len();
-        let (nx, ny, nz, h) = (&self.nx[..n], &self.ny[..n], &self.nz[..n], &self.h[..n]);
-        let (w, ws) = (&mut self.w[..n], &mut self.ws[..n]);
-        // Element-wise first (this loop vectorises), sums second.
-        for j in 0..n {
-            (w[j], ws[j]) = weight(nx[j], ny[j], nz[j], h[j]);
+        assert!(
+            n % LANES == 0
+                && [&self.nx, &self.ny, &self.nz, &self.w]
+                    .iter()
+                    .all(|v| v.len() == n),
+            "columns of one whole-lane length"
+        );
+        // Weights and sums in one loop: each lane the scalar formula above
+        // (`maxps(dn2, 0)` is `if dn2 > 0 { dn2 } else { 0 }`, the sign flip
+        // `-w` where `d < 0`).
+        let (vmx, vmy, vmz, vmh) = (V::splat(mx), V::splat(my), V::splat(mz), V::splat(mh));
+        let (two, zero) = (V::splat(2.0), V::splat(0.0));
+        let (abs, sign) = (V::splat(f32::from_bits(!(1 << 31))), V::splat(-0.0));
+        let (in2, ih2) = (V::splat(inv_n2), V::splat(inv_h2));
+        let mut a = [zero; 5];
+        let mut c = 0;
+        // Raw pointers taken once: through `self` they were reloaded at
+        // every store to `w`, which might have aliased the vectors.
+        let (pnx, pny, pnz, ph) = (
+            self.nx.as_ptr(),
+            self.ny.as_ptr(),
+            self.nz.as_ptr(),
+            self.h.as_ptr(),
+        );
+        let pw = self.w.as_mut_ptr();
+        // SAFETY: every load and store is of LANES floats at `c`,
+        // `c + LANES <= n`, in columns of length `n` (asserted above).
+        while c < n {
+            let nx = V::load(pnx.add(c));
+            let ny = V::load(pny.add(c));
+            let nz = V::load(pnz.add(c));
+            let h = V::load(ph.add(c));
+            let d = vmx.mul(nx).add(vmy.mul(ny)).add(vmz.mul(nz));
+            let dh = vmh.sub(h);
+            let dn2 = two.sub(two.mul(d.and(abs))).max(zero);
+            let w = G::weight_lanes(dn2.mul(in2).add(dh.mul(dh).mul(ih2)));
+            let ws = w.xor(d.lt(zero).and(sign));
+            w.store(pw.add(c));
+            a[0] = a[0].add(w);
+            a[1] = a[1].add(ws.mul(nx));
+            a[2] = a[2].add(ws.mul(ny));
+            a[3] = a[3].add(ws.mul(nz));
+            a[4] = a[4].add(w.mul(h));
+            c += LANES;
         }
-        let [a0, a1, a2, a3, a4] = lane_sums(w, ws, nx, ny, nz, h);
+        let a = a.map(|a| a.to_array());
         let sum = |a: &[f32; LANES]| a.iter().map(|&v| v as f64).sum::<f64>();
         let (w0, ws0) = (w0 as f64, ws0 as f64);
         (
-            w0 + sum(&a0),
+            w0 + sum(&a[0]),
             [
-                ws0 * f.n[0] + sum(&a1),
-                ws0 * f.n[1] + sum(&a2),
-                ws0 * f.n[2] + sum(&a3),
+                ws0 * f.n[0] + sum(&a[1]),
+                ws0 * f.n[1] + sum(&a[2]),
+                ws0 * f.n[2] + sum(&a[3]),
             ],
-            w0 * f.h + sum(&a4),
+            w0 * f.h + sum(&a[4]),
         )
-    }
-}
-
-/// Per lane `l`, over the groups of LANES candidates in order: `Σ w`,
-/// `Σ ws nx`, `Σ ws ny`, `Σ ws nz`, `Σ w h` (all slices of one length, a
-/// multiple of LANES). Written with SSE intrinsics on x86-64, one register
-/// per sum, because LLVM left this loop scalar; every lane is the same
-/// IEEE multiply and add in the same order as the portable loop, so both
-/// give the same bits, and the SSE code runs as it is (VEX-encoded) inside
-/// the AVX2 functions.
-#[inline(always)]
-fn lane_sums(
-    w: &[f32],
-    ws: &[f32],
-    nx: &[f32],
-    ny: &[f32],
-    nz: &[f32],
-    h: &[f32],
-) -> [[f32; LANES]; 5] {
-    let n = w.len();
-    assert!(
-        n % LANES == 0 && [ws, nx, ny, nz, h].iter().all(|v| v.len() == n),
-        "columns of one whole-lane length"
-    );
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::*;
-        const _: () = assert!(LANES == 4);
-        // SAFETY: SSE is part of baseline x86-64; every load reads
-        // `LANES` floats at `c < n`, `c + LANES <= n`, from slices of
-        // length `n` (asserted above).
-        unsafe {
-            let mut a = [_mm_setzero_ps(); 5];
-            let mut c = 0;
-            while c < n {
-                let ld = |v: &[f32]| _mm_loadu_ps(v.as_ptr().add(c));
-                let (wv, wsv) = (ld(w), ld(ws));
-                a[0] = _mm_add_ps(a[0], wv);
-                a[1] = _mm_add_ps(a[1], _mm_mul_ps(wsv, ld(nx)));
-                a[2] = _mm_add_ps(a[2], _mm_mul_ps(wsv, ld(ny)));
-                a[3] = _mm_add_ps(a[3], _mm_mul_ps(wsv, ld(nz)));
-                a[4] = _mm_add_ps(a[4], _mm_mul_ps(wv, ld(h)));
-                c += LANES;
-            }
-            let mut out = [[0.0f32; LANES]; 5];
-            for (o, v) in out.iter_mut().zip(a) {
-                _mm_storeu_ps(o.as_mut_ptr(), v);
-            }
-            out
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let mut a = [[0.0f32; LANES]; 5];
-        for c in (0..n).step_by(LANES) {
-            for l in 0..LANES {
-                let j = c + l;
-                a[0][l] += w[j];
-                a[1][l] += ws[j] * nx[j];
-                a[2][l] += ws[j] * ny[j];
-                a[3][l] += ws[j] * nz[j];
-                a[4][l] += w[j] * h[j];
-            }
-        }
-        a
     }
 }
 
