@@ -14,7 +14,7 @@
 //! does not depend on the order points are visited in.
 
 use super::cluster::InfluenceRegions;
-use super::geom::{self, Isa, Vec3};
+use super::geom::{self, Isa, Lanes, Vec3};
 use super::neighbors::KnnGraph;
 use super::range::Range;
 use rayon::prelude::*;
@@ -51,6 +51,7 @@ impl Trilateral {
         in_region: &[bool],
         spacing: f64,
     ) -> f64 {
+        let terms = &mut Terms::default();
         self.offset_on(
             Isa::detect(),
             positions,
@@ -60,6 +61,7 @@ impl Trilateral {
             nb,
             in_region,
             spacing,
+            terms,
         )
     }
 
@@ -76,15 +78,20 @@ impl Trilateral {
         nb: &[u32],
         in_region: &[bool],
         spacing: f64,
+        terms: &mut Terms,
     ) -> f64 {
+        let args = (positions, ranges, i, n, nb, in_region, spacing, terms);
         match isa {
             // SAFETY: `Isa::Avx2` is only ever detected (or listed as
             // available) on a CPU that has AVX2.
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => unsafe {
-                self.offset_avx2(positions, ranges, i, n, nb, in_region, spacing)
-            },
-            _ => self.offset_with(positions, ranges, i, n, nb, in_region, spacing),
+            Isa::Avx2 => unsafe { self.offset_avx2(args) },
+            // SAFETY: SSE2 is part of baseline x86-64.
+            #[cfg(target_arch = "x86_64")]
+            _ => unsafe { self.offset_with::<geom::Sse8>(args) },
+            // SAFETY: `Scalar8` is plain Rust.
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => unsafe { self.offset_with::<geom::Scalar8>(args) },
         }
     }
 
@@ -92,72 +99,57 @@ impl Trilateral {
     /// eight neighbours in one register.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    #[allow(clippy::too_many_arguments)]
-    fn offset_avx2(
-        &self,
-        positions: &[Vec3],
-        ranges: &[Range],
-        i: usize,
-        n: Vec3,
-        nb: &[u32],
-        in_region: &[bool],
-        spacing: f64,
-    ) -> f64 {
-        self.offset_with(positions, ranges, i, n, nb, in_region, spacing)
+    unsafe fn offset_avx2(&self, args: OffsetArgs) -> f64 {
+        self.offset_with::<geom::Avx8>(args)
     }
 
-    #[allow(clippy::too_many_arguments)]
+    /// # Safety
+    ///
+    /// As for `V`'s methods ([`geom::Lanes`]).
     #[inline(always)]
-    fn offset_with(
-        &self,
-        positions: &[Vec3],
-        ranges: &[Range],
-        i: usize,
-        n: Vec3,
-        nb: &[u32],
-        in_region: &[bool],
-        spacing: f64,
-    ) -> f64 {
+    unsafe fn offset_with<V: Lanes>(&self, args: OffsetArgs) -> f64 {
+        let (positions, ranges, i, n, nb, in_region, spacing, terms) = args;
         let sd = self.spatial * spacing;
         let sh = self.offset * spacing.max(self.offset_floor);
         if sd <= 0.0 || sh <= 0.0 {
             return 0.0;
         }
-        let (inv_d, inv_h) = (0.5 / (sd * sd), 0.5 / (sh * sh));
-        let inv_c = if self.curvature.is_finite() {
-            0.5 / (self.curvature * self.curvature)
-        } else {
-            0.0
+        let inv = [
+            0.5 / (sd * sd),
+            0.5 / (sh * sh),
+            if self.curvature.is_finite() {
+                0.5 / (self.curvature * self.curvature)
+            } else {
+                0.0
+            },
+        ];
+        let centre = Centre {
+            v: positions[i],
+            h: ranges[i].h,
+            n,
+            inv,
         };
-        let vi = positions[i];
-        let hi = ranges[i].h;
         // Eq. 14's exponent and the offset per neighbour in full precision,
-        // LANES at a time; the weights in single precision, a loop that
-        // vectorises (the exponential is most of the cost). Members outside
-        // `Q_i` get an exponent of -∞: a weight of exactly 0.
-        const LANES: usize = 8;
-        let (mut num, mut den) = ([0.0f32; LANES], [0.0f32; LANES]);
-        for (nb, in_region) in nb.chunks(LANES).zip(in_region.chunks(LANES)) {
-            let (mut arg, mut t) = ([f32::NEG_INFINITY; LANES], [0.0f32; LANES]);
-            for (l, (&j, &member)) in nb.iter().zip(in_region).enumerate() {
-                if !member {
-                    continue;
-                }
-                let d = geom::sub(positions[j as usize], vi);
-                let tj = geom::dot(n, d);
-                let dh = hi - ranges[j as usize].h;
-                // Eq. 14: spatial × offset × curvature Gaussians, as one exp.
-                arg[l] = (-(geom::norm2(d) * inv_d + tj * tj * inv_h + dh * dh * inv_c)) as f32;
-                t[l] = tj as f32;
-            }
-            for l in 0..LANES {
-                let g = geom::exp_weight_f32(arg[l]);
-                num[l] += g * t[l];
-                den[l] += g;
-            }
+        // then the weights in single precision, LANES at a time (the
+        // exponential is most of the cost). Members outside `Q_i` get an
+        // exponent of -∞ (a weight of exactly 0) and an offset of 0.
+        terms.fill::<V>(positions, ranges, centre, nb, in_region);
+        let (mut num, mut den) = (V::splat(0.0), V::splat(0.0));
+        let (pa, pt, pm) = (terms.arg.as_ptr(), terms.t.as_ptr(), terms.member.as_ptr());
+        let neg_inf = V::splat(f32::NEG_INFINITY);
+        let mut c = 0;
+        // SAFETY: `fill` left the three columns at one whole number of
+        // lanes; each load reads LANES elements at `c + LANES <= len`.
+        while c < terms.arg.len() {
+            let member = V::from_flags(pm.add(c));
+            let arg = V::select(member, V::load(pa.add(c)), neg_inf);
+            let g = geom::exp_weight_lanes(arg);
+            num = num.add(g.mul(V::load(pt.add(c)).and(member)));
+            den = den.add(g);
+            c += LANES;
         }
-        let num: f64 = num.iter().map(|&v| v as f64).sum();
-        let den: f64 = den.iter().map(|&v| v as f64).sum();
+        let num: f64 = num.to_array().iter().map(|&v| v as f64).sum();
+        let den: f64 = den.to_array().iter().map(|&v| v as f64).sum();
         if den > 0.0 {
             num / den
         } else {
@@ -205,7 +197,7 @@ impl Trilateral {
         assert!(Isa::available().contains(&isa), "{isa:?} not available");
         (0..positions.len())
             .into_par_iter()
-            .map(|i| {
+            .map_init(Terms::default, |terms, i| {
                 let n = normals[i];
                 let w = self.offset_on(
                     isa,
@@ -216,11 +208,231 @@ impl Trilateral {
                     graph.of(i),
                     regions.of(i),
                     spacing[i],
+                    terms,
                 );
                 (geom::add(positions[i], geom::scale(n, w)), w)
             })
             .unzip()
     }
+}
+
+/// The arguments of [`Trilateral::offset_with`]: positions, ranges, the
+/// point, its normal, `N_k(i)`, the flags of `Q_i`, its spacing, scratch.
+type OffsetArgs<'a> = (
+    &'a [Vec3],
+    &'a [Range],
+    usize,
+    Vec3,
+    &'a [u32],
+    &'a [bool],
+    f64,
+    &'a mut Terms,
+);
+
+/// Lanes of the weight sums.
+const LANES: usize = 8;
+
+/// Per neighbour of one point: Eq. 14's exponent and the offset
+/// `<n, q - v>`, computed in double precision and rounded to single, and
+/// whether it is in `Q_i`; padded to a whole number of lanes with
+/// non-members.
+#[derive(Default)]
+struct Terms {
+    arg: Vec<f32>,
+    t: Vec<f32>,
+    member: Vec<bool>,
+}
+
+/// What the per-neighbour terms are computed from: the point's position,
+/// its `H`, its normal and the factors `1 / 2s²` of the three Gaussians of
+/// Eq. 14.
+#[derive(Clone, Copy)]
+struct Centre {
+    v: Vec3,
+    h: f64,
+    n: Vec3,
+    inv: [f64; 3],
+}
+
+impl Centre {
+    /// Exponent and offset of one neighbour, in the order of operations
+    /// the vector loops follow lane by lane.
+    #[inline(always)]
+    fn term(&self, positions: &[Vec3], ranges: &[Range], j: u32) -> (f32, f32) {
+        let d = geom::sub(positions[j as usize], self.v);
+        let tj = geom::dot(self.n, d);
+        let dh = self.h - ranges[j as usize].h;
+        // Eq. 14: spatial × offset × curvature Gaussians, as one exp.
+        let inv = self.inv;
+        let e = -(geom::norm2(d) * inv[0] + tj * tj * inv[1] + dh * dh * inv[2]);
+        (e as f32, tj as f32)
+    }
+}
+
+impl Terms {
+    /// The terms of every neighbour `nb` (flags `in_region`) of `c`; the
+    /// columns end at a whole number of lanes.
+    #[inline(always)]
+    unsafe fn fill<V: Lanes>(
+        &mut self,
+        positions: &[Vec3],
+        ranges: &[Range],
+        c: Centre,
+        nb: &[u32],
+        in_region: &[bool],
+    ) {
+        let len = nb.len().min(in_region.len());
+        let nb = &nb[..len];
+        let padded = len.div_ceil(LANES) * LANES;
+        // Only resized (the buffers are reused from point to point): every
+        // slot is written below.
+        self.arg.resize(padded, 0.0);
+        self.t.resize(padded, 0.0);
+        self.member.resize(padded, false);
+        self.member[..len].copy_from_slice(&in_region[..len]);
+        self.member[len..].fill(false);
+        let (arg, t) = (&mut self.arg[..padded], &mut self.t[..padded]);
+        // The same length as `positions`: one bounds check covers both.
+        let ranges = &ranges[..positions.len()];
+        // SAFETY (`terms_avx2`): `V::AVX2` only for the AVX2 lanes, whose
+        // methods, being called, already need a CPU with AVX2.
+        #[cfg(target_arch = "x86_64")]
+        let s = if V::AVX2 {
+            terms_avx2(positions, ranges, c, nb, arg, t)
+        } else {
+            terms_sse2(positions, ranges, c, nb, arg, t)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let s = 0;
+        for s in s..len {
+            (arg[s], t[s]) = c.term(positions, ranges, nb[s]);
+        }
+        for s in len..padded {
+            (arg[s], t[s]) = (f32::NEG_INFINITY, 0.0);
+        }
+    }
+}
+
+/// [`Centre::term`] for the neighbours `nb` two at a time, one per lane of
+/// an SSE2 register of doubles: the same IEEE operations, lane by lane (the
+/// negation a sign flip, the rounding to single `cvtpd2ps`'s, to nearest as
+/// `as f32`), so the same bits. Returns how many it did (a whole number of
+/// pairs).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn terms_sse2(
+    positions: &[Vec3],
+    ranges: &[Range],
+    c: Centre,
+    nb: &[u32],
+    arg: &mut [f32],
+    t: &mut [f32],
+) -> usize {
+    use std::arch::x86_64::*;
+    let mut s = 0;
+    // SAFETY: SSE2 is part of baseline x86-64; the loads read the `Vec3`s
+    // and `h`s of bounds-checked elements, each store writes two floats at
+    // `s + 2 <= nb.len() <= arg.len(), t.len()` (asserted).
+    unsafe {
+        assert!(arg.len() >= nb.len() && t.len() >= nb.len());
+        let v = |x: f64| _mm_set1_pd(x);
+        let (vx, vy, vz, vh) = (v(c.v[0]), v(c.v[1]), v(c.v[2]), v(c.h));
+        let (n0, n1, n2) = (v(c.n[0]), v(c.n[1]), v(c.n[2]));
+        let (i0, i1, i2) = (v(c.inv[0]), v(c.inv[1]), v(c.inv[2]));
+        let sign = v(-0.0);
+        for q in nb.chunks_exact(2) {
+            let (ja, jb) = (q[0] as usize, q[1] as usize);
+            let (pa, pb) = (positions[ja].as_ptr(), positions[jb].as_ptr());
+            let (a, b) = (_mm_loadu_pd(pa), _mm_loadu_pd(pb));
+            let dx = _mm_sub_pd(_mm_unpacklo_pd(a, b), vx);
+            let dy = _mm_sub_pd(_mm_unpackhi_pd(a, b), vy);
+            let dz = _mm_sub_pd(_mm_loadh_pd(_mm_load_sd(pa.add(2)), pb.add(2)), vz);
+            let h = _mm_loadh_pd(_mm_load_sd(&ranges[ja].h), &ranges[jb].h);
+            let tj = _mm_add_pd(
+                _mm_add_pd(_mm_mul_pd(n0, dx), _mm_mul_pd(n1, dy)),
+                _mm_mul_pd(n2, dz),
+            );
+            let d2 = _mm_add_pd(
+                _mm_add_pd(_mm_mul_pd(dx, dx), _mm_mul_pd(dy, dy)),
+                _mm_mul_pd(dz, dz),
+            );
+            let dh = _mm_sub_pd(vh, h);
+            let e = _mm_add_pd(
+                _mm_add_pd(_mm_mul_pd(d2, i0), _mm_mul_pd(_mm_mul_pd(tj, tj), i1)),
+                _mm_mul_pd(_mm_mul_pd(dh, dh), i2),
+            );
+            let e = _mm_xor_pd(e, sign);
+            let st = |col: &mut [f32], x: __m128d| {
+                _mm_store_sd(
+                    col.as_mut_ptr().add(s) as *mut f64,
+                    _mm_castps_pd(_mm_cvtpd_ps(x)),
+                )
+            };
+            st(arg, e);
+            st(t, tj);
+            s += 2;
+        }
+    }
+    s
+}
+
+/// [`terms_sse2`] four neighbours at a time, one per lane of an AVX
+/// register of doubles: the same operations per lane, so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn terms_avx2(
+    positions: &[Vec3],
+    ranges: &[Range],
+    c: Centre,
+    nb: &[u32],
+    arg: &mut [f32],
+    t: &mut [f32],
+) -> usize {
+    use std::arch::x86_64::*;
+    let mut s = 0;
+    // SAFETY (of the loads and stores): as in `terms_sse2`, four floats
+    // per store.
+    assert!(arg.len() >= nb.len() && t.len() >= nb.len());
+    let v = |x: f64| _mm256_set1_pd(x);
+    let (vx, vy, vz, vh) = (v(c.v[0]), v(c.v[1]), v(c.v[2]), v(c.h));
+    let (n0, n1, n2) = (v(c.n[0]), v(c.n[1]), v(c.n[2]));
+    let (i0, i1, i2) = (v(c.inv[0]), v(c.inv[1]), v(c.inv[2]));
+    let sign = v(-0.0);
+    for q in nb.chunks_exact(4) {
+        let j = [q[0] as usize, q[1] as usize, q[2] as usize, q[3] as usize];
+        let p = j.map(|j| positions[j].as_ptr());
+        let xy = p.map(|p| _mm_loadu_pd(p));
+        let z2 = |a: usize, b: usize| _mm_loadh_pd(_mm_load_sd(p[a].add(2)), p[b].add(2));
+        let h2 = |a: usize, b: usize| _mm_loadh_pd(_mm_load_sd(&ranges[j[a]].h), &ranges[j[b]].h);
+        let x = _mm256_set_m128d(_mm_unpacklo_pd(xy[2], xy[3]), _mm_unpacklo_pd(xy[0], xy[1]));
+        let y = _mm256_set_m128d(_mm_unpackhi_pd(xy[2], xy[3]), _mm_unpackhi_pd(xy[0], xy[1]));
+        let dx = _mm256_sub_pd(x, vx);
+        let dy = _mm256_sub_pd(y, vy);
+        let dz = _mm256_sub_pd(_mm256_set_m128d(z2(2, 3), z2(0, 1)), vz);
+        let h = _mm256_set_m128d(h2(2, 3), h2(0, 1));
+        let tj = _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(n0, dx), _mm256_mul_pd(n1, dy)),
+            _mm256_mul_pd(n2, dz),
+        );
+        let d2 = _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+            _mm256_mul_pd(dz, dz),
+        );
+        let dh = _mm256_sub_pd(vh, h);
+        let e = _mm256_add_pd(
+            _mm256_add_pd(
+                _mm256_mul_pd(d2, i0),
+                _mm256_mul_pd(_mm256_mul_pd(tj, tj), i1),
+            ),
+            _mm256_mul_pd(_mm256_mul_pd(dh, dh), i2),
+        );
+        let e = _mm256_xor_pd(e, sign);
+        _mm_storeu_ps(arg.as_mut_ptr().add(s), _mm256_cvtpd_ps(e));
+        _mm_storeu_ps(t.as_mut_ptr().add(s), _mm256_cvtpd_ps(tj));
+        s += 4;
+    }
+    s
 }
 
 /// The k-NN Laplacian: each point moves to the centroid of `N_k(i) ∪ {i}`.
