@@ -6,7 +6,11 @@
 //! cloud (tile) is loaded and whichever thread asks, so the set and its order
 //! are a property of the cloud alone.
 
-use super::geom::Vec3;
+mod grid;
+mod scan;
+
+use super::geom::{Isa, Vec3};
+use grid::Grid;
 use kiddo::{ImmutableKdTree, QueryResultItem, SquaredEuclidean};
 use rayon::prelude::*;
 use std::num::NonZeroUsize;
@@ -96,6 +100,8 @@ impl KnnGraph {
 /// A kd-tree over a region's points, answering `N_k(i)` queries.
 pub struct NeighborIndex<'a> {
     ids: &'a [u64],
+    /// What the block scans are compiled for (see [`scan`]).
+    isa: Isa,
     rotated: Vec<Vec3>,
     tree: Option<ImmutableKdTree<f64, 3>>,
 }
@@ -143,6 +149,37 @@ struct Block {
 /// Margin (on squared radii) of the block's guess.
 const BLOCK_MARGIN: f64 = 1.3;
 
+/// Margin (on squared radii) of a query's first threshold in a block: the
+/// previous query's squared k-NN radius times this.
+const QUERY_MARGIN: f64 = 1.25;
+
+impl Block {
+    /// Makes the points `items` (local indices) the shared candidates.
+    /// `n` is the number of `items`.
+    fn fill(&mut self, n: usize, items: impl Iterator<Item = u32>, pts: &[Vec3], ids: &[u64]) {
+        // Written by index into columns already at length: no capacity
+        // check per element, as `push` had.
+        self.x.resize(n, 0.0);
+        self.y.resize(n, 0.0);
+        self.z.resize(n, 0.0);
+        self.id.resize(n, 0);
+        self.local.resize(n, 0);
+        let cols = (self.x.iter_mut().zip(self.y.iter_mut())).zip(
+            self.z
+                .iter_mut()
+                .zip(self.id.iter_mut().zip(self.local.iter_mut())),
+        );
+        let mut filled = 0;
+        for (((x, y), (z, (id, local))), item) in cols.zip(items) {
+            let p = &pts[item as usize];
+            (*x, *y, *z, *id, *local) = (p[0], p[1], p[2], ids[item as usize], item);
+            filled += 1;
+        }
+        assert_eq!(filled, n, "a block's candidate count");
+        self.d2.resize(self.x.len(), 0.0);
+    }
+}
+
 /// The order of `N_k(i)`: by distance, ties by global id.
 #[inline]
 fn by_key(a: &Cand, b: &Cand) -> std::cmp::Ordering {
@@ -187,6 +224,11 @@ fn sort_key(d2: f64, pos: usize) -> u64 {
     (d2.to_bits() & !IDX_MASK) | pos as u64
 }
 
+/// Up to this many keys, [`smallest_of_keys`] sorts them all rather than
+/// selecting first. (A counting sort on the distances, which are close to
+/// uniform in d², was no faster at k = 68.)
+const SORT_ALL_MAX: usize = 48;
+
 /// The core of [`smallest_sorted`]: `keys` are [`sort_key`]s of candidates
 /// `get(pos)`; leaves the `k` smallest candidates by [`by_key`] in `out`.
 #[inline(always)]
@@ -196,7 +238,7 @@ fn smallest_of_keys(
     get: impl Fn(usize) -> Cand,
     out: &mut Vec<Cand>,
 ) {
-    if keys.len() > k && k > 0 {
+    if keys.len() > SORT_ALL_MAX && k > 0 {
         keys.select_nth_unstable(k - 1);
         let t = keys[k - 1] & !IDX_MASK;
         let mut m = k;
@@ -209,6 +251,16 @@ fn smallest_of_keys(
         keys.truncate(m);
     }
     keys.sort_unstable();
+    if keys.len() > k && k > 0 {
+        // Every key tied with the k-th (truncated) goes on to the exact
+        // comparison below.
+        let t = keys[k - 1] & !IDX_MASK;
+        let ties = keys[k..]
+            .iter()
+            .take_while(|&&x| x & !IDX_MASK == t)
+            .count();
+        keys.truncate(k + ties);
+    }
     out.clear();
     out.extend(keys.iter().map(|&x| get((x & IDX_MASK) as usize)));
     for a in 1..out.len() {
@@ -228,7 +280,20 @@ impl<'a> NeighborIndex<'a> {
         let rotated: Vec<Vec3> = positions.par_iter().map(|&p| tree_coords(p)).collect();
         // Construction fails only for an empty slice.
         let tree = ImmutableKdTree::new_from_slice(&rotated).ok();
-        NeighborIndex { ids, rotated, tree }
+        NeighborIndex {
+            ids,
+            isa: Isa::detect(),
+            rotated,
+            tree,
+        }
+    }
+
+    /// The same index with its block scans compiled for `isa`, one of
+    /// [`Isa::available`] (for comparing the paths).
+    pub fn with_isa(mut self, isa: Isa) -> Self {
+        assert!(Isa::available().contains(&isa), "{isa:?} not available");
+        self.isa = isa;
+        self
     }
 
     fn scratch(&self) -> Scratch {
@@ -401,21 +466,49 @@ impl<'a> NeighborIndex<'a> {
         if found.len() > IDX_MASK as usize {
             return per_point(scratch, out, r2);
         }
-        let (_, _, guess, buf, b) = scratch;
-        b.x.clear();
-        b.y.clear();
-        b.z.clear();
-        b.id.clear();
-        b.local.clear();
-        for r in &found {
-            let p = &pts[r.item as usize];
-            b.x.push(p[0]);
-            b.y.push(p[1]);
-            b.z.push(p[2]);
-            b.id.push(self.ids[r.item as usize]);
-            b.local.push(r.item);
+        scratch
+            .4
+            .fill(found.len(), found.iter().map(|r| r.item), pts, self.ids);
+        let failed = self.settle_from_block(rows, out, r2, scratch, |q| {
+            // Shrunk by the same relative margin the radius was grown by,
+            // and by the rounding of |q - c|.
+            let rho = (big_r * (1.0 - 8.0 * SLACK) - dist_c(&q) * (1.0 + SLACK)).max(0.0);
+            (block_guess * BLOCK_MARGIN).min(rho * rho)
+        });
+        for slot in failed {
+            r2[slot] = self.query(
+                rows[slot] as usize,
+                &mut out[slot * k..(slot + 1) * k],
+                scratch,
+            );
         }
-        b.d2.resize(b.x.len(), 0.0);
+        scratch.4.reach2 = r2.iter().fold(0.0, |m: f64, &v| m.max(v));
+    }
+
+    /// Answers each query of `rows` from the shared candidates in the
+    /// scratch's [`Block`], which must hold every point within
+    /// `sqrt(covered(q))` of each query `q`; returns the slots of the
+    /// queries whose k-th neighbour is not surely among them.
+    ///
+    /// Each query first keeps the candidates within a little more than the
+    /// previous query's k-NN radius (neighbouring queries have similar
+    /// radii, so few more than k are left to select from), then, if that
+    /// does not settle, all within `covered`. If at least k other points
+    /// are inside the threshold and the k-th is strictly nearer than it,
+    /// their k smallest by (distance, id) are exactly `N_k(i)`: every point
+    /// outside is farther than all of them, and every point tied with the
+    /// k-th is inside too.
+    fn settle_from_block(
+        &self,
+        rows: &[u32],
+        out: &mut [u32],
+        r2: &mut [f64],
+        scratch: &mut Scratch,
+        covered: impl Fn(Vec3) -> f64,
+    ) -> Vec<usize> {
+        let k = out.len() / rows.len().max(1);
+        let pts = &self.rotated;
+        let (_, _, guess, buf, b) = scratch;
         let mut failed = Vec::new();
         for (slot, ((&i, o), r)) in rows
             .iter()
@@ -424,42 +517,35 @@ impl<'a> NeighborIndex<'a> {
             .enumerate()
         {
             let q = pts[i as usize];
-            // Shrunk by the same relative margin the radius was grown by,
-            // and by the rounding of |q - c|.
-            let rho = (big_r * (1.0 - 8.0 * SLACK) - dist_c(&q) * (1.0 + SLACK)).max(0.0);
-            let covered = (block_guess * BLOCK_MARGIN).min(rho * rho);
-            // Distances as `query` computes them (the same expression, so
-            // the same bits); the keys of the candidates within `covered`,
-            // compacted without branches.
+            let covered = covered(q);
+            let tight = *guess * QUERY_MARGIN;
+            let thresholds: &[f64] = if tight > 0.0 && tight < covered {
+                &[tight, covered]
+            } else {
+                &[covered]
+            };
             let (keys, out_c) = &mut *buf;
-            for (((d2, &x), &y), &z) in b.d2.iter_mut().zip(&b.x).zip(&b.y).zip(&b.z) {
-                let (dx, dy, dz) = (x - q[0], y - q[1], z - q[2]);
-                *d2 = dx * dx + dy * dy + dz * dz;
-            }
-            keys.resize(b.d2.len(), 0);
-            let mut m = 0;
-            for (j, (&d2, &l)) in b.d2.iter().zip(&b.local).enumerate() {
-                keys[m] = sort_key(d2, j);
-                m += (d2 <= covered && l != i) as usize;
-            }
-            keys.truncate(m);
-            if m >= k {
+            let settled = thresholds.iter().any(|&t| {
+                // Distances as `query` computes them (the same expression,
+                // so the same bits), and the keys of the candidates within
+                // `t`.
+                keys.resize(b.x.len() + scan::KEYS_SLACK, 0);
+                let m = scan::scan(self.isa, b, q, i, t, keys);
+                keys.truncate(m);
+                if m < k {
+                    return false;
+                }
                 let bx = &*b;
                 smallest_of_keys(keys, k, |j| (bx.d2[j], bx.id[j], bx.local[j]), out_c);
-                if out_c[k - 1].0 < covered * (1.0 - SLACK) {
-                    *r = self.emit(out_c, o, guess);
-                    continue;
-                }
+                out_c[k - 1].0 < t * (1.0 - SLACK)
+            });
+            if settled {
+                *r = self.emit(out_c, o, guess);
+            } else {
+                failed.push(slot);
             }
-            failed.push(slot);
         }
-        for slot in failed {
-            r2[slot] = self.query(
-                rows[slot] as usize,
-                &mut out[slot * k..(slot + 1) * k],
-                scratch,
-            );
-        }
+        failed
     }
 
     /// Writes the first `out.len()` candidates' local indices (repeating the
@@ -493,6 +579,11 @@ impl<'a> NeighborIndex<'a> {
                 radius2: vec![0.0; queries.len()],
             };
         }
+        if queries.len() >= GRID_MIN_QUERIES {
+            if let Some(graph) = self.graph_by_grid(queries, k) {
+                return graph;
+            }
+        }
         let mut neighbors = vec![0u32; queries.len() * k];
         let mut radius2 = vec![0.0f64; queries.len()];
         neighbors
@@ -508,6 +599,138 @@ impl<'a> NeighborIndex<'a> {
             neighbors,
             radius2,
         }
+    }
+}
+
+/// Below this many queries the grid does not pay for itself: they go
+/// through blocks of tree queries.
+const GRID_MIN_QUERIES: usize = 4096;
+/// The grid's cell side, in units of the median k-NN radius of a sample of
+/// the queries.
+/// (Measured on fandisk, 100 000 points, one thread, instructions per
+/// graph: 1.0, 1.2, 1.5 give 728, 583, 605 M at k = 12 and 2003, 1996,
+/// 2455 M at k = 68.)
+const CELL_FACTOR: f64 = 1.2;
+/// Queries sampled for that median.
+const CELL_SAMPLE: usize = 256;
+/// A cube with more candidates than this times k + 1 (a dense spot: many
+/// duplicates, say) leaves its queries to the tree.
+const CUBE_MAX_PER_K: usize = 32;
+/// Queries per parallel task of the grid path.
+const GRID_CHUNK: usize = 1024;
+
+impl NeighborIndex<'_> {
+    /// [`NeighborIndex::graph_of`] with the shared candidates of each block
+    /// from a [`Grid`]: the queries are taken cell by cell, each cell's
+    /// queries answered together from the 3 × 3 × 3 cells around it, and
+    /// those the cube does not settle from the tree, one by one. `None`
+    /// when no grid can be laid over the region.
+    fn graph_by_grid(&self, queries: &[u32], k: usize) -> Option<KnnGraph> {
+        self.tree.as_ref()?;
+        // The cell side from the median k-NN radius of a sample: big
+        // enough that most queries settle, small enough that the cube's
+        // candidates are few.
+        let step = (queries.len() / CELL_SAMPLE).max(1);
+        let sample: Vec<u32> = queries.iter().step_by(step).copied().collect();
+        let mut sample_r2: Vec<f64> = sample
+            .par_iter()
+            .map_init(
+                || (self.scratch(), vec![0u32; k]),
+                |(scratch, row), &i| self.query(i as usize, row, scratch),
+            )
+            .collect();
+        sample_r2.sort_unstable_by(f64::total_cmp);
+        let median = sample_r2.get(sample_r2.len() / 2)?.sqrt();
+        let grid = Grid::new(&self.rotated, CELL_FACTOR * median)?;
+
+        // The queries in cell order (for the whole region, the grid's own).
+        let all = queries.len() == self.rotated.len()
+            && queries
+                .par_iter()
+                .enumerate()
+                .all(|(row, &i)| i as usize == row);
+        let order: Vec<(u64, u32)> = if all {
+            grid.keys()
+                .par_iter()
+                .copied()
+                .zip(grid.points().par_iter().copied())
+                .collect()
+        } else {
+            let mut order: Vec<(u64, u32)> = queries
+                .par_iter()
+                .enumerate()
+                .map(|(row, &i)| (grid.key_of(self.rotated[i as usize]), row as u32))
+                .collect();
+            order.par_sort_unstable();
+            order
+        };
+        let mut sorted_nb = vec![0u32; queries.len() * k];
+        let mut sorted_r2 = vec![0.0f64; queries.len()];
+        let cube_max = CUBE_MAX_PER_K * (k + 1);
+        sorted_nb
+            .par_chunks_mut(GRID_CHUNK * k)
+            .zip(sorted_r2.par_chunks_mut(GRID_CHUNK))
+            .zip(order.par_chunks(GRID_CHUNK))
+            .for_each_init(
+                || (self.scratch(), Vec::new(), Vec::new(), Vec::new()),
+                |(scratch, ranges, rows, failed), ((out, r2), ord)| {
+                    let mut cursors = [0; 9];
+                    rows.clear();
+                    rows.extend(ord.iter().map(|&(_, row)| queries[row as usize]));
+                    failed.clear();
+                    let mut start = 0;
+                    while start < ord.len() {
+                        let cell_key = ord[start].0;
+                        let end = start + ord[start..].partition_point(|e| e.0 == cell_key);
+                        let c = grid.cell_of(self.rotated[rows[start] as usize]);
+                        grid.neighbourhood(c, &mut cursors, ranges);
+                        let candidates: usize = ranges.iter().map(|r| r.len()).sum();
+                        if candidates <= cube_max {
+                            let cube = ranges.iter().flat_map(|r| &grid.points()[r.clone()]);
+                            scratch
+                                .4
+                                .fill(candidates, cube.copied(), &self.rotated, self.ids);
+                            let unsettled = self.settle_from_block(
+                                &rows[start..end],
+                                &mut out[start * k..end * k],
+                                &mut r2[start..end],
+                                scratch,
+                                |q| grid.covered(q, c),
+                            );
+                            failed.extend(unsettled.into_iter().map(|slot| start + slot));
+                        } else {
+                            failed.extend(start..end);
+                        }
+                        start = end;
+                    }
+                    for &slot in failed.iter() {
+                        let row = &mut out[slot * k..(slot + 1) * k];
+                        r2[slot] = self.query(rows[slot] as usize, row, scratch);
+                    }
+                },
+            );
+
+        // Back to the order of `queries`.
+        let mut position = vec![0u32; queries.len()];
+        for (p, &(_, row)) in order.iter().enumerate() {
+            position[row as usize] = p as u32;
+        }
+        let mut neighbors = vec![0u32; queries.len() * k];
+        let mut radius2 = vec![0.0f64; queries.len()];
+        neighbors
+            .par_chunks_mut(k)
+            .zip(radius2.par_iter_mut())
+            .zip(position.par_iter())
+            .for_each(|((row, r2), &p)| {
+                let p = p as usize;
+                row.copy_from_slice(&sorted_nb[p * k..(p + 1) * k]);
+                *r2 = sorted_r2[p];
+            });
+        Some(KnnGraph {
+            k,
+            neighbors,
+            radius2,
+        })
     }
 }
 
@@ -600,6 +823,61 @@ mod tests {
             for (row, &i) in scrambled.iter().enumerate() {
                 assert_eq!(s.of(row), g.of(i as usize), "k={k} i={i}");
                 assert_eq!(s.radius2[row], g.radius2[i as usize]);
+            }
+        }
+    }
+
+    #[test]
+    fn the_grid_path_matches_brute_force_and_the_tree_blocks() {
+        // Enough queries for the grid: a jittered lattice with a dense
+        // corner (cells over the cube's candidate limit), exact duplicates
+        // (ties), and a few far outliers (unsettled queries, sparse cells).
+        let mut x = 3u64;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut pts = Vec::new();
+        for a in 0..72 {
+            for b in 0..72 {
+                pts.push([a as f64 + 0.3 * rnd(), b as f64 + 0.3 * rnd(), 0.2 * rnd()]);
+            }
+        }
+        for _ in 0..1500 {
+            pts.push([2.0 + 0.5 * rnd(), 2.0 + 0.5 * rnd(), 0.05 * rnd()]);
+        }
+        for j in 0..200 {
+            pts.push(pts[j * 7]);
+        }
+        for j in 0..5 {
+            pts.push([300.0 + 40.0 * j as f64, -80.0, 25.0 * rnd()]);
+        }
+        let n = pts.len();
+        assert!(n >= GRID_MIN_QUERIES);
+        let ids: Vec<u64> = (0..n as u64).map(|i| (i * 7919) % n as u64).collect();
+        let every: Vec<u32> = (0..n as u32).collect();
+        let scrambled: Vec<u32> = (0..n as u32).map(|i| (i * 4999) % n as u32).collect();
+        for isa in Isa::available() {
+            let index = NeighborIndex::new(&pts, &ids).with_isa(isa);
+            for k in [1, 12, 40] {
+                let g = index.graph(k);
+                // The tree blocks answer fewer queries than the grid takes.
+                for part in every.chunks(GRID_MIN_QUERIES - 1) {
+                    let t = index.graph_of(part, k);
+                    for (row, &i) in part.iter().enumerate() {
+                        assert_eq!(t.of(row), g.of(i as usize), "{isa:?} k={k} i={i}");
+                        assert_eq!(t.radius2[row], g.radius2[i as usize]);
+                    }
+                }
+                let s = index.graph_of(&scrambled, k);
+                for (row, &i) in scrambled.iter().enumerate() {
+                    assert_eq!(s.of(row), g.of(i as usize), "{isa:?} k={k} i={i}");
+                }
+                for i in (0..n).step_by(37).chain(n - 205..n) {
+                    assert_eq!(g.of(i), &brute(&pts, &ids, i, k)[..], "{isa:?} k={k} i={i}");
+                }
             }
         }
     }
