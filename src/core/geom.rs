@@ -180,6 +180,9 @@ pub(crate) trait Lanes: Copy {
     unsafe fn from_flags(p: *const bool) -> Self;
     /// Per lane `mask ? a : b`, for a `mask` of all ones or zeros.
     unsafe fn select(mask: Self, a: Self, b: Self) -> Self;
+    /// The sum of the lanes `l0..l7` in double precision, as the tree
+    /// `((l0 + l4) + (l2 + l6)) + ((l1 + l5) + (l3 + l7))`.
+    unsafe fn sum_f64(self) -> f64;
     /// Whether the lane operations are AVX2's (for loops beside them that
     /// have an AVX2 form too).
     const AVX2: bool = false;
@@ -279,6 +282,20 @@ impl Lanes for Sse8 {
         use std::arch::x86_64::*;
         let f = |m, a, b| _mm_or_ps(_mm_and_ps(m, a), _mm_andnot_ps(m, b));
         Sse8(f(mask.0, a.0, b.0), f(mask.1, a.1, b.1))
+    }
+    #[inline(always)]
+    unsafe fn sum_f64(self) -> f64 {
+        use std::arch::x86_64::*;
+        let (a, b) = (
+            _mm_cvtps_pd(self.0),
+            _mm_cvtps_pd(_mm_movehl_ps(self.0, self.0)),
+        );
+        let (c, d) = (
+            _mm_cvtps_pd(self.1),
+            _mm_cvtps_pd(_mm_movehl_ps(self.1, self.1)),
+        );
+        let u = _mm_add_pd(_mm_add_pd(a, c), _mm_add_pd(b, d));
+        _mm_cvtsd_f64(_mm_add_sd(u, _mm_unpackhi_pd(u, u)))
     }
 }
 
@@ -387,6 +404,16 @@ impl Lanes for Avx8 {
         use std::arch::x86_64::*;
         Avx8(_mm256_blendv_ps(b.0, a.0, mask.0))
     }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn sum_f64(self) -> f64 {
+        use std::arch::x86_64::*;
+        let lo = _mm256_cvtps_pd(_mm256_castps256_ps128(self.0));
+        let hi = _mm256_cvtps_pd(_mm256_extractf128_ps::<1>(self.0));
+        let t = _mm256_add_pd(lo, hi);
+        let u = _mm_add_pd(_mm256_castpd256_pd128(t), _mm256_extractf128_pd::<1>(t));
+        _mm_cvtsd_f64(_mm_add_sd(u, _mm_unpackhi_pd(u, u)))
+    }
     const AVX2: bool = true;
 }
 
@@ -475,6 +502,11 @@ impl Lanes for Scalar8 {
             }
         }))
     }
+    #[inline(always)]
+    unsafe fn sum_f64(self) -> f64 {
+        let l = self.0.map(|v| v as f64);
+        ((l[0] + l[4]) + (l[2] + l[6])) + ((l[1] + l[5]) + (l[3] + l[7]))
+    }
 }
 
 /// [`exp_weight_f32`] on eight lanes: the same operations, so the same
@@ -484,15 +516,24 @@ impl Lanes for Scalar8 {
 ///
 /// As for `V`'s methods.
 #[inline(always)]
-#[allow(clippy::excessive_precision)]
 pub(crate) unsafe fn exp_weight_lanes<V: Lanes>(x: V) -> V {
+    // `if x > 0 { 0 } else { x }`: minps(0, x) keeps -0 as the scalar does.
+    exp_weight_lanes_nonpositive(V::splat(0.0).min(x))
+}
+
+/// [`exp_weight_lanes`] for lanes that are `<= 0` or NaN, where the clamp
+/// at 0 does nothing.
+///
+/// # Safety
+///
+/// As for `V`'s methods.
+#[inline(always)]
+pub(crate) unsafe fn exp_weight_lanes_nonpositive<V: Lanes>(x: V) -> V {
     let lim = V::splat(EXP_MIN);
     // `x >= -87` ⇔ `x >` the float just below -87 (false for NaN).
     let valid = V::splat(f32::from_bits(EXP_MIN.to_bits() + 1)).lt(x);
     // `if valid { x } else { -87 }`: maxps gives -87 for NaN too.
     let x = x.max(lim);
-    // `if x > 0 { 0 } else { x }`: minps(0, x) keeps -0 as the scalar does.
-    let x = V::splat(0.0).min(x);
     let shifted = x
         .mul(V::splat(std::f32::consts::LOG2_E))
         .add(V::splat(EXP_ROUND));

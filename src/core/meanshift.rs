@@ -224,7 +224,7 @@ impl Profile for Gaussian {
     }
     #[inline(always)]
     unsafe fn weight_lanes<V: Lanes>(rho2: V) -> V {
-        geom::exp_weight_lanes(rho2.mul(V::splat(-0.5)))
+        geom::exp_weight_lanes_nonpositive(rho2.mul(V::splat(-0.5)))
     }
 }
 
@@ -333,6 +333,9 @@ struct Candidates {
 }
 
 impl Candidates {
+    // Inlined into the kernel: compiled with its instruction set (VEX
+    // three-operand forms on the AVX2 path, no register copies).
+    #[inline(always)]
     fn gather(&mut self, table: &[[f32; 4]], ranges: &[Range], i: usize, nb: &[u32]) {
         let len = nb.len();
         let padded = len.div_ceil(LANES) * LANES;
@@ -414,7 +417,7 @@ impl Candidates {
             let dn2 = 2.0 - 2.0 * d.abs();
             let dn2 = if dn2 > 0.0 { dn2 } else { 0.0 };
             let wl = G::weight(dn2 * inv_n2 + dh * dh * inv_h2);
-            (wl, if d < 0.0 { -wl } else { wl })
+            (wl, f32::from_bits(wl.to_bits() ^ (d.to_bits() & (1 << 31))))
         };
         self.w0 = w0;
         let n = self.h.len();
@@ -426,8 +429,8 @@ impl Candidates {
             "columns of one whole-lane length"
         );
         // Weights and sums in one loop: each lane the scalar formula above
-        // (`maxps(dn2, 0)` is `if dn2 > 0 { dn2 } else { 0 }`, the sign flip
-        // `-w` where `d < 0`).
+        // (`maxps(dn2, 0)` is `if dn2 > 0 { dn2 } else { 0 }`; the sign of
+        // `d` moved onto `w`).
         let (vmx, vmy, vmz, vmh) = (V::splat(mx), V::splat(my), V::splat(mz), V::splat(mh));
         let (two, zero) = (V::splat(2.0), V::splat(0.0));
         let (abs, sign) = (V::splat(f32::from_bits(!(1 << 31))), V::splat(-0.0));
@@ -454,7 +457,7 @@ impl Candidates {
             let dh = vmh.sub(h);
             let dn2 = two.sub(two.mul(d.and(abs))).max(zero);
             let w = G::weight_lanes(dn2.mul(in2).add(dh.mul(dh).mul(ih2)));
-            let ws = w.xor(d.lt(zero).and(sign));
+            let ws = w.xor(d.and(sign));
             w.store(pw.add(c));
             a[0] = a[0].add(w);
             a[1] = a[1].add(ws.mul(nx));
@@ -463,17 +466,16 @@ impl Candidates {
             a[4] = a[4].add(w.mul(h));
             c += LANES;
         }
-        let a = a.map(|a| a.to_array());
-        let sum = |a: &[f32; LANES]| a.iter().map(|&v| v as f64).sum::<f64>();
+        let a = a.map(|a| a.sum_f64());
         let (w0, ws0) = (w0 as f64, ws0 as f64);
         (
-            w0 + sum(&a[0]),
+            w0 + a[0],
             [
-                ws0 * f.n[0] + sum(&a[1]),
-                ws0 * f.n[1] + sum(&a[2]),
-                ws0 * f.n[2] + sum(&a[3]),
+                ws0 * f.n[0] + a[1],
+                ws0 * f.n[1] + a[2],
+                ws0 * f.n[2] + a[3],
             ],
-            w0 * f.h + sum(&a[4]),
+            w0 * f.h + a[4],
         )
     }
 }
