@@ -232,35 +232,31 @@ const SORT_ALL_MAX: usize = 48;
 /// The core of [`smallest_sorted`]: `keys` are [`sort_key`]s of candidates
 /// `get(pos)`; leaves the `k` smallest candidates by [`by_key`] in `out`.
 #[inline(always)]
-fn smallest_of_keys(
-    keys: &mut Vec<u64>,
-    k: usize,
-    get: impl Fn(usize) -> Cand,
-    out: &mut Vec<Cand>,
-) {
-    if keys.len() > SORT_ALL_MAX && k > 0 {
+fn smallest_of_keys(keys: &mut [u64], k: usize, get: impl Fn(usize) -> Cand, out: &mut Vec<Cand>) {
+    let mut len = keys.len();
+    if len > SORT_ALL_MAX && k > 0 {
         keys.select_nth_unstable(k - 1);
         let t = keys[k - 1] & !IDX_MASK;
-        let mut m = k;
+        len = k;
         for r in k..keys.len() {
             if keys[r] & !IDX_MASK == t {
-                keys.swap(m, r);
-                m += 1;
+                keys.swap(len, r);
+                len += 1;
             }
         }
-        keys.truncate(m);
     }
+    let keys = &mut keys[..len];
     keys.sort_unstable();
-    if keys.len() > k && k > 0 {
+    if len > k && k > 0 {
         // Every key tied with the k-th (truncated) goes on to the exact
         // comparison below.
         let t = keys[k - 1] & !IDX_MASK;
-        let ties = keys[k..]
+        len = k + keys[k..]
             .iter()
             .take_while(|&&x| x & !IDX_MASK == t)
             .count();
-        keys.truncate(k + ties);
     }
+    let keys = &keys[..len];
     out.clear();
     out.extend(keys.iter().map(|&x| get((x & IDX_MASK) as usize)));
     for a in 1..out.len() {
@@ -529,14 +525,18 @@ impl<'a> NeighborIndex<'a> {
                 // Distances as `query` computes them (the same expression,
                 // so the same bits), and the keys of the candidates within
                 // `t`.
-                keys.resize(b.x.len() + scan::KEYS_SLACK, 0);
+                // Grown, never shrunk: no zeroing per query.
+                let room = b.x.len() + scan::KEYS_SLACK;
+                if keys.len() < room {
+                    keys.resize(room, 0);
+                }
                 let m = scan::scan(self.isa, b, q, i, t, keys);
-                keys.truncate(m);
                 if m < k {
                     return false;
                 }
                 let bx = &*b;
-                smallest_of_keys(keys, k, |j| (bx.d2[j], bx.id[j], bx.local[j]), out_c);
+                let get = |j: usize| (bx.d2[j], bx.id[j], bx.local[j]);
+                smallest_of_keys(&mut keys[..m], k, get, out_c);
                 out_c[k - 1].0 < t * (1.0 - SLACK)
             });
             if settled {
@@ -603,7 +603,9 @@ impl<'a> NeighborIndex<'a> {
 }
 
 /// Below this many queries the grid does not pay for itself: they go
-/// through blocks of tree queries.
+/// through blocks of tree queries. (The noise estimate's sample of about
+/// 4 000 scattered points took 451 M instructions on fandisk through the
+/// tree, 503 M through the grid.)
 const GRID_MIN_QUERIES: usize = 4096;
 /// The grid's cell side, in units of the median k-NN radius of a sample of
 /// the queries.
