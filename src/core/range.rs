@@ -4,13 +4,17 @@
 //! eigenvector of the smallest eigenvalue (Eq. 6), surface variation
 //! `H_i = l1 / (l1 + l2 + l3)` (Eq. 7).
 
-use super::geom::{self, Sym3, Vec3};
+use super::geom::{self, Isa, Sym3, Vec3};
 use super::neighbors::KnnGraph;
 use rayon::prelude::*;
 
 /// The range part of a generalised point: an unsigned unit normal and the
 /// surface variation.
+///
+/// `repr(C)`: four `f64` in the order `n[0], n[1], n[2], h`, which the
+/// vectorised loops load as one row of four lanes (see [`rows4`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C)]
 pub struct Range {
     /// Unit normal, sign arbitrary.
     pub n: Vec3,
@@ -36,6 +40,53 @@ impl Bandwidth {
         let dn2 = geom::dist2(a.n, nb);
         let dh = a.h - b.h;
         dn2 / (self.normal * self.normal) + dh * dh / (self.curvature * self.curvature)
+    }
+}
+
+/// Four rows of four `f64` (at `rows[0..4]`) transposed into four columns:
+/// lane `l` of column `c` is `rows[l][c]`. Loads only, no arithmetic.
+///
+/// # Safety
+/// The CPU must have AVX2 (the callers are compiled for it).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(crate) fn rows4(rows: [&[f64; 4]; 4]) -> [std::arch::x86_64::__m256d; 4] {
+    use std::arch::x86_64::*;
+    // Rows 0 and 2 share a register (low and high half), as do rows 1 and
+    // 3; an unpack then puts the four lanes of one column together.
+    // SAFETY: every load reads two `f64` at offset 0 or 2 of a `[f64; 4]`.
+    let [r0, r1, r2, r3] = rows.map(|r| r.as_ptr());
+    // SAFETY: every load reads two `f64` at offset 0 or 2 of a `[f64; 4]`.
+    let (u0, u1, v0, v1) = unsafe {
+        (
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(r0)), _mm_loadu_pd(r2)),
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(r1)), _mm_loadu_pd(r3)),
+            _mm256_insertf128_pd::<1>(
+                _mm256_castpd128_pd256(_mm_loadu_pd(r0.add(2))),
+                _mm_loadu_pd(r2.add(2)),
+            ),
+            _mm256_insertf128_pd::<1>(
+                _mm256_castpd128_pd256(_mm_loadu_pd(r1.add(2))),
+                _mm_loadu_pd(r3.add(2)),
+            ),
+        )
+    };
+    [
+        _mm256_unpacklo_pd(u0, u1),
+        _mm256_unpackhi_pd(u0, u1),
+        _mm256_unpacklo_pd(v0, v1),
+        _mm256_unpackhi_pd(v0, v1),
+    ]
+}
+
+impl Range {
+    /// The four values as one row, in memory order.
+    #[inline(always)]
+    pub(crate) fn as_row(&self) -> &[f64; 4] {
+        // SAFETY: `repr(C)` with four `f64` fields and no padding: the
+        // same layout as `[f64; 4]`, and the same alignment (8).
+        unsafe { &*(self as *const Range as *const [f64; 4]) }
     }
 }
 
@@ -173,18 +224,25 @@ impl BandwidthSum {
         graph: &KnnGraph,
         selected: impl IndexedParallelIterator<Item = usize>,
     ) -> BandwidthSum {
+        Self::accumulate_on(Isa::detect(), ranges, graph, selected)
+    }
+
+    /// [`BandwidthSum::accumulate`] with the per-neighbour loop compiled for
+    /// `isa`, which must be one of [`Isa::available`]. The sum is the same
+    /// for every `isa`.
+    pub fn accumulate_on(
+        isa: Isa,
+        ranges: &[Range],
+        graph: &KnnGraph,
+        selected: impl IndexedParallelIterator<Item = usize>,
+    ) -> BandwidthSum {
+        assert!(Isa::available().contains(&isa), "{isa:?} not available");
         selected
             .map(|i| {
-                let ri = &ranges[i];
+                let (dn2, dh) = largest_differences_on(isa, ranges, i, graph.of(i));
                 // The largest |n_i - n_j| is the root of the largest square
                 // (sqrt is monotonic and correctly rounded: the same bits,
                 // one root per point instead of one per neighbour).
-                let (mut dn2, mut dh) = (0.0f64, 0.0f64);
-                for &j in graph.of(i) {
-                    let rj = &ranges[j as usize];
-                    dn2 = dn2.max(geom::norm2(geom::sub(ri.n, geom::aligned(rj.n, ri.n))));
-                    dh = dh.max((ri.h - rj.h).abs());
-                }
                 let dn = dn2.sqrt();
                 BandwidthSum {
                     normal: (dn * FIXED_POINT).round() as u128,
@@ -237,6 +295,83 @@ impl BandwidthSum {
             curvature: mean(self.curvature).max(1e-4),
         }
     }
+}
+
+/// `L∞^i` before the root: the largest `|n_i - n_j|²` (normals
+/// sign-aligned) and the largest `|H_i - H_j|` over the neighbours `nb`.
+#[inline(always)]
+fn largest_differences_on(isa: Isa, ranges: &[Range], i: usize, nb: &[u32]) -> (f64, f64) {
+    match isa {
+        // SAFETY: `Isa::Avx2` is only ever detected (or listed as
+        // available) on a CPU that has AVX2.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { largest_differences_avx2(ranges, i, nb) },
+        _ => largest_differences(ranges, &ranges[i], nb, (0.0, 0.0)),
+    }
+}
+
+/// [`largest_differences_on`] one neighbour at a time, from the maxima
+/// `start`.
+#[inline(always)]
+fn largest_differences(ranges: &[Range], ri: &Range, nb: &[u32], start: (f64, f64)) -> (f64, f64) {
+    let (mut dn2, mut dh) = start;
+    for &j in nb {
+        let rj = &ranges[j as usize];
+        dn2 = dn2.max(geom::norm2(geom::sub(ri.n, geom::aligned(rj.n, ri.n))));
+        dh = dh.max((ri.h - rj.h).abs());
+    }
+    (dn2, dh)
+}
+
+/// [`largest_differences`] four neighbours at a time. The same IEEE
+/// operations in the same order per neighbour (the sign flip is a
+/// multiplication by ±1, exact), and a maximum does not depend on the order
+/// it is taken in: the same bits. `_mm256_max_pd(x, m)` returns `m` when `x`
+/// is NaN, as `m.max(x)` does (`m` never is).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn largest_differences_avx2(ranges: &[Range], i: usize, nb: &[u32]) -> (f64, f64) {
+    use std::arch::x86_64::*;
+    let ri = &ranges[i];
+    let [a0, a1, a2, ah] = ri.as_row().map(|v| _mm256_set1_pd(v));
+    let (zero, one, minus_one) = (
+        _mm256_setzero_pd(),
+        _mm256_set1_pd(1.0),
+        _mm256_set1_pd(-1.0),
+    );
+    let abs_mask = _mm256_set1_pd(f64::from_bits(!(1u64 << 63)));
+    let (mut vn, mut vh) = (zero, zero);
+    let quads = nb.chunks_exact(4);
+    let rest = quads.remainder();
+    for q in quads {
+        let [bx, by, bz, bh] = rows4([q[0], q[1], q[2], q[3]].map(|j| ranges[j as usize].as_row()));
+        let dot = _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(bx, a0), _mm256_mul_pd(by, a1)),
+            _mm256_mul_pd(bz, a2),
+        );
+        // `geom::aligned`: flipped where `dot < 0` (false for NaN).
+        let sign = _mm256_blendv_pd(one, minus_one, _mm256_cmp_pd::<_CMP_LT_OQ>(dot, zero));
+        let dx = _mm256_sub_pd(a0, _mm256_mul_pd(bx, sign));
+        let dy = _mm256_sub_pd(a1, _mm256_mul_pd(by, sign));
+        let dz = _mm256_sub_pd(a2, _mm256_mul_pd(bz, sign));
+        let n2 = _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+            _mm256_mul_pd(dz, dz),
+        );
+        vn = _mm256_max_pd(n2, vn);
+        vh = _mm256_max_pd(_mm256_and_pd(_mm256_sub_pd(ah, bh), abs_mask), vh);
+    }
+    let (mut ln, mut lh) = ([0.0f64; 4], [0.0f64; 4]);
+    // SAFETY: each store writes four `f64` into a `[f64; 4]`.
+    unsafe {
+        _mm256_storeu_pd(ln.as_mut_ptr(), vn);
+        _mm256_storeu_pd(lh.as_mut_ptr(), vh);
+    }
+    let start = (
+        ln.iter().fold(0.0f64, |m, &v| m.max(v)),
+        lh.iter().fold(0.0f64, |m, &v| m.max(v)),
+    );
+    largest_differences(ranges, ri, rest, start)
 }
 
 #[cfg(test)]
@@ -330,6 +465,39 @@ mod tests {
         let line: Vec<Vec3> = (0..6).map(|i| [i as f64, 0.0, 0.0]).collect();
         let (r, _) = pca(&line, 0, &[1, 2, 3, 4, 5]);
         assert!(r.n[0].abs() < 1e-9 && (geom::norm(r.n) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bandwidth_terms_are_the_same_on_every_isa() {
+        let mut x = 5u64;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let n = 3000usize;
+        let ranges: Vec<Range> = (0..n)
+            .map(|i| Range {
+                n: geom::normalized([rnd() - 0.5, rnd() - 0.5, rnd() - 0.5]).unwrap(),
+                h: if i % 101 == 0 { f64::NAN } else { rnd() / 3.0 },
+            })
+            .collect();
+        for k in [1usize, 4, 13, 68] {
+            let graph = KnnGraph {
+                k,
+                neighbors: (0..n * k).map(|_| (rnd() * n as f64) as u32).collect(),
+                radius2: vec![0.0; n],
+            };
+            // The reference: the scalar loop on every point.
+            let want =
+                BandwidthSum::accumulate_on(Isa::Baseline, &ranges, &graph, (0..n).into_par_iter());
+            assert_eq!(want.count(), n as u64);
+            for isa in Isa::available() {
+                let got = BandwidthSum::accumulate_on(isa, &ranges, &graph, (0..n).into_par_iter());
+                assert_eq!(got, want, "{isa:?}, k = {k}");
+            }
+        }
     }
 
     #[test]
