@@ -8,10 +8,12 @@
 //! components of the mode-similarity graph, each named by its smallest
 //! global point index, so the label does not depend on tiling or threads.
 
-use super::geom::{self, Vec3};
+use super::geom::{self, Isa, Vec3};
 use super::meanshift::Mode;
 use super::neighbors::KnnGraph;
 use super::params::Clustering;
+#[cfg(target_arch = "x86_64")]
+use super::range::rows4;
 use super::range::Bandwidth;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
@@ -94,16 +96,209 @@ impl ModeSimilarity {
         spacing: &[f64],
         graph: &KnnGraph,
     ) -> InfluenceRegions {
+        self.influence_regions_on(Isa::detect(), modes, spacing, graph)
+    }
+
+    /// [`ModeSimilarity::influence_regions`] with the pairwise test compiled
+    /// for `isa`, which must be one of [`Isa::available`]. The flags are the
+    /// same for every `isa`, and the same as [`ModeSimilarity::similar`]'s.
+    pub fn influence_regions_on(
+        &self,
+        isa: Isa,
+        modes: &[Mode],
+        spacing: &[f64],
+        graph: &KnnGraph,
+    ) -> InfluenceRegions {
+        assert!(Isa::available().contains(&isa), "{isa:?} not available");
         let k = graph.k;
         let mut member = vec![false; graph.neighbors.len()];
         if k > 0 {
-            member.par_chunks_mut(k).enumerate().for_each(|(i, flags)| {
-                for (flag, &j) in flags.iter_mut().zip(graph.of(i)) {
-                    *flag = self.similar(&modes[i], &modes[j as usize], spacing[i]);
+            match self.clustering {
+                Clustering::Pairwise => {
+                    // One cache line per mode, laid out for the loads of
+                    // the vectorised test.
+                    let packed: Vec<Packed> = modes.par_iter().map(Packed::of).collect();
+                    member.par_chunks_mut(k).enumerate().for_each(|(i, flags)| {
+                        self.pairwise_on(isa, &packed, i, graph.of(i), spacing[i], flags);
+                    })
                 }
-            });
+                Clustering::Octree => {
+                    member.par_chunks_mut(k).enumerate().for_each(|(i, flags)| {
+                        for (flag, &j) in flags.iter_mut().zip(graph.of(i)) {
+                            *flag = self.similar(&modes[i], &modes[j as usize], spacing[i]);
+                        }
+                    })
+                }
+            }
         }
         InfluenceRegions { k, member }
+    }
+
+    #[inline(always)]
+    fn pairwise_on(
+        &self,
+        isa: Isa,
+        packed: &[Packed],
+        i: usize,
+        nb: &[u32],
+        spacing_i: f64,
+        flags: &mut [bool],
+    ) {
+        match isa {
+            // SAFETY: `Isa::Avx2` is only ever detected (or listed as
+            // available) on a CPU that has AVX2.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe { self.pairwise_avx2(packed, i, nb, spacing_i, flags) },
+            _ => {
+                let t = PairTest::new(self, &packed[i], spacing_i);
+                for (flag, &j) in flags.iter_mut().zip(nb) {
+                    *flag = t.similar(&packed[j as usize]);
+                }
+            }
+        }
+    }
+
+    /// The pairwise test four neighbours at a time: the same IEEE
+    /// operations in the same order as [`PairTest::similar`], lane by lane,
+    /// so the same flags.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn pairwise_avx2(
+        &self,
+        packed: &[Packed],
+        i: usize,
+        nb: &[u32],
+        spacing_i: f64,
+        flags: &mut [bool],
+    ) {
+        use std::arch::x86_64::*;
+        let t = PairTest::new(self, &packed[i], spacing_i);
+        let [o0, o1, o2, ah] = t.lo.map(|v| _mm256_set1_pd(v));
+        let [a0, a1, a2, _] = t.hi.map(|v| _mm256_set1_pd(v));
+        let (hn2, hh2, r2) = (
+            _mm256_set1_pd(t.hn2),
+            _mm256_set1_pd(t.hh2),
+            _mm256_set1_pd(t.r2),
+        );
+        let (zero, one, minus_one) = (
+            _mm256_setzero_pd(),
+            _mm256_set1_pd(1.0),
+            _mm256_set1_pd(-1.0),
+        );
+        let quads = nb.chunks_exact(4);
+        let rest = quads.remainder();
+        let mut out = flags.chunks_exact_mut(4);
+        for (q, f) in quads.zip(&mut out) {
+            let p = [q[0], q[1], q[2], q[3]].map(|j| &packed[j as usize]);
+            let [x0, x1, x2, bh] = rows4(p.map(|p| &p.lo));
+            let [bx, by, bz, _] = rows4(p.map(|p| &p.hi));
+            let dot = _mm256_add_pd(
+                _mm256_add_pd(_mm256_mul_pd(bx, a0), _mm256_mul_pd(by, a1)),
+                _mm256_mul_pd(bz, a2),
+            );
+            let sign = _mm256_blendv_pd(one, minus_one, _mm256_cmp_pd::<_CMP_LT_OQ>(dot, zero));
+            let dx = _mm256_sub_pd(a0, _mm256_mul_pd(bx, sign));
+            let dy = _mm256_sub_pd(a1, _mm256_mul_pd(by, sign));
+            let dz = _mm256_sub_pd(a2, _mm256_mul_pd(bz, sign));
+            let dn2 = _mm256_add_pd(
+                _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+                _mm256_mul_pd(dz, dz),
+            );
+            let dh = _mm256_sub_pd(ah, bh);
+            let rho2 = _mm256_add_pd(
+                _mm256_div_pd(dn2, hn2),
+                _mm256_div_pd(_mm256_mul_pd(dh, dh), hh2),
+            );
+            let (px, py, pz) = (
+                _mm256_sub_pd(o0, x0),
+                _mm256_sub_pd(o1, x1),
+                _mm256_sub_pd(o2, x2),
+            );
+            let d2 = _mm256_add_pd(
+                _mm256_add_pd(_mm256_mul_pd(px, px), _mm256_mul_pd(py, py)),
+                _mm256_mul_pd(pz, pz),
+            );
+            // `!(rho² >= 1)`: true for NaN, as in `similar`; `d² < r²`.
+            let yes = _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_NGE_UQ>(rho2, one),
+                _mm256_cmp_pd::<_CMP_LT_OQ>(d2, r2),
+            );
+            let bits = _mm256_movemask_pd(yes);
+            for (l, flag) in f.iter_mut().enumerate() {
+                *flag = bits & (1 << l) != 0;
+            }
+        }
+        for (flag, &j) in out.into_remainder().iter_mut().zip(rest) {
+            *flag = t.similar(&packed[j as usize]);
+        }
+    }
+}
+
+/// A mode as two rows of four lanes, `[x, y, z, H]` and `[n, 0]`: one cache
+/// line.
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct Packed {
+    lo: [f64; 4],
+    hi: [f64; 4],
+}
+
+impl Packed {
+    fn of(m: &Mode) -> Packed {
+        let (x, n) = (m.x, m.range.n);
+        Packed {
+            lo: [x[0], x[1], x[2], m.range.h],
+            hi: [n[0], n[1], n[2], 0.0],
+        }
+    }
+}
+
+/// [`ModeSimilarity::similar`] (pairwise) for one `i` against packed modes.
+struct PairTest {
+    lo: [f64; 4],
+    hi: [f64; 4],
+    /// `h_n²`, `h_H²`, `r²`.
+    hn2: f64,
+    hh2: f64,
+    r2: f64,
+}
+
+impl PairTest {
+    #[inline(always)]
+    fn new(sim: &ModeSimilarity, pi: &Packed, spacing_i: f64) -> PairTest {
+        let r = sim.radius * spacing_i;
+        PairTest {
+            lo: pi.lo,
+            hi: pi.hi,
+            hn2: sim.bandwidth.normal * sim.bandwidth.normal,
+            hh2: sim.bandwidth.curvature * sim.bandwidth.curvature,
+            r2: r * r,
+        }
+    }
+
+    /// The same IEEE operations in the same order as `Bandwidth::rho2` and
+    /// `geom::dist2`; the sign flip of `geom::aligned` is a multiplication
+    /// by ±1 (exact). A NaN `rho²` passes the range test (`rho² >= 1` is
+    /// false), as there.
+    #[inline(always)]
+    fn similar(&self, pj: &Packed) -> bool {
+        let (a, b) = (&self.hi, &pj.hi);
+        let sign = if b[0] * a[0] + b[1] * a[1] + b[2] * a[2] < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        let d = [a[0] - b[0] * sign, a[1] - b[1] * sign, a[2] - b[2] * sign];
+        let dn2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        let dh = self.lo[3] - pj.lo[3];
+        let rho2 = dn2 / self.hn2 + dh * dh / self.hh2;
+        let p = [
+            self.lo[0] - pj.lo[0],
+            self.lo[1] - pj.lo[1],
+            self.lo[2] - pj.lo[2],
+        ];
+        let d2 = p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
+        (rho2 < 1.0 || rho2.is_nan()) && d2 < self.r2
     }
 }
 
@@ -142,21 +337,36 @@ impl Forest {
         }
     }
 
-    fn union(&self, a: u32, b: u32) {
-        loop {
-            let (ra, rb) = (self.find(a), self.find(b));
-            if ra == rb {
-                return;
+    /// Joins `a`'s set with each of `bs`'. `r` starts as `a`'s root and is
+    /// kept between the links instead of found again for each: it is
+    /// always a node that `a` hangs below (a root once, perhaps linked
+    /// below a smaller one since by another thread). So `find(b) == r`
+    /// means joined already; a link of `find(b)` below a stale `r` still
+    /// joins the two sets; a link of a stale `r` fails (it is no longer
+    /// its own parent) and `r` is found again.
+    fn union_all(&self, a: u32, bs: impl Iterator<Item = u32>) {
+        let mut r = None;
+        for b in bs {
+            let mut ra = r.unwrap_or_else(|| self.find(a));
+            loop {
+                let rb = self.find(b);
+                if ra == rb {
+                    break;
+                }
+                let (hi, lo) = if ra > rb { (ra, rb) } else { (rb, ra) };
+                // Fails only if another thread linked `hi` meanwhile: retry
+                // from the new roots.
+                if self.parent[hi as usize]
+                    .compare_exchange(hi, lo, Ordering::AcqRel, Ordering::Acquire)
+                    .is_ok()
+                {
+                    // Both sets now hang below `lo`.
+                    ra = lo;
+                    break;
+                }
+                ra = self.find(ra);
             }
-            let (hi, lo) = if ra > rb { (ra, rb) } else { (rb, ra) };
-            // Fails only if another thread linked `hi` meanwhile: retry
-            // from the new roots.
-            if self.parent[hi as usize]
-                .compare_exchange(hi, lo, Ordering::AcqRel, Ordering::Acquire)
-                .is_ok()
-            {
-                return;
-            }
+            r = Some(ra);
         }
     }
 }
@@ -177,20 +387,19 @@ impl Segments {
         };
         (0..n).into_par_iter().for_each(|i| {
             if include(i) {
-                for (&j, &member) in graph.of(i).iter().zip(regions.of(i)) {
-                    if member {
-                        f.union(i as u32, j);
-                    }
-                }
+                let edges = graph.of(i).iter().zip(regions.of(i));
+                f.union_all(i as u32, edges.filter(|e| *e.1).map(|e| *e.0));
             }
         });
+        // Every link is in: the roots no longer change.
+        let roots: Vec<u32> = (0..n as u32).into_par_iter().map(|i| f.find(i)).collect();
         let smallest: Vec<AtomicU64> = (0..n).map(|_| AtomicU64::new(u64::MAX)).collect();
-        (0..n).into_par_iter().for_each(|i| {
-            smallest[f.find(i as u32) as usize].fetch_min(ids[i], Ordering::Relaxed);
+        roots.par_iter().zip(ids).for_each(|(&r, &id)| {
+            smallest[r as usize].fetch_min(id, Ordering::Relaxed);
         });
-        (0..n)
-            .into_par_iter()
-            .map(|i| smallest[f.find(i as u32) as usize].load(Ordering::Relaxed))
+        roots
+            .par_iter()
+            .map(|&r| smallest[r as usize].load(Ordering::Relaxed))
             .collect()
     }
 }
@@ -198,6 +407,64 @@ impl Segments {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::range::Range;
+
+    #[test]
+    fn vectorised_pairwise_test_gives_the_flags_of_similar_on_every_isa() {
+        let mut x = 7u64;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (n, k) = (2000usize, 13usize);
+        // Normals of both signs near each other, some exactly opposite, and
+        // NaN curvature now and then: every branch of `similar`.
+        let modes: Vec<Mode> = (0..n)
+            .map(|i| {
+                let n = geom::normalized([rnd() - 0.5, rnd() - 0.5, 2.0 * rnd() + 0.5]).unwrap();
+                let s = if i % 3 == 0 { -1.0 } else { 1.0 };
+                Mode {
+                    x: [0.3 * rnd(), 0.3 * rnd(), 0.03 * rnd()],
+                    range: Range {
+                        n: geom::scale(n, s),
+                        h: if i % 97 == 0 { f64::NAN } else { rnd() * 0.1 },
+                    },
+                    steps: 0,
+                }
+            })
+            .collect();
+        let spacing: Vec<f64> = (0..n).map(|_| 0.05 + 0.1 * rnd()).collect();
+        let graph = KnnGraph {
+            k,
+            neighbors: (0..n * k).map(|_| (rnd() * n as f64) as u32).collect(),
+            radius2: vec![0.0; n],
+        };
+        let sim = ModeSimilarity {
+            clustering: Clustering::Pairwise,
+            bandwidth: Bandwidth {
+                normal: 0.4,
+                curvature: 0.03,
+            },
+            radius: 2.0,
+        };
+        let want: Vec<bool> = (0..n)
+            .flat_map(|i| {
+                let (modes, spacing) = (&modes, &spacing);
+                graph
+                    .of(i)
+                    .iter()
+                    .map(move |&j| sim.similar(&modes[i], &modes[j as usize], spacing[i]))
+            })
+            .collect();
+        let some = want.iter().filter(|&&m| m).count();
+        assert!(some > n && some < n * k - n / 10, "{some}");
+        for isa in Isa::available() {
+            let got = sim.influence_regions_on(isa, &modes, &spacing, &graph);
+            assert_eq!(got.member, want, "{isa:?}");
+        }
+    }
 
     #[test]
     fn labels_are_the_smallest_id_of_each_component_in_any_thread_count() {
