@@ -223,16 +223,29 @@ impl ModeSimilarity {
                 _mm256_cmp_pd::<_CMP_NGE_UQ>(rho2, one),
                 _mm256_cmp_pd::<_CMP_LT_OQ>(d2, r2),
             );
-            let bits = _mm256_movemask_pd(yes);
-            for (l, flag) in f.iter_mut().enumerate() {
-                *flag = bits & (1 << l) != 0;
-            }
+            f.copy_from_slice(&LANE_FLAGS[_mm256_movemask_pd(yes) as usize & 15]);
         }
         for (flag, &j) in out.into_remainder().iter_mut().zip(rest) {
             *flag = t.similar(&packed[j as usize]);
         }
     }
 }
+
+/// The four flags of a four-bit lane mask (bit `l` is lane `l`).
+#[cfg(target_arch = "x86_64")]
+const LANE_FLAGS: [[bool; 4]; 16] = {
+    let mut t = [[false; 4]; 16];
+    let mut m = 0;
+    while m < 16 {
+        let mut l = 0;
+        while l < 4 {
+            t[m][l] = m & (1 << l) != 0;
+            l += 1;
+        }
+        m += 1;
+    }
+    t
+};
 
 /// A mode as two rows of four lanes, `[x, y, z, H]` and `[n, 0]`: one cache
 /// line.
@@ -323,17 +336,18 @@ impl Forest {
             if p == a {
                 return a;
             }
-            // Path halving: point `a` at its grandparent (still <= a).
             let gp = self.parent[p as usize].load(Ordering::Acquire);
-            if gp != p {
-                let _ = self.parent[a as usize].compare_exchange_weak(
-                    p,
-                    gp,
-                    Ordering::AcqRel,
-                    Ordering::Acquire,
-                );
+            if gp == p {
+                return p;
             }
-            a = p;
+            // Path halving: point `a` at its grandparent and go on from
+            // there. A plain store, no compare-and-swap: `a` is not a root
+            // (and never will be again), so only other halvings write its
+            // parent, and each writes an ancestor of `a` below `a` — which
+            // one wins does not matter. Links only ever replace a root's
+            // parent, by compare-and-swap in `union_all`.
+            self.parent[a as usize].store(gp, Ordering::Release);
+            a = gp;
         }
     }
 
