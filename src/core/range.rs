@@ -93,14 +93,157 @@ impl Range {
 /// PCA over a set of points given by a centre and its neighbours: returns
 /// the range and the covariance's eigenvalues (ascending).
 pub fn pca(positions: &[Vec3], centre: usize, neighbors: &[u32]) -> (Range, [f64; 3]) {
-    let (r, ev, _) = pca_and_spacing(positions, centre, neighbors);
+    let (r, ev, _) = pca_and_spacing(Isa::detect(), positions, centre, neighbors);
     (r, ev)
+}
+
+/// The sums over a neighbourhood, with `d = q - v_i`: `Σ d`, the upper
+/// triangle of `Σ d d^T` and `Σ |d|`.
+///
+/// The neighbour in slot `s` is added to lane `s % 4` of each sum, and the
+/// four lanes are added as `(l0 + l1) + (l2 + l3)` at the end: a fixed order
+/// given by the slots alone (so the same bits in every tile and thread),
+/// which four-lane vector code follows exactly. `|d|² = (x² + y²) + z²`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Sums {
+    s1: [f64; 3],
+    s2: [f64; 6],
+    dist: f64,
+}
+
+#[inline(always)]
+fn sums(isa: Isa, positions: &[Vec3], o: Vec3, neighbors: &[u32]) -> Sums {
+    match isa {
+        // SAFETY: `Isa::Avx2` is only ever detected (or listed as
+        // available) on a CPU that has AVX2.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { sums_avx2(positions, o, neighbors) },
+        _ => sums_lanes(positions, o, neighbors),
+    }
+}
+
+/// Adds the lanes of each of the ten sums in [`Sums`]' fixed order.
+#[inline(always)]
+fn sums_of_lanes(l: &[[f64; 4]; 10]) -> Sums {
+    let t = l.map(|v| (v[0] + v[1]) + (v[2] + v[3]));
+    Sums {
+        s1: [t[0], t[1], t[2]],
+        s2: [t[3], t[4], t[5], t[6], t[7], t[8]],
+        dist: t[9],
+    }
+}
+
+/// [`Sums`] one neighbour at a time, into its lane.
+#[inline(always)]
+fn sums_lanes(positions: &[Vec3], o: Vec3, neighbors: &[u32]) -> Sums {
+    let mut l = [[0.0f64; 4]; 10];
+    for (s, &j) in neighbors.iter().enumerate() {
+        let d = geom::sub(positions[j as usize], o);
+        let (xx, yy, zz) = (d[0] * d[0], d[1] * d[1], d[2] * d[2]);
+        let terms = [
+            d[0],
+            d[1],
+            d[2],
+            xx,
+            d[0] * d[1],
+            d[0] * d[2],
+            yy,
+            d[1] * d[2],
+            zz,
+            ((xx + yy) + zz).sqrt(),
+        ];
+        for (acc, t) in l.iter_mut().zip(terms) {
+            acc[s % 4] += t;
+        }
+    }
+    sums_of_lanes(&l)
+}
+
+/// [`sums_lanes`] four neighbours at a time, the same operations lane by
+/// lane. A last, partial quad is filled with the centre itself: `d = +0`,
+/// every term `+0`, and adding `+0` leaves a sum unchanged (a lane sum
+/// that starts at `+0` is never `-0`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn sums_avx2(positions: &[Vec3], o: Vec3, neighbors: &[u32]) -> Sums {
+    use std::arch::x86_64::*;
+    let [ox, oy, oz] = o.map(|v| _mm256_set1_pd(v));
+    let mut acc = [_mm256_setzero_pd(); 10];
+    let mut quad = |p: [&Vec3; 4]| {
+        // Columns x, y, z of four points: x and y through two 128-bit
+        // halves and an unpack, z from four scalars.
+        // SAFETY: two `f64` at offset 0, or one at offset 2, of a `[f64; 3]`.
+        let (x, y, z) = unsafe {
+            let [p0, p1, p2, p3] = p.map(|p| p.as_ptr());
+            let u0 = _mm256_insertf128_pd::<1>(
+                _mm256_castpd128_pd256(_mm_loadu_pd(p0)),
+                _mm_loadu_pd(p2),
+            );
+            let u1 = _mm256_insertf128_pd::<1>(
+                _mm256_castpd128_pd256(_mm_loadu_pd(p1)),
+                _mm_loadu_pd(p3),
+            );
+            let z01 = _mm_unpacklo_pd(_mm_load_sd(p0.add(2)), _mm_load_sd(p1.add(2)));
+            let z23 = _mm_unpacklo_pd(_mm_load_sd(p2.add(2)), _mm_load_sd(p3.add(2)));
+            (
+                _mm256_unpacklo_pd(u0, u1),
+                _mm256_unpackhi_pd(u0, u1),
+                _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(z01), z23),
+            )
+        };
+        let (dx, dy, dz) = (
+            _mm256_sub_pd(x, ox),
+            _mm256_sub_pd(y, oy),
+            _mm256_sub_pd(z, oz),
+        );
+        let (xx, yy, zz) = (
+            _mm256_mul_pd(dx, dx),
+            _mm256_mul_pd(dy, dy),
+            _mm256_mul_pd(dz, dz),
+        );
+        let terms = [
+            dx,
+            dy,
+            dz,
+            xx,
+            _mm256_mul_pd(dx, dy),
+            _mm256_mul_pd(dx, dz),
+            yy,
+            _mm256_mul_pd(dy, dz),
+            zz,
+            _mm256_sqrt_pd(_mm256_add_pd(_mm256_add_pd(xx, yy), zz)),
+        ];
+        for (a, t) in acc.iter_mut().zip(terms) {
+            *a = _mm256_add_pd(*a, t);
+        }
+    };
+    let quads = neighbors.chunks_exact(4);
+    let rest = quads.remainder();
+    for q in quads {
+        quad([q[0], q[1], q[2], q[3]].map(|j| &positions[j as usize]));
+    }
+    if !rest.is_empty() {
+        quad(std::array::from_fn(|l| {
+            rest.get(l).map_or(&o, |&j| &positions[j as usize])
+        }));
+    }
+    let mut l = [[0.0f64; 4]; 10];
+    for (v, a) in l.iter_mut().zip(acc) {
+        // SAFETY: four `f64` into a `[f64; 4]`.
+        unsafe { _mm256_storeu_pd(v.as_mut_ptr(), a) };
+    }
+    sums_of_lanes(&l)
 }
 
 /// [`pca`] and the mean distance from the centre to its neighbours, from
 /// one read of the neighbours' positions (they are the cache misses).
 #[inline(always)]
-fn pca_and_spacing(positions: &[Vec3], centre: usize, neighbors: &[u32]) -> (Range, [f64; 3], f64) {
+fn pca_and_spacing(
+    isa: Isa,
+    positions: &[Vec3],
+    centre: usize,
+    neighbors: &[u32],
+) -> (Range, [f64; 3], f64) {
     let count = (neighbors.len() + 1) as f64;
     // Centre on v_i before summing: the covariance of points that are far
     // from the origin loses digits otherwise. With d = q - v_i (0 for v_i
@@ -108,18 +251,7 @@ fn pca_and_spacing(positions: &[Vec3], centre: usize, neighbors: &[u32]) -> (Ran
     // one pass. The neighbourhood's mean offset is at most its radius, so
     // the subtraction costs no more than a digit.
     let o = positions[centre];
-    let (mut s1, mut s2, mut dist) = ([0.0; 3], [0.0; 6], 0.0);
-    for &j in neighbors {
-        let d = geom::sub(positions[j as usize], o);
-        s1 = geom::add(s1, d);
-        s2[0] += d[0] * d[0];
-        s2[1] += d[0] * d[1];
-        s2[2] += d[0] * d[2];
-        s2[3] += d[1] * d[1];
-        s2[4] += d[1] * d[2];
-        s2[5] += d[2] * d[2];
-        dist += geom::norm(d);
-    }
+    let Sums { s1, s2, dist } = sums(isa, positions, o, neighbors);
     let spacing = if neighbors.is_empty() {
         0.0
     } else {
@@ -170,10 +302,21 @@ pub fn estimate(positions: &[Vec3], graph: &KnnGraph) -> Vec<Range> {
 /// [`estimate`] and [`mean_neighbor_distance`] together, with the same
 /// results, reading each neighbourhood once.
 pub fn estimate_with_spacing(positions: &[Vec3], graph: &KnnGraph) -> (Vec<Range>, Vec<f64>) {
+    estimate_with_spacing_on(Isa::detect(), positions, graph)
+}
+
+/// [`estimate_with_spacing`] with the sums compiled for `isa`, which must
+/// be one of [`Isa::available`]. The results are the same for every `isa`.
+pub fn estimate_with_spacing_on(
+    isa: Isa,
+    positions: &[Vec3],
+    graph: &KnnGraph,
+) -> (Vec<Range>, Vec<f64>) {
+    assert!(Isa::available().contains(&isa), "{isa:?} not available");
     (0..positions.len())
         .into_par_iter()
         .map(|i| {
-            let (r, _, s) = pca_and_spacing(positions, i, graph.of(i));
+            let (r, _, s) = pca_and_spacing(isa, positions, i, graph.of(i));
             (r, s)
         })
         .unzip()
@@ -182,6 +325,7 @@ pub fn estimate_with_spacing(positions: &[Vec3], graph: &KnnGraph) -> (Vec<Range
 /// Mean distance from each point to its neighbours at the current
 /// positions: the local point spacing that scales every spatial default.
 pub fn mean_neighbor_distance(positions: &[Vec3], graph: &KnnGraph) -> Vec<f64> {
+    let isa = Isa::detect();
     (0..positions.len())
         .into_par_iter()
         .map(|i| {
@@ -189,11 +333,8 @@ pub fn mean_neighbor_distance(positions: &[Vec3], graph: &KnnGraph) -> Vec<f64> 
             if nb.is_empty() {
                 return 0.0;
             }
-            let s: f64 = nb
-                .iter()
-                .map(|&j| geom::norm(geom::sub(positions[j as usize], positions[i])))
-                .sum();
-            s / nb.len() as f64
+            // The sum of `pca_and_spacing`'s, in its order: the same bits.
+            sums(isa, positions, positions[i], nb).dist / nb.len() as f64
         })
         .collect()
 }
@@ -453,6 +594,23 @@ mod tests {
         let (r, s) = estimate_with_spacing(&pts, &g);
         assert_eq!(r, estimate(&pts, &g));
         assert_eq!(s, mean_neighbor_distance(&pts, &g));
+        // Far from the origin, as a tile's points can be; neighbourhoods of
+        // every length modulo 4: the same bits on every Isa.
+        let far: Vec<Vec3> = pts
+            .iter()
+            .map(|p| geom::add(*p, [4.0e5, -3.0e5, 1.0e3]))
+            .collect();
+        for k in [1, 6, 12, 13, 15] {
+            let g = KnnGraph::build(&far, &ids, k);
+            let want = estimate_with_spacing_on(Isa::Baseline, &far, &g);
+            for isa in Isa::available() {
+                assert_eq!(
+                    estimate_with_spacing_on(isa, &far, &g),
+                    want,
+                    "{isa:?} k = {k}"
+                );
+            }
+        }
     }
 
     #[test]
