@@ -13,7 +13,7 @@
 //! outliers. The estimate is trusted once the neighbourhood is wide compared
 //! with the noise (`R ≥ 4σ`); until then k0 grows.
 
-use super::geom::{self, Vec3};
+use super::geom::{self, Isa, Vec3};
 use super::neighbors::{KnnGraph, NeighborIndex};
 use super::range;
 use rayon::prelude::*;
@@ -65,14 +65,64 @@ fn terms_of(positions: &[Vec3], nb: &[u32], centre: usize) -> (f64, f64) {
     let (r, ev) = range::pca(positions, centre, nb);
     let sigma = (ev[0] / (nb.len() + 1) as f64).sqrt();
     let vi = positions[centre];
-    let mut r2max = 0.0f64;
-    for &j in nb {
-        let d = geom::sub(positions[j as usize], vi);
-        let t = geom::dot(d, r.n);
-        r2max = r2max.max(geom::norm2(d) - t * t);
-    }
+    let r2max = match Isa::detect() {
+        // SAFETY: `Isa::Avx2` is only ever detected on a CPU that has AVX2.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { largest_in_plane_avx2(positions, vi, r.n, nb) },
+        _ => largest_in_plane(positions, vi, r.n, nb, 0.0),
+    };
     let spacing = r2max.sqrt() * (std::f64::consts::PI / nb.len() as f64).sqrt();
     (sigma, spacing)
+}
+
+/// The largest squared in-plane distance from `vi` (plane normal `n`) to a
+/// neighbour in `nb`, from the maximum `start`.
+#[inline(always)]
+fn largest_in_plane(positions: &[Vec3], vi: Vec3, n: Vec3, nb: &[u32], start: f64) -> f64 {
+    let mut r2max = start;
+    for &j in nb {
+        let d = geom::sub(positions[j as usize], vi);
+        let t = geom::dot(d, n);
+        r2max = r2max.max(geom::norm2(d) - t * t);
+    }
+    r2max
+}
+
+/// [`largest_in_plane`] four neighbours at a time: the same operations per
+/// neighbour, and a maximum does not depend on the order it is taken in,
+/// so the same bits. `_mm256_max_pd(x, m)` returns `m` when `x` is NaN, as
+/// `m.max(x)` does (`m` never is).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn largest_in_plane_avx2(positions: &[Vec3], vi: Vec3, n: Vec3, nb: &[u32]) -> f64 {
+    use std::arch::x86_64::*;
+    let [ox, oy, oz] = vi.map(|v| _mm256_set1_pd(v));
+    let [n0, n1, n2] = n.map(|v| _mm256_set1_pd(v));
+    let mut m = _mm256_setzero_pd();
+    let quads = nb.chunks_exact(4);
+    let rest = quads.remainder();
+    for q in quads {
+        let [x, y, z] = range::columns3([q[0], q[1], q[2], q[3]].map(|j| &positions[j as usize]));
+        let (dx, dy, dz) = (
+            _mm256_sub_pd(x, ox),
+            _mm256_sub_pd(y, oy),
+            _mm256_sub_pd(z, oz),
+        );
+        let t = _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(dx, n0), _mm256_mul_pd(dy, n1)),
+            _mm256_mul_pd(dz, n2),
+        );
+        let d2 = _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+            _mm256_mul_pd(dz, dz),
+        );
+        m = _mm256_max_pd(_mm256_sub_pd(d2, _mm256_mul_pd(t, t)), m);
+    }
+    let mut l = [0.0f64; 4];
+    // SAFETY: four `f64` into a `[f64; 4]`.
+    unsafe { _mm256_storeu_pd(l.as_mut_ptr(), m) };
+    let start = l.iter().fold(0.0f64, |m, &v| m.max(v));
+    largest_in_plane(positions, vi, n, rest, start)
 }
 
 /// Median of a list (sorted in place); the mean of the middle two for an
@@ -239,6 +289,23 @@ mod tests {
             match next_k(&e) {
                 Some(bigger) if bigger < pts.len() => k = bigger,
                 _ => return e,
+            }
+        }
+    }
+
+    #[test]
+    fn largest_in_plane_distance_is_the_same_on_every_isa() {
+        let pts = noisy_plane(40, 1.0, 0.5);
+        let n = geom::normalized([0.1, -0.2, 1.0]).unwrap();
+        for k in [1u32, 4, 7, 33] {
+            let nb: Vec<u32> = (1..=k).map(|j| (j * 37) % pts.len() as u32).collect();
+            let want = largest_in_plane(&pts, pts[5], n, &nb, 0.0);
+            assert!(want > 0.0);
+            #[cfg(target_arch = "x86_64")]
+            if Isa::available().contains(&Isa::Avx2) {
+                // SAFETY: the CPU has AVX2.
+                let got = unsafe { largest_in_plane_avx2(&pts, pts[5], n, &nb) };
+                assert_eq!(got, want, "k = {k}");
             }
         }
     }

@@ -159,6 +159,30 @@ fn sums_lanes(positions: &[Vec3], o: Vec3, neighbors: &[u32]) -> Sums {
     sums_of_lanes(&l)
 }
 
+/// The columns x, y, z of four points (lane `l` is point `l`): x and y
+/// through two 128-bit halves and an unpack, z from four scalars.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(crate) fn columns3(p: [&Vec3; 4]) -> [std::arch::x86_64::__m256d; 3] {
+    use std::arch::x86_64::*;
+    let [p0, p1, p2, p3] = p.map(|p| p.as_ptr());
+    // SAFETY: two `f64` at offset 0, or one at offset 2, of a `[f64; 3]`.
+    unsafe {
+        let u0 =
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(p0)), _mm_loadu_pd(p2));
+        let u1 =
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(p1)), _mm_loadu_pd(p3));
+        let z01 = _mm_unpacklo_pd(_mm_load_sd(p0.add(2)), _mm_load_sd(p1.add(2)));
+        let z23 = _mm_unpacklo_pd(_mm_load_sd(p2.add(2)), _mm_load_sd(p3.add(2)));
+        [
+            _mm256_unpacklo_pd(u0, u1),
+            _mm256_unpackhi_pd(u0, u1),
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(z01), z23),
+        ]
+    }
+}
+
 /// [`sums_lanes`] four neighbours at a time, the same operations lane by
 /// lane. A last, partial quad is filled with the centre itself: `d = +0`,
 /// every term `+0`, and adding `+0` leaves a sum unchanged (a lane sum
@@ -170,27 +194,7 @@ fn sums_avx2(positions: &[Vec3], o: Vec3, neighbors: &[u32]) -> Sums {
     let [ox, oy, oz] = o.map(|v| _mm256_set1_pd(v));
     let mut acc = [_mm256_setzero_pd(); 10];
     let mut quad = |p: [&Vec3; 4]| {
-        // Columns x, y, z of four points: x and y through two 128-bit
-        // halves and an unpack, z from four scalars.
-        // SAFETY: two `f64` at offset 0, or one at offset 2, of a `[f64; 3]`.
-        let (x, y, z) = unsafe {
-            let [p0, p1, p2, p3] = p.map(|p| p.as_ptr());
-            let u0 = _mm256_insertf128_pd::<1>(
-                _mm256_castpd128_pd256(_mm_loadu_pd(p0)),
-                _mm_loadu_pd(p2),
-            );
-            let u1 = _mm256_insertf128_pd::<1>(
-                _mm256_castpd128_pd256(_mm_loadu_pd(p1)),
-                _mm_loadu_pd(p3),
-            );
-            let z01 = _mm_unpacklo_pd(_mm_load_sd(p0.add(2)), _mm_load_sd(p1.add(2)));
-            let z23 = _mm_unpacklo_pd(_mm_load_sd(p2.add(2)), _mm_load_sd(p3.add(2)));
-            (
-                _mm256_unpacklo_pd(u0, u1),
-                _mm256_unpackhi_pd(u0, u1),
-                _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(z01), z23),
-            )
-        };
+        let [x, y, z] = columns3(p);
         let (dx, dy, dz) = (
             _mm256_sub_pd(x, ox),
             _mm256_sub_pd(y, oy),
