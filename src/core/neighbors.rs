@@ -795,18 +795,22 @@ mod tests {
         }
     }
 
+    /// A seeded xorshift: uniform values in [-0.5, 0.5).
+    fn jitter(mut x: u64) -> impl FnMut() -> f64 {
+        move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        }
+    }
+
     #[test]
     fn blocks_of_queries_match_brute_force_in_any_query_order() {
         // A jittered lattice: shared block lists, near-ties, and blocks cut
         // across jumps of the query order. The rows must not depend on
         // which queries share a block.
-        let mut x = 7u64;
-        let mut rnd = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut rnd = jitter(7);
         let mut pts = Vec::new();
         for a in 0..40 {
             for b in 0..40 {
@@ -834,13 +838,7 @@ mod tests {
         // Enough queries for the grid: a jittered lattice with a dense
         // corner (cells over the cube's candidate limit), exact duplicates
         // (ties), and a few far outliers (unsettled queries, sparse cells).
-        let mut x = 3u64;
-        let mut rnd = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut rnd = jitter(3);
         let mut pts = Vec::new();
         for a in 0..72 {
             for b in 0..72 {
