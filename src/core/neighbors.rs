@@ -104,6 +104,8 @@ pub struct NeighborIndex<'a> {
     isa: Isa,
     rotated: Vec<Vec3>,
     tree: Option<ImmutableKdTree<f64, 3>>,
+    /// The grid of the first whole-region query set, and its k.
+    grid: std::sync::OnceLock<(usize, Option<Grid>)>,
 }
 
 /// A candidate neighbour: squared distance, global id, local index.
@@ -281,6 +283,7 @@ impl<'a> NeighborIndex<'a> {
             isa: Isa::detect(),
             rotated,
             tree,
+            grid: std::sync::OnceLock::new(),
         }
     }
 
@@ -622,16 +625,10 @@ const CUBE_MAX_PER_K: usize = 32;
 const GRID_CHUNK: usize = 1024;
 
 impl NeighborIndex<'_> {
-    /// [`NeighborIndex::graph_of`] with the shared candidates of each block
-    /// from a [`Grid`]: the queries are taken cell by cell, each cell's
-    /// queries answered together from the 3 × 3 × 3 cells around it, and
-    /// those the cube does not settle from the tree, one by one. `None`
-    /// when no grid can be laid over the region.
-    fn graph_by_grid(&self, queries: &[u32], k: usize) -> Option<KnnGraph> {
-        self.tree.as_ref()?;
-        // The cell side from the median k-NN radius of a sample: big
-        // enough that most queries settle, small enough that the cube's
-        // candidates are few.
+    /// A grid for queries like `queries` at `k`: cells sized from the
+    /// median k-NN radius of a sample of them, big enough that most queries
+    /// settle, small enough that the cube's candidates are few.
+    fn build_grid(&self, queries: &[u32], k: usize) -> Option<Grid> {
         let step = (queries.len() / CELL_SAMPLE).max(1);
         let sample: Vec<u32> = queries.iter().step_by(step).copied().collect();
         let mut sample_r2: Vec<f64> = sample
@@ -643,8 +640,32 @@ impl NeighborIndex<'_> {
             .collect();
         sample_r2.sort_unstable_by(f64::total_cmp);
         let median = sample_r2.get(sample_r2.len() / 2)?.sqrt();
-        let grid = Grid::new(&self.rotated, CELL_FACTOR * median)?;
+        Grid::new(&self.rotated, CELL_FACTOR * median)
+    }
 
+    /// [`NeighborIndex::graph_of`] with the shared candidates of each block
+    /// from a [`Grid`]: the queries are taken cell by cell, each cell's
+    /// queries answered together from the 3 × 3 × 3 cells around it, and
+    /// those the cube does not settle from the tree, one by one. `None`
+    /// when no grid can be laid over the region.
+    fn graph_by_grid(&self, queries: &[u32], k: usize) -> Option<KnnGraph> {
+        self.tree.as_ref()?;
+        // The grid of the first k asked for is kept: a tile asks for the
+        // same k once per ring of its halo, and rebuilding the grid (a sort
+        // of every loaded point) each time cost more than the rings' queries.
+        let fresh;
+        let grid = match self.grid.get() {
+            Some((gk, g)) if *gk == k => g.as_ref()?,
+            Some(_) => {
+                fresh = self.build_grid(queries, k)?;
+                &fresh
+            }
+            None => self
+                .grid
+                .get_or_init(|| (k, self.build_grid(queries, k)))
+                .1
+                .as_ref()?,
+        };
         // The queries in cell order (for the whole region, the grid's own).
         let all = queries.len() == self.rotated.len()
             && queries
