@@ -59,37 +59,48 @@ struct Args {
     sharp_radius: f64,
 }
 
-fn print_table(r: &Report, secs: f64) {
+fn table(r: &Report, secs: f64) -> String {
+    use std::fmt::Write as _;
+    let mut t = String::new();
     let opt = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.4}"));
-    println!("points            {}", r.n);
-    println!(
+    let _ = writeln!(t, "points            {}", r.n);
+    let _ = writeln!(
+        t,
         "mesh              {} triangles, {} sharp edges",
         r.triangles, r.sharp_edges
     );
-    println!("units             1e-3 of the unit box; angles in degrees");
-    println!("                  {:>12} {:>12}", "output", "input");
-    println!(
+    let _ = writeln!(
+        t,
+        "units             1e-3 of the unit box; angles in degrees"
+    );
+    let _ = writeln!(t, "                  {:>12} {:>12}", "output", "input");
+    let _ = writeln!(
+        t,
         "p2m mean          {:>12.4} {:>12.4}",
         r.p2m_mean, r.input_p2m_mean
     );
-    println!(
+    let _ = writeln!(
+        t,
         "p2m RMS           {:>12.4} {:>12.4}",
         r.p2m_rms, r.input_p2m_rms
     );
-    println!("p2m max           {:>12.4}", r.p2m_max);
-    println!(
+    let _ = writeln!(t, "p2m max           {:>12.4}", r.p2m_max);
+    let _ = writeln!(
+        t,
         "normal error      {:>12.3} {:>12.3}",
         r.normal_err_deg, r.input_normal_err_deg
     );
-    println!(
+    let _ = writeln!(
+        t,
         "sharp RMS         {:>12} {:>12}   ({} sharp points)",
         opt(r.sharp_rms),
         opt(r.input_sharp_rms),
         r.sharp_count
     );
-    println!("drift L2          {:>12.4}", r.drift_l2);
-    println!("drift Linf        {:>12.4}", r.drift_linf);
-    println!("time              {secs:.3} s");
+    let _ = writeln!(t, "drift L2          {:>12.4}", r.drift_l2);
+    let _ = writeln!(t, "drift Linf        {:>12.4}", r.drift_linf);
+    let _ = writeln!(t, "time              {secs:.3} s");
+    t
 }
 
 fn main() -> ExitCode {
@@ -127,13 +138,16 @@ fn run(args: Args) -> Result<()> {
             args.mesh.display()
         )
     })?;
-    if args.json {
-        println!(
-            "{}",
-            serde_json::to_string(&r).context("serialising the report")?
-        );
+    let text = if args.json {
+        serde_json::to_string(&r).context("serialising the report")? + "\n"
     } else {
-        print_table(&r, t0.elapsed().as_secs_f64());
+        table(&r, t0.elapsed().as_secs_f64())
+    };
+    // A reader that went away (`msdenoise-eval ... | head -3`) is not an
+    // error, as for `msdenoise info`.
+    use std::io::Write as _;
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => other.context("could not write to standard output"),
     }
-    Ok(())
 }
