@@ -180,11 +180,7 @@ impl ModeSimilarity {
             _mm256_set1_pd(t.hh2),
             _mm256_set1_pd(t.r2),
         );
-        let (zero, one, minus_one) = (
-            _mm256_setzero_pd(),
-            _mm256_set1_pd(1.0),
-            _mm256_set1_pd(-1.0),
-        );
+        let one = _mm256_set1_pd(1.0);
         let quads = nb.chunks_exact(4);
         let rest = quads.remainder();
         let mut out = flags.chunks_exact_mut(4);
@@ -192,18 +188,7 @@ impl ModeSimilarity {
             let p = [q[0], q[1], q[2], q[3]].map(|j| &packed[j as usize]);
             let [x0, x1, x2, bh] = rows4(p.map(|p| &p.lo));
             let [bx, by, bz, _] = rows4(p.map(|p| &p.hi));
-            let dot = _mm256_add_pd(
-                _mm256_add_pd(_mm256_mul_pd(bx, a0), _mm256_mul_pd(by, a1)),
-                _mm256_mul_pd(bz, a2),
-            );
-            let sign = _mm256_blendv_pd(one, minus_one, _mm256_cmp_pd::<_CMP_LT_OQ>(dot, zero));
-            let dx = _mm256_sub_pd(a0, _mm256_mul_pd(bx, sign));
-            let dy = _mm256_sub_pd(a1, _mm256_mul_pd(by, sign));
-            let dz = _mm256_sub_pd(a2, _mm256_mul_pd(bz, sign));
-            let dn2 = _mm256_add_pd(
-                _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
-                _mm256_mul_pd(dz, dz),
-            );
+            let dn2 = geom::aligned_dist2_pd([a0, a1, a2], [bx, by, bz]);
             let dh = _mm256_sub_pd(ah, bh);
             let rho2 = _mm256_add_pd(
                 _mm256_div_pd(dn2, hn2),
@@ -214,10 +199,7 @@ impl ModeSimilarity {
                 _mm256_sub_pd(o1, x1),
                 _mm256_sub_pd(o2, x2),
             );
-            let d2 = _mm256_add_pd(
-                _mm256_add_pd(_mm256_mul_pd(px, px), _mm256_mul_pd(py, py)),
-                _mm256_mul_pd(pz, pz),
-            );
+            let d2 = geom::dot3_pd([px, py, pz], [px, py, pz]);
             // `!(rho² >= 1)`: true for NaN, as in `similar`; `d² < r²`.
             let yes = _mm256_and_pd(
                 _mm256_cmp_pd::<_CMP_NGE_UQ>(rho2, one),

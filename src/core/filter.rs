@@ -411,14 +411,8 @@ unsafe fn terms_avx2(
         let dy = _mm256_sub_pd(y, vy);
         let dz = _mm256_sub_pd(_mm256_set_m128d(z2(2, 3), z2(0, 1)), vz);
         let h = _mm256_set_m128d(h2(2, 3), h2(0, 1));
-        let tj = _mm256_add_pd(
-            _mm256_add_pd(_mm256_mul_pd(n0, dx), _mm256_mul_pd(n1, dy)),
-            _mm256_mul_pd(n2, dz),
-        );
-        let d2 = _mm256_add_pd(
-            _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
-            _mm256_mul_pd(dz, dz),
-        );
+        let tj = geom::dot3_pd([n0, n1, n2], [dx, dy, dz]);
+        let d2 = geom::dot3_pd([dx, dy, dz], [dx, dy, dz]);
         let dh = _mm256_sub_pd(vh, h);
         let e = _mm256_add_pd(
             _mm256_add_pd(

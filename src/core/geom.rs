@@ -299,6 +299,40 @@ impl Lanes for Sse8 {
     }
 }
 
+/// `a · b` per lane of four doubles, as `(a0 b0 + a1 b1) + a2 b2`: the
+/// order of the scalar `dot`, so the bits are the same. The one form of the
+/// dot products and squared distances of the AVX2 step kernels.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+pub(crate) fn dot3_pd(
+    a: [std::arch::x86_64::__m256d; 3],
+    b: [std::arch::x86_64::__m256d; 3],
+) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::*;
+    _mm256_add_pd(
+        _mm256_add_pd(_mm256_mul_pd(a[0], b[0]), _mm256_mul_pd(a[1], b[1])),
+        _mm256_mul_pd(a[2], b[2]),
+    )
+}
+
+/// `|a - aligned(b, a)|²` per lane of four doubles: [`aligned`] flips `b`
+/// where `a · b < 0` (not for NaN), then [`dot3_pd`] of the difference.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+pub(crate) fn aligned_dist2_pd(
+    a: [std::arch::x86_64::__m256d; 3],
+    b: [std::arch::x86_64::__m256d; 3],
+) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::*;
+    let (one, minus_one) = (_mm256_set1_pd(1.0), _mm256_set1_pd(-1.0));
+    let below = _mm256_cmp_pd::<_CMP_LT_OQ>(dot3_pd(b, a), _mm256_setzero_pd());
+    let sign = _mm256_blendv_pd(one, minus_one, below);
+    let d = [0, 1, 2].map(|c| _mm256_sub_pd(a[c], _mm256_mul_pd(b[c], sign)));
+    dot3_pd(d, d)
+}
+
 /// [`Lanes`] as one AVX register; its methods need AVX2.
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]

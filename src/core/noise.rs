@@ -108,14 +108,8 @@ fn largest_in_plane_avx2(positions: &[Vec3], vi: Vec3, n: Vec3, nb: &[u32]) -> f
             _mm256_sub_pd(y, oy),
             _mm256_sub_pd(z, oz),
         );
-        let t = _mm256_add_pd(
-            _mm256_add_pd(_mm256_mul_pd(dx, n0), _mm256_mul_pd(dy, n1)),
-            _mm256_mul_pd(dz, n2),
-        );
-        let d2 = _mm256_add_pd(
-            _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
-            _mm256_mul_pd(dz, dz),
-        );
+        let t = crate::core::geom::dot3_pd([dx, dy, dz], [n0, n1, n2]);
+        let d2 = crate::core::geom::dot3_pd([dx, dy, dz], [dx, dy, dz]);
         m = _mm256_max_pd(_mm256_sub_pd(d2, _mm256_mul_pd(t, t)), m);
     }
     let mut l = [0.0f64; 4];

@@ -479,30 +479,14 @@ fn largest_differences_avx2(ranges: &[Range], i: usize, nb: &[u32]) -> (f64, f64
     use std::arch::x86_64::*;
     let ri = &ranges[i];
     let [a0, a1, a2, ah] = ri.as_row().map(|v| _mm256_set1_pd(v));
-    let (zero, one, minus_one) = (
-        _mm256_setzero_pd(),
-        _mm256_set1_pd(1.0),
-        _mm256_set1_pd(-1.0),
-    );
+    let zero = _mm256_setzero_pd();
     let abs_mask = _mm256_set1_pd(f64::from_bits(!(1u64 << 63)));
     let (mut vn, mut vh) = (zero, zero);
     let quads = nb.chunks_exact(4);
     let rest = quads.remainder();
     for q in quads {
         let [bx, by, bz, bh] = rows4([q[0], q[1], q[2], q[3]].map(|j| ranges[j as usize].as_row()));
-        let dot = _mm256_add_pd(
-            _mm256_add_pd(_mm256_mul_pd(bx, a0), _mm256_mul_pd(by, a1)),
-            _mm256_mul_pd(bz, a2),
-        );
-        // `geom::aligned`: flipped where `dot < 0` (false for NaN).
-        let sign = _mm256_blendv_pd(one, minus_one, _mm256_cmp_pd::<_CMP_LT_OQ>(dot, zero));
-        let dx = _mm256_sub_pd(a0, _mm256_mul_pd(bx, sign));
-        let dy = _mm256_sub_pd(a1, _mm256_mul_pd(by, sign));
-        let dz = _mm256_sub_pd(a2, _mm256_mul_pd(bz, sign));
-        let n2 = _mm256_add_pd(
-            _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
-            _mm256_mul_pd(dz, dz),
-        );
+        let n2 = geom::aligned_dist2_pd([a0, a1, a2], [bx, by, bz]);
         vn = _mm256_max_pd(n2, vn);
         vh = _mm256_max_pd(_mm256_and_pd(_mm256_sub_pd(ah, bh), abs_mask), vh);
     }

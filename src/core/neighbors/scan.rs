@@ -105,10 +105,7 @@ unsafe fn scan_avx2(b: &mut Block, q: Vec3, i: u32, t: f64, keys: &mut [u64]) ->
             let dx = _mm256_sub_pd(_mm256_loadu_pd(x.add(j)), qx);
             let dy = _mm256_sub_pd(_mm256_loadu_pd(y.add(j)), qy);
             let dz = _mm256_sub_pd(_mm256_loadu_pd(z.add(j)), qz);
-            let d2 = _mm256_add_pd(
-                _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
-                _mm256_mul_pd(dz, dz),
-            );
+            let d2 = crate::core::geom::dot3_pd([dx, dy, dz], [dx, dy, dz]);
             _mm256_storeu_pd(d2_out.add(j), d2);
             let inside = _mm256_cmp_pd::<_CMP_LE_OQ>(d2, tv);
             let l = _mm_loadu_si128(local.add(j) as *const __m128i);
