@@ -624,6 +624,10 @@ const CUBE_MAX_PER_K: usize = 32;
 /// Queries per parallel task of the grid path.
 const GRID_CHUNK: usize = 1024;
 
+/// Per-thread state of the grid path: the query scratch, the cube's row
+/// ranges, the chunk's query indices and its unsettled slots.
+type GridScratch = (Scratch, Vec<std::ops::Range<usize>>, Vec<u32>, Vec<usize>);
+
 impl NeighborIndex<'_> {
     /// A grid for queries like `queries` at `k`: cells sized from the
     /// median k-NN radius of a sample of them, big enough that most queries
@@ -689,48 +693,13 @@ impl NeighborIndex<'_> {
         };
         let mut sorted_nb = vec![0u32; queries.len() * k];
         let mut sorted_r2 = vec![0.0f64; queries.len()];
-        let cube_max = CUBE_MAX_PER_K * (k + 1);
         sorted_nb
             .par_chunks_mut(GRID_CHUNK * k)
             .zip(sorted_r2.par_chunks_mut(GRID_CHUNK))
             .zip(order.par_chunks(GRID_CHUNK))
             .for_each_init(
                 || (self.scratch(), Vec::new(), Vec::new(), Vec::new()),
-                |(scratch, ranges, rows, failed), ((out, r2), ord)| {
-                    let mut cursors = [0; 9];
-                    rows.clear();
-                    rows.extend(ord.iter().map(|&(_, row)| queries[row as usize]));
-                    failed.clear();
-                    let mut start = 0;
-                    while start < ord.len() {
-                        let cell_key = ord[start].0;
-                        let end = start + ord[start..].partition_point(|e| e.0 == cell_key);
-                        let c = grid.cell_of(self.rotated[rows[start] as usize]);
-                        grid.neighbourhood(c, &mut cursors, ranges);
-                        let candidates: usize = ranges.iter().map(|r| r.len()).sum();
-                        if candidates <= cube_max {
-                            let cube = ranges.iter().flat_map(|r| &grid.points()[r.clone()]);
-                            scratch
-                                .4
-                                .fill(candidates, cube.copied(), &self.rotated, self.ids);
-                            let unsettled = self.settle_from_block(
-                                &rows[start..end],
-                                &mut out[start * k..end * k],
-                                &mut r2[start..end],
-                                scratch,
-                                |q| grid.covered(q, c),
-                            );
-                            failed.extend(unsettled.into_iter().map(|slot| start + slot));
-                        } else {
-                            failed.extend(start..end);
-                        }
-                        start = end;
-                    }
-                    for &slot in failed.iter() {
-                        let row = &mut out[slot * k..(slot + 1) * k];
-                        r2[slot] = self.query(rows[slot] as usize, row, scratch);
-                    }
-                },
+                |state, ((out, r2), ord)| self.grid_chunk(grid, queries, ord, out, r2, state),
             );
 
         // Back to the order of `queries`.
@@ -754,6 +723,56 @@ impl NeighborIndex<'_> {
             neighbors,
             radius2,
         })
+    }
+
+    /// One task of [`NeighborIndex::graph_by_grid`]: the queries `ord` (cell
+    /// key, row of `queries`), in key order, into `out` and `r2` in the
+    /// same order; each cell's queries from its cube, the unsettled ones
+    /// from the tree.
+    fn grid_chunk(
+        &self,
+        grid: &Grid,
+        queries: &[u32],
+        ord: &[(u64, u32)],
+        out: &mut [u32],
+        r2: &mut [f64],
+        (scratch, ranges, rows, failed): &mut GridScratch,
+    ) {
+        let k = out.len() / ord.len().max(1);
+        let cube_max = CUBE_MAX_PER_K * (k + 1);
+        let mut cursors = [0; 9];
+        rows.clear();
+        rows.extend(ord.iter().map(|&(_, row)| queries[row as usize]));
+        failed.clear();
+        let mut start = 0;
+        while start < ord.len() {
+            let cell_key = ord[start].0;
+            let end = start + ord[start..].partition_point(|e| e.0 == cell_key);
+            let c = grid.cell_of(self.rotated[rows[start] as usize]);
+            grid.neighbourhood(c, &mut cursors, ranges);
+            let candidates: usize = ranges.iter().map(|r| r.len()).sum();
+            if candidates <= cube_max {
+                let cube = ranges.iter().flat_map(|r| &grid.points()[r.clone()]);
+                scratch
+                    .4
+                    .fill(candidates, cube.copied(), &self.rotated, self.ids);
+                let unsettled = self.settle_from_block(
+                    &rows[start..end],
+                    &mut out[start * k..end * k],
+                    &mut r2[start..end],
+                    scratch,
+                    |q| grid.covered(q, c),
+                );
+                failed.extend(unsettled.into_iter().map(|slot| start + slot));
+            } else {
+                failed.extend(start..end);
+            }
+            start = end;
+        }
+        for &slot in failed.iter() {
+            let row = &mut out[slot * k..(slot + 1) * k];
+            r2[slot] = self.query(rows[slot] as usize, row, scratch);
+        }
     }
 }
 
