@@ -97,13 +97,16 @@ impl KnnGraph {
     }
 }
 
-/// A kd-tree over a region's points, answering `N_k(i)` queries.
+/// A region's points, answering `N_k(i)` queries: from a uniform grid for
+/// whole sets of queries, from a kd-tree for the rest.
 pub struct NeighborIndex<'a> {
     ids: &'a [u64],
     /// What the block scans are compiled for (see [`scan`]).
     isa: Isa,
     rotated: Vec<Vec3>,
-    tree: Option<ImmutableKdTree<f64, 3>>,
+    /// Built on first use: the grid path answers a whole region without
+    /// it, and building it was a sixth of a k = 12 graph's time.
+    tree: std::sync::OnceLock<Option<ImmutableKdTree<f64, 3>>>,
     /// The grid of the first whole-region query set, and its k.
     grid: std::sync::OnceLock<(usize, Option<Grid>)>,
 }
@@ -111,11 +114,12 @@ pub struct NeighborIndex<'a> {
 /// A candidate neighbour: squared distance, global id, local index.
 type Cand = (f64, u64, u32);
 
-/// Per-thread query state: kiddo's scratch, a candidate buffer, and the
+/// Per-thread query state: kiddo's scratch (made when the tree is first
+/// queried), a candidate buffer, and the
 /// squared k-NN radius of the previous query (a guess for the next one:
 /// queries come in spatial order); buffers for [`smallest_sorted`].
 type Scratch = (
-    kiddo::QueryScratch<kiddo::Eytzinger, f64, 3>,
+    Option<kiddo::QueryScratch<kiddo::Eytzinger, f64, 3>>,
     Vec<Cand>,
     f64,
     (Vec<u64>, Vec<Cand>),
@@ -272,19 +276,26 @@ fn smallest_of_keys(keys: &mut [u64], k: usize, get: impl Fn(usize) -> Cand, out
 }
 
 impl<'a> NeighborIndex<'a> {
-    /// Builds the tree. Every position must be finite.
+    /// An index over `positions`, each of which must be finite; the
+    /// search structures are built when first needed.
     pub fn new(positions: &[Vec3], ids: &'a [u64]) -> NeighborIndex<'a> {
         assert_eq!(positions.len(), ids.len());
         let rotated: Vec<Vec3> = positions.par_iter().map(|&p| tree_coords(p)).collect();
-        // Construction fails only for an empty slice.
-        let tree = ImmutableKdTree::new_from_slice(&rotated).ok();
         NeighborIndex {
             ids,
             isa: Isa::detect(),
             rotated,
-            tree,
+            tree: std::sync::OnceLock::new(),
             grid: std::sync::OnceLock::new(),
         }
+    }
+
+    /// The kd-tree, built on first use; `None` for an empty region (the
+    /// only case construction fails).
+    fn tree(&self) -> Option<&ImmutableKdTree<f64, 3>> {
+        self.tree
+            .get_or_init(|| ImmutableKdTree::new_from_slice(&self.rotated).ok())
+            .as_ref()
     }
 
     /// The same index with its block scans compiled for `isa`, one of
@@ -296,11 +307,7 @@ impl<'a> NeighborIndex<'a> {
     }
 
     fn scratch(&self) -> Scratch {
-        let s = match &self.tree {
-            Some(t) => t.create_scratch::<SquaredEuclidean<f64>>(),
-            None => Default::default(),
-        };
-        (s, Vec::new(), 0.0, Default::default(), Block::default())
+        (None, Vec::new(), 0.0, Default::default(), Block::default())
     }
 
     /// Writes `N_k(i)` into `out` (length k, k < number of points) and
@@ -313,8 +320,9 @@ impl<'a> NeighborIndex<'a> {
     /// candidates; a margin of `SLACK` covers its rounding.
     fn query(&self, i: usize, out: &mut [u32], scratch: &mut Scratch) -> f64 {
         let k = out.len();
-        let Some(tree) = &self.tree else { return 0.0 };
+        let Some(tree) = self.tree() else { return 0.0 };
         let (scratch, cand, guess, buf, _) = scratch;
+        let scratch = scratch.get_or_insert_with(|| tree.create_scratch::<SquaredEuclidean<f64>>());
         let q = &self.rotated[i];
         let (ids, pts) = (self.ids, &self.rotated);
         // Candidates as (squared distance, global id, local index), the
@@ -420,7 +428,7 @@ impl<'a> NeighborIndex<'a> {
             }
             scratch.4.reach2 = r2.iter().fold(0.0, |m: f64, &v| m.max(v));
         };
-        let Some(tree) = &self.tree else {
+        let Some(tree) = self.tree() else {
             return per_point(scratch, out, r2);
         };
         let block_guess = scratch.4.reach2;
@@ -623,28 +631,123 @@ const CELL_SAMPLE: usize = 256;
 const CUBE_MAX_PER_K: usize = 32;
 /// Queries per parallel task of the grid path.
 const GRID_CHUNK: usize = 1024;
+/// The widest cube, in cells from the query's own, that a query unsettled
+/// by its 3 × 3 × 3 cube tries before the tree. (On a 1 M-point noisy
+/// sphere at k = 12, 3 % of the queries need a wider cube.)
+const WIDER_MAX: u64 = 3;
+/// The ratios of the sample's exact median k-NN radius to the estimate the
+/// grid was laid with that keep the grid.
+const CELL_TOLERANCE: std::ops::RangeInclusive<f64> = 0.8..=1.03;
+/// The factor the estimate is raised by (see [`NeighborIndex::build_grid`]).
+const CELL_LEEWAY: f64 = 1.1;
+/// The grid is sized from a kd-tree over every this-many-th point (a
+/// tree over all of them would be built for nothing: the grid path needs
+/// none).
+const SIZING_STRIDE: usize = 16;
 
 /// Per-thread state of the grid path: the query scratch, the cube's row
-/// ranges, the chunk's query indices and its unsettled slots.
-type GridScratch = (Scratch, Vec<std::ops::Range<usize>>, Vec<u32>, Vec<usize>);
+/// ranges, the chunk's query indices and its unsettled slots (with where
+/// their cube's first row began).
+type GridScratch = (
+    Scratch,
+    Vec<std::ops::Range<usize>>,
+    Vec<u32>,
+    Vec<(usize, usize)>,
+);
 
 impl NeighborIndex<'_> {
     /// A grid for queries like `queries` at `k`: cells sized from the
     /// median k-NN radius of a sample of them, big enough that most queries
     /// settle, small enough that the cube's candidates are few.
+    ///
+    /// The median is first estimated (see
+    /// [`NeighborIndex::estimated_knn_radius`]) and the grid laid with it;
+    /// the sample's exact radii are then found in that grid, and the grid is
+    /// laid again (a sort of every point: 5 % of a k = 12 graph) if they
+    /// fall outside [`CELL_TOLERANCE`]. The share of queries a cube settles
+    /// is steep in the cell side when the side is too small (9 % too small
+    /// gave four times the wider-cube queries on a sphere) and flat when it
+    /// is too large; the estimate errs low (by 3–10 % on noisy spheres), so
+    /// the grid is laid [`CELL_LEEWAY`] larger.
     fn build_grid(&self, queries: &[u32], k: usize) -> Option<Grid> {
         let step = (queries.len() / CELL_SAMPLE).max(1);
         let sample: Vec<u32> = queries.iter().step_by(step).copied().collect();
-        let mut sample_r2: Vec<f64> = sample
+        let estimate = CELL_LEEWAY * self.estimated_knn_radius(&sample, k)?;
+        let grid = Grid::new(&self.rotated, CELL_FACTOR * estimate)?;
+        let mut exact: Vec<f64> = sample
             .par_iter()
             .map_init(
-                || (self.scratch(), vec![0u32; k]),
-                |(scratch, row), &i| self.query(i as usize, row, scratch),
+                || (self.scratch(), vec![0u32; k], Vec::new()),
+                |(scratch, row, ranges), &i| {
+                    let from = grid
+                        .keys()
+                        .partition_point(|&key| key < grid.key_of(self.rotated[i as usize]));
+                    self.query_in_cubes(&grid, (i, from), 1, row, scratch, ranges)
+                },
             )
             .collect();
-        sample_r2.sort_unstable_by(f64::total_cmp);
-        let median = sample_r2.get(sample_r2.len() / 2)?.sqrt();
+        exact.sort_unstable_by(f64::total_cmp);
+        let median = exact.get(exact.len() / 2)?.sqrt();
+        if CELL_TOLERANCE.contains(&(median / estimate)) {
+            return Some(grid);
+        }
+        drop(grid);
         Grid::new(&self.rotated, CELL_FACTOR * median)
+    }
+
+    /// An estimate of the median k-NN radius of `sample`, from a kd-tree over
+    /// every [`SIZING_STRIDE`]-th point: there, the radius `r_m` that holds
+    /// m points holds about `m · stride` of the whole cloud, and radii grow
+    /// as `m^(1/d)` with the sample's dimension d (2 on a surface), which
+    /// the ratio of the medians at k and k / 4 measures. (For points
+    /// scattered at random, the median of the m-th radius^d is about
+    /// `m - 1/3`, not m: the Gamma distribution's median.)
+    fn estimated_knn_radius(&self, sample: &[u32], k: usize) -> Option<f64> {
+        let n = self.rotated.len();
+        let stride = if n >= SIZING_STRIDE * 4 * (k + 1) {
+            SIZING_STRIDE
+        } else {
+            1
+        };
+        let sub: Vec<Vec3> = self.rotated.iter().step_by(stride).copied().collect();
+        let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&sub).ok()?;
+        let ask = NonZeroUsize::new((k + 1).min(sub.len()))?;
+        let k_low = (k / 4).max(1);
+        let (mut high, mut low): (Vec<f64>, Vec<f64>) = sample
+            .par_iter()
+            .map_init(
+                || tree.create_scratch::<SquaredEuclidean<f64>>(),
+                |scratch, &i| {
+                    let found = tree
+                        .query(&self.rotated[i as usize])
+                        .nearest_n::<SquaredEuclidean<f64>>(ask)
+                        .with_scratch(scratch)
+                        .execute();
+                    // Whether the query itself is in the subsample or
+                    // not, the m-th result holds about m others.
+                    let at = |m: usize| {
+                        found
+                            .get(m.min(found.len()) - 1)
+                            .map_or(0.0, |r| r.distance)
+                    };
+                    (at(k.min(found.len())), at(k_low))
+                },
+            )
+            .unzip();
+        high.sort_unstable_by(f64::total_cmp);
+        low.sort_unstable_by(f64::total_cmp);
+        let r_high = high.get(high.len() / 2)?.sqrt();
+        let r_low = low.get(low.len() / 2)?.sqrt();
+        if stride == 1 {
+            return Some(r_high);
+        }
+        let dim = if r_low > 0.0 && r_high > r_low {
+            let gamma_median = |m: usize| m as f64 - 1.0 / 3.0;
+            ((gamma_median(k) / gamma_median(k_low)).ln() / (r_high / r_low).ln()).clamp(1.0, 3.0)
+        } else {
+            2.0
+        };
+        Some(r_high * (stride as f64).powf(-1.0 / dim))
     }
 
     /// [`NeighborIndex::graph_of`] with the shared candidates of each block
@@ -653,7 +756,6 @@ impl NeighborIndex<'_> {
     /// those the cube does not settle from the tree, one by one. `None`
     /// when no grid can be laid over the region.
     fn graph_by_grid(&self, queries: &[u32], k: usize) -> Option<KnnGraph> {
-        self.tree.as_ref()?;
         // The grid of the first k asked for is kept: a tile asks for the
         // same k once per ring of its halo, and rebuilding the grid (a sort
         // of every loaded point) each time cost more than the rings' queries.
@@ -761,18 +863,57 @@ impl NeighborIndex<'_> {
                     &mut out[start * k..end * k],
                     &mut r2[start..end],
                     scratch,
-                    |q| grid.covered(q, c),
+                    |q| grid.covered(q, c, 1),
                 );
-                failed.extend(unsettled.into_iter().map(|slot| start + slot));
+                failed.extend(unsettled.into_iter().map(|slot| (start + slot, cursors[0])));
             } else {
-                failed.extend(start..end);
+                failed.extend((start..end).map(|slot| (slot, cursors[0])));
             }
             start = end;
         }
-        for &slot in failed.iter() {
+        for &(slot, from) in failed.iter() {
             let row = &mut out[slot * k..(slot + 1) * k];
-            r2[slot] = self.query(rows[slot] as usize, row, scratch);
+            r2[slot] = self.query_in_cubes(grid, (rows[slot], from), 2, row, scratch, ranges);
         }
+    }
+
+    /// `N_k(i)` for one query from the `(2w + 1)³` cubes of cells around
+    /// its own, w from `w_first` to [`WIDER_MAX`] (`from` is a position in
+    /// the grid's keys near its cube's), and from the tree when they fall
+    /// short or hold too many points. For the queries a 3 × 3 × 3 cube did
+    /// not settle (their k-th neighbour is farther than the cube's nearest
+    /// face), and the sample that checks the grid's cell side. Exact by the
+    /// argument of [`NeighborIndex::settle_from_block`], like every path.
+    fn query_in_cubes(
+        &self,
+        grid: &Grid,
+        (i, from): (u32, usize),
+        w_first: u64,
+        out: &mut [u32],
+        scratch: &mut Scratch,
+        ranges: &mut Vec<std::ops::Range<usize>>,
+    ) -> f64 {
+        let k = out.len();
+        let c = grid.cell_of(self.rotated[i as usize]);
+        for w in w_first..=WIDER_MAX {
+            grid.cube(c, w, from, ranges);
+            let candidates: usize = ranges.iter().map(|r| r.len()).sum();
+            // Cubes grow with w²on a surface: so does the bound.
+            if candidates > CUBE_MAX_PER_K * (k + 1) * (w * w) as usize {
+                break;
+            }
+            let cube = ranges.iter().flat_map(|r| &grid.points()[r.clone()]);
+            scratch
+                .4
+                .fill(candidates, cube.copied(), &self.rotated, self.ids);
+            let mut r2 = [0.0];
+            let unsettled =
+                self.settle_from_block(&[i], out, &mut r2, scratch, |q| grid.covered(q, c, w));
+            if unsettled.is_empty() {
+                return r2[0];
+            }
+        }
+        self.query(i as usize, out, scratch)
     }
 }
 

@@ -6,7 +6,8 @@
 //! key with x varying fastest, so the three cells of a row `(·, y, z)` are
 //! one contiguous run. A query in cell `c` is answered from the cube exactly
 //! when its k-th neighbour is nearer than the cube's boundary (see
-//! [`Grid::covered`]); the others fall back to the tree.
+//! [`Grid::covered`]); the others try wider cubes ([`Grid::cube`]), then
+//! the tree.
 
 use super::Vec3;
 use rayon::prelude::*;
@@ -136,6 +137,30 @@ impl Grid {
         }
     }
 
+    /// The points of the `(2w + 1)³` cells around `c`, as ranges of
+    /// [`Grid::points`] (one per row of cells, in the order of
+    /// [`Grid::neighbourhood`]), into `out`: for the few queries a
+    /// 3 × 3 × 3 cube does not settle. The rows come in key order, so each
+    /// is galloped to from the one before, from `from` for the first (a
+    /// binary search over all keys per row missed the cache at every step).
+    pub(super) fn cube(&self, c: Cell, w: u64, from: usize, out: &mut Vec<Range<usize>>) {
+        out.clear();
+        let x0 = c[0].saturating_sub(w);
+        let x1 = (c[0] + w).min(self.dims[0] - 1);
+        let mut cursor = from;
+        for z in c[2].saturating_sub(w)..=(c[2] + w).min(self.dims[2] - 1) {
+            for y in c[1].saturating_sub(w)..=(c[1] + w).min(self.dims[1] - 1) {
+                let (first, last) = (key([x0, y, z]), key([x1, y, z]));
+                let start = gallop(&self.keys, cursor, |k| k < first);
+                let len = gallop(&self.keys[start..], 0, |k| k <= last);
+                cursor = start + len;
+                if len > 0 {
+                    out.push(start..start + len);
+                }
+            }
+        }
+    }
+
     /// The cell keys of [`Grid::points`], ascending.
     #[inline]
     pub(super) fn keys(&self) -> &[u64] {
@@ -149,18 +174,18 @@ impl Grid {
     }
 
     /// A squared radius around `q` (a point of cell `c`) inside which every
-    /// point lies in the 3 × 3 × 3 cells around `c`: the distance to the
+    /// point lies in the `(2w + 1)³` cells around `c`: the distance to the
     /// cube's nearest face, less the rounding margin. A face with no cell
     /// beyond it bounds nothing.
     #[inline]
-    pub(super) fn covered(&self, q: Vec3, c: Cell) -> f64 {
+    pub(super) fn covered(&self, q: Vec3, c: Cell, w: u64) -> f64 {
         let mut side = f64::INFINITY;
         for a in 0..3 {
-            if c[a] >= 1 {
-                side = side.min(q[a] - (self.lo[a] + (c[a] - 1) as f64 * self.side));
+            if c[a] >= w {
+                side = side.min(q[a] - (self.lo[a] + (c[a] - w) as f64 * self.side));
             }
-            if c[a] + 2 < self.dims[a] {
-                side = side.min(self.lo[a] + (c[a] + 2) as f64 * self.side - q[a]);
+            if c[a] + w + 1 < self.dims[a] {
+                side = side.min(self.lo[a] + (c[a] + w + 1) as f64 * self.side - q[a]);
             }
         }
         if side == f64::INFINITY {
@@ -172,12 +197,20 @@ impl Grid {
 }
 
 /// The first index of `keys` (ascending) where `before` stops holding,
-/// searched from `from` by doubling steps and then bisecting, or over
-/// `..from` when it already fails before `from`.
+/// searched from `from` by doubling steps (forwards, or backwards when it
+/// already fails before `from`) and then bisecting.
 #[inline]
 fn gallop(keys: &[u64], from: usize, before: impl Fn(u64) -> bool) -> usize {
-    if from > keys.len() || (from > 0 && !before(keys[from - 1])) {
-        return keys[..from.min(keys.len())].partition_point(|&k| before(k));
+    let from = from.min(keys.len());
+    if from > 0 && !before(keys[from - 1]) {
+        // Invariant: `before` fails at `hi`.
+        let (mut hi, mut step) = (from - 1, 1);
+        while hi >= step && !before(keys[hi - step]) {
+            hi -= step;
+            step *= 2;
+        }
+        let lo = hi.saturating_sub(step);
+        return lo + keys[lo..hi].partition_point(|&k| before(k));
     }
     let (mut lo, mut step) = (from, 1);
     while lo + step <= keys.len() && before(keys[lo + step - 1]) {
@@ -225,11 +258,21 @@ mod tests {
                 .flat_map(|r| grid.points()[r.clone()].iter().copied())
                 .collect();
             assert!(inside.contains(&(i as u32)));
-            let cov = grid.covered(q, c);
-            for (j, p) in pts.iter().enumerate() {
-                let d2: f64 = (0..3).map(|a| (p[a] - q[a]) * (p[a] - q[a])).sum();
-                if d2 < cov {
-                    assert!(inside.contains(&(j as u32)), "query {i} point {j}");
+            let mut wide = Vec::new();
+            grid.cube(c, 1, i * 7 % pts.len(), &mut wide);
+            assert_eq!(wide, ranges, "the wide cube at w = 1 is the cube");
+            for w in [1, 2, 3] {
+                grid.cube(c, w, 0, &mut wide);
+                let inside: Vec<u32> = wide
+                    .iter()
+                    .flat_map(|r| grid.points()[r.clone()].iter().copied())
+                    .collect();
+                let cov = grid.covered(q, c, w);
+                for (j, p) in pts.iter().enumerate() {
+                    let d2: f64 = (0..3).map(|a| (p[a] - q[a]) * (p[a] - q[a])).sum();
+                    if d2 < cov {
+                        assert!(inside.contains(&(j as u32)), "query {i} point {j} w {w}");
+                    }
                 }
             }
         }
