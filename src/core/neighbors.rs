@@ -290,6 +290,11 @@ impl<'a> NeighborIndex<'a> {
         }
     }
 
+    /// Whether the kd-tree has been built.
+    fn has_tree(&self) -> bool {
+        matches!(self.tree.get(), Some(Some(_)))
+    }
+
     /// The kd-tree, built on first use; `None` for an empty region (the
     /// only case construction fails).
     fn tree(&self) -> Option<&ImmutableKdTree<f64, 3>> {
@@ -669,9 +674,24 @@ impl NeighborIndex<'_> {
     /// gave four times the wider-cube queries on a sphere) and flat when it
     /// is too large; the estimate errs low (by 3–10 % on noisy spheres), so
     /// the grid is laid [`CELL_LEEWAY`] larger.
+    ///
+    /// When the tree is built already, the sample's exact radii come from
+    /// it instead, and the grid is laid once.
     fn build_grid(&self, queries: &[u32], k: usize) -> Option<Grid> {
         let step = (queries.len() / CELL_SAMPLE).max(1);
         let sample: Vec<u32> = queries.iter().step_by(step).copied().collect();
+        if self.has_tree() {
+            let mut exact: Vec<f64> = sample
+                .par_iter()
+                .map_init(
+                    || (self.scratch(), vec![0u32; k]),
+                    |(scratch, row), &i| self.query(i as usize, row, scratch),
+                )
+                .collect();
+            exact.sort_unstable_by(f64::total_cmp);
+            let median = exact.get(exact.len() / 2)?.sqrt();
+            return Grid::new(&self.rotated, CELL_FACTOR * median);
+        }
         let estimate = CELL_LEEWAY * self.estimated_knn_radius(&sample, k)?;
         let grid = Grid::new(&self.rotated, CELL_FACTOR * estimate)?;
         let mut exact: Vec<f64> = sample
@@ -871,9 +891,19 @@ impl NeighborIndex<'_> {
             }
             start = end;
         }
+        // A built tree answers such a query for about what a 5 × 5 × 5 cube
+        // costs at k = 12, and for less at larger k (the cube grows with k);
+        // but it is not worth building for them (3 % of the queries on a
+        // noisy sphere at k = 12, against a build that took a sixth of the
+        // graph's time).
+        let tree = self.has_tree();
         for &(slot, from) in failed.iter() {
             let row = &mut out[slot * k..(slot + 1) * k];
-            r2[slot] = self.query_in_cubes(grid, (rows[slot], from), 2, row, scratch, ranges);
+            r2[slot] = if tree {
+                self.query(rows[slot] as usize, row, scratch)
+            } else {
+                self.query_in_cubes(grid, (rows[slot], from), 2, row, scratch, ranges)
+            };
         }
     }
 
