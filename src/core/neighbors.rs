@@ -1071,9 +1071,14 @@ mod tests {
         let every: Vec<u32> = (0..n as u32).collect();
         let scrambled: Vec<u32> = (0..n as u32).map(|i| (i * 4999) % n as u32).collect();
         for isa in Isa::available() {
-            let index = NeighborIndex::new(&pts, &ids).with_isa(isa);
             for k in [1, 12, 40] {
+                // A fresh index per k: its first graph runs without the
+                // kd-tree (sized by the subsample, unsettled queries from
+                // wider cubes), the later ones with it.
+                let index = NeighborIndex::new(&pts, &ids).with_isa(isa);
                 let g = index.graph(k);
+                let again = index.graph(k);
+                assert_eq!(again.neighbors, g.neighbors, "{isa:?} k={k}");
                 // The tree blocks answer fewer queries than the grid takes.
                 for part in every.chunks(GRID_MIN_QUERIES - 1) {
                     let t = index.graph_of(part, k);
@@ -1089,6 +1094,32 @@ mod tests {
                 for i in (0..n).step_by(37).chain(n - 205..n) {
                     assert_eq!(g.of(i), &brute(&pts, &ids, i, k)[..], "{isa:?} k={k} i={i}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn wider_cubes_answer_exactly_whatever_the_cell_side() {
+        // Density falling off from a dense core to scattered points, in
+        // grids whose cells are far too small for many queries: each is
+        // answered from the 3 × 3 × 3, 5 × 5 × 5 or 7 × 7 × 7 cube or,
+        // failing those, the tree, and must equal brute force.
+        let mut rnd = jitter(11);
+        let pts: Vec<Vec3> = (0..1500)
+            .map(|j| {
+                let spread = 0.2 + (j as f64 / 150.0).powi(2);
+                [spread * rnd(), spread * rnd(), 0.3 * spread * rnd()]
+            })
+            .collect();
+        let ids: Vec<u64> = (0..pts.len() as u64).map(|i| (i * 37) % 1500).collect();
+        let index = NeighborIndex::new(&pts, &ids);
+        for (side, k) in [(0.05, 8), (0.2, 8), (0.02, 20)] {
+            let grid = Grid::new(&index.rotated, side).unwrap();
+            let (mut scratch, mut ranges) = (index.scratch(), Vec::new());
+            let mut row = vec![0u32; k];
+            for i in 0..pts.len() {
+                index.query_in_cubes(&grid, (i as u32, 0), 1, &mut row, &mut scratch, &mut ranges);
+                assert_eq!(row, brute(&pts, &ids, i, k), "side {side} k {k} i {i}");
             }
         }
     }
