@@ -644,11 +644,13 @@ pub struct Eigen3 {
 
 /// Eigen-decomposition of a symmetric positive semi-definite 3×3 matrix.
 ///
-/// Closed form (the trigonometric solution of the characteristic cubic) for
-/// the eigenvalues and cross products of the rows of `A - l1 I` for the
-/// eigenvector; where the smallest eigenvalue is (nearly) repeated the cross
-/// products vanish and the Jacobi method takes over. Returns `None` for a
-/// matrix with non-finite entries.
+/// The eigenvalues are the roots of the characteristic cubic, the smallest
+/// found by Newton's method ([`smallest_cubic_root`]) where it is well
+/// separated from the middle one and by the trigonometric solution
+/// elsewhere; the eigenvector from cross products of the rows of `A - l1 I`.
+/// Where the smallest eigenvalue is (nearly) repeated the cross products
+/// vanish and the Jacobi method takes over. Returns `None` for a matrix with
+/// non-finite entries.
 pub fn sym3_eigen(a: &Sym3) -> Option<Eigen3> {
     if !a.iter().all(|v| v.is_finite()) {
         return None;
@@ -678,9 +680,26 @@ pub fn sym3_eigen(a: &Sym3) -> Option<Eigen3> {
     let det_c = c00 * (c11 * c22 - c12 * c12) - c01 * (c01 * c22 - c12 * c02)
         + c02 * (c01 * c12 - c11 * c02);
     let r = (det_c / 2.0).clamp(-1.0, 1.0);
-    let phi = r.acos() / 3.0;
-    let l3 = q + 2.0 * p * phi.cos();
-    let l1 = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
+    // The eigenvalues of C = (B - q I) / p are the roots `β` of
+    // `β³ - 3β - 2r = 0`, all in [-2, 2]; `λ = q + p β`.
+    let (beta1, beta3) = match smallest_cubic_root(r) {
+        Some(b1) => {
+            // The other two roots add up to -β1 (C has trace 0) and
+            // multiply to β1² - 3 (the coefficient of β): their difference
+            // is √(12 - 3 β1²).
+            let d = (12.0 - 3.0 * b1 * b1).max(0.0).sqrt();
+            (b1, 0.5 * (d - b1))
+        }
+        None => {
+            let phi = r.acos() / 3.0;
+            (
+                2.0 * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos(),
+                2.0 * phi.cos(),
+            )
+        }
+    };
+    let l3 = q + p * beta3;
+    let l1 = q + p * beta1;
     let l2 = 3.0 * q - l1 - l3;
 
     // Gap between the two smallest eigenvalues, relative to the spread.
@@ -707,6 +726,39 @@ pub fn sym3_eigen(a: &Sym3) -> Option<Eigen3> {
         values: [l1.max(0.0) * max_abs, l2.max(0.0) * max_abs, l3 * max_abs],
         smallest_vector: v,
     })
+}
+
+/// The smallest root of `β³ - 3β - 2r` (`r ∈ [-1, 1]`), by Newton's method,
+/// where it is below -1.1 (well apart from the middle root); `None` where
+/// it is not, or the iteration did not settle.
+///
+/// The trigonometric solution `2 cos(acos(r) / 3 + 2π/3)` costs two calls of
+/// `cos` and one of `acos`, most of the eigen-decomposition and a fifth of
+/// step 1. On a surface the smallest eigenvalue is well apart (the plane's
+/// `r = -1` gives the roots -2, 1, 1), and there Newton is a few
+/// multiplications: `f(β) = β³ - 3β - 2r` is increasing and concave left of
+/// -1, so the iterates from a point left of the root rise to it without
+/// overshooting, quadratically. The first iterate from -2 (`f(-2) = -2 - 2r`,
+/// `f'(-2) = 9`) is taken in closed form. Left of -1.1, `f'' / 2f'` is
+/// below 10, so once a step is below 1e-9 the error left is below 1e-17:
+/// under the rounding of `β`. The trigonometric solution is no more exact
+/// (it rounds in `acos` and `cos`), so either gives the eigenvalues to the
+/// last digit or two.
+#[inline]
+pub fn smallest_cubic_root(r: f64) -> Option<f64> {
+    let mut b = -2.0 + (2.0 + 2.0 * r) / 9.0;
+    for _ in 0..12 {
+        if b > -1.1 {
+            return None;
+        }
+        let f = (b * b - 3.0) * b - 2.0 * r;
+        let step = f / (3.0 * (b * b - 1.0));
+        b -= step;
+        if step.abs() < 1e-9 {
+            return (b <= -1.1).then_some(b);
+        }
+    }
+    None
 }
 
 /// Cyclic Jacobi eigen-decomposition: slower than the closed form but exact
@@ -826,6 +878,35 @@ mod tests {
             }
             check(a);
         }
+    }
+
+    /// Newton's smallest root of the characteristic cubic is the
+    /// trigonometric solution's to rounding, and takes over on every
+    /// surface-like spectrum.
+    #[test]
+    fn newton_root_is_the_trigonometric_one() {
+        let mut worst = 0.0f64;
+        let mut newton = 0;
+        for i in 0..=200_000 {
+            let r = -1.0 + 2.0 * i as f64 / 200_000.0;
+            let trig = 2.0 * ((r.acos() / 3.0) + 2.0 * std::f64::consts::FRAC_PI_3).cos();
+            if let Some(b) = smallest_cubic_root(r) {
+                newton += 1;
+                worst = worst.max((b - trig).abs());
+                let f = (b * b - 3.0) * b - 2.0 * r;
+                assert!(f.abs() < 1e-14, "r = {r}: f = {f}");
+            } else {
+                assert!(
+                    trig > -1.1 - 1e-6,
+                    "r = {r}: {trig} left to the trigonometric path"
+                );
+            }
+        }
+        assert!(worst < 1e-14, "largest difference {worst}");
+        // The smallest root is below -1.1 for r < (3·1.1 - 1.1³) / 2 =
+        // 0.9845: 99.2 % of the range.
+        assert!(newton > 200_000 * 99 / 100, "{newton}");
+        assert_eq!(smallest_cubic_root(-1.0), Some(-2.0));
     }
 
     #[test]
