@@ -12,9 +12,9 @@ use super::geom::{self, Isa, Vec3};
 use super::meanshift::Mode;
 use super::neighbors::KnnGraph;
 use super::params::Clustering;
-#[cfg(target_arch = "x86_64")]
-use super::range::rows4;
 use super::range::Bandwidth;
+#[cfg(target_arch = "x86_64")]
+use super::range::{columns3, rows4};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 
@@ -48,7 +48,7 @@ impl InfluenceRegions {
 
     /// Total size of all influence regions.
     pub fn total(&self) -> usize {
-        self.member.iter().filter(|&&m| m).count()
+        self.member.par_iter().filter(|&&m| m).count()
     }
 }
 
@@ -115,11 +115,8 @@ impl ModeSimilarity {
         if k > 0 {
             match self.clustering {
                 Clustering::Pairwise => {
-                    // One cache line per mode, laid out for the loads of
-                    // the vectorised test.
-                    let packed: Vec<Packed> = modes.par_iter().map(Packed::of).collect();
                     member.par_chunks_mut(k).enumerate().for_each(|(i, flags)| {
-                        self.pairwise_on(isa, &packed, i, graph.of(i), spacing[i], flags);
+                        self.pairwise_on(isa, modes, i, graph.of(i), spacing[i], flags);
                     })
                 }
                 Clustering::Octree => {
@@ -138,7 +135,7 @@ impl ModeSimilarity {
     fn pairwise_on(
         &self,
         isa: Isa,
-        packed: &[Packed],
+        modes: &[Mode],
         i: usize,
         nb: &[u32],
         spacing_i: f64,
@@ -148,11 +145,11 @@ impl ModeSimilarity {
             // SAFETY: `Isa::Avx2` is only ever detected (or listed as
             // available) on a CPU that has AVX2.
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => unsafe { self.pairwise_avx2(packed, i, nb, spacing_i, flags) },
+            Isa::Avx2 => unsafe { self.pairwise_avx2(modes, i, nb, spacing_i, flags) },
             _ => {
-                let t = PairTest::new(self, &packed[i], spacing_i);
+                let t = PairTest::new(self, &modes[i], spacing_i);
                 for (flag, &j) in flags.iter_mut().zip(nb) {
-                    *flag = t.similar(&packed[j as usize]);
+                    *flag = t.similar(&modes[j as usize]);
                 }
             }
         }
@@ -165,16 +162,16 @@ impl ModeSimilarity {
     #[target_feature(enable = "avx2")]
     fn pairwise_avx2(
         &self,
-        packed: &[Packed],
+        modes: &[Mode],
         i: usize,
         nb: &[u32],
         spacing_i: f64,
         flags: &mut [bool],
     ) {
         use std::arch::x86_64::*;
-        let t = PairTest::new(self, &packed[i], spacing_i);
-        let [o0, o1, o2, ah] = t.lo.map(|v| _mm256_set1_pd(v));
-        let [a0, a1, a2, _] = t.hi.map(|v| _mm256_set1_pd(v));
+        let t = PairTest::new(self, &modes[i], spacing_i);
+        let [o0, o1, o2] = t.x.map(|v| _mm256_set1_pd(v));
+        let [a0, a1, a2, ah] = t.range.map(|v| _mm256_set1_pd(v));
         let (hn2, hh2, r2) = (
             _mm256_set1_pd(t.hn2),
             _mm256_set1_pd(t.hh2),
@@ -185,9 +182,9 @@ impl ModeSimilarity {
         let rest = quads.remainder();
         let mut out = flags.chunks_exact_mut(4);
         for (q, f) in quads.zip(&mut out) {
-            let p = [q[0], q[1], q[2], q[3]].map(|j| &packed[j as usize]);
-            let [x0, x1, x2, bh] = rows4(p.map(|p| &p.lo));
-            let [bx, by, bz, _] = rows4(p.map(|p| &p.hi));
+            let m = [q[0], q[1], q[2], q[3]].map(|j| &modes[j as usize]);
+            let [x0, x1, x2] = columns3(m.map(|m| &m.x));
+            let [bx, by, bz, bh] = rows4(m.map(|m| m.range.as_row()));
             let dn2 = geom::aligned_dist2_pd([a0, a1, a2], [bx, by, bz]);
             let dh = _mm256_sub_pd(ah, bh);
             let rho2 = _mm256_add_pd(
@@ -208,7 +205,7 @@ impl ModeSimilarity {
             f.copy_from_slice(&LANE_FLAGS[_mm256_movemask_pd(yes) as usize & 15]);
         }
         for (flag, &j) in out.into_remainder().iter_mut().zip(rest) {
-            *flag = t.similar(&packed[j as usize]);
+            *flag = t.similar(&modes[j as usize]);
         }
     }
 }
@@ -229,29 +226,12 @@ const LANE_FLAGS: [[bool; 4]; 16] = {
     t
 };
 
-/// A mode as two rows of four lanes, `[x, y, z, H]` and `[n, 0]`: one cache
-/// line.
-#[derive(Clone, Copy)]
-#[repr(C, align(64))]
-struct Packed {
-    lo: [f64; 4],
-    hi: [f64; 4],
-}
-
-impl Packed {
-    fn of(m: &Mode) -> Packed {
-        let (x, n) = (m.x, m.range.n);
-        Packed {
-            lo: [x[0], x[1], x[2], m.range.h],
-            hi: [n[0], n[1], n[2], 0.0],
-        }
-    }
-}
-
-/// [`ModeSimilarity::similar`] (pairwise) for one `i` against packed modes.
+/// [`ModeSimilarity::similar`] (pairwise) for one `i`.
 struct PairTest {
-    lo: [f64; 4],
-    hi: [f64; 4],
+    /// `x_i*`.
+    x: Vec3,
+    /// `(n_i*, H_i*)` as one row.
+    range: [f64; 4],
     /// `h_n²`, `h_H²`, `r²`.
     hn2: f64,
     hh2: f64,
@@ -260,11 +240,11 @@ struct PairTest {
 
 impl PairTest {
     #[inline(always)]
-    fn new(sim: &ModeSimilarity, pi: &Packed, spacing_i: f64) -> PairTest {
+    fn new(sim: &ModeSimilarity, mi: &Mode, spacing_i: f64) -> PairTest {
         let r = sim.radius * spacing_i;
         PairTest {
-            lo: pi.lo,
-            hi: pi.hi,
+            x: mi.x,
+            range: *mi.range.as_row(),
             hn2: sim.bandwidth.normal * sim.bandwidth.normal,
             hh2: sim.bandwidth.curvature * sim.bandwidth.curvature,
             r2: r * r,
@@ -276,8 +256,8 @@ impl PairTest {
     /// by ±1 (exact). A NaN `rho²` passes the range test (`rho² >= 1` is
     /// false), as there.
     #[inline(always)]
-    fn similar(&self, pj: &Packed) -> bool {
-        let (a, b) = (&self.hi, &pj.hi);
+    fn similar(&self, mj: &Mode) -> bool {
+        let (a, b) = (&self.range, mj.range.as_row());
         let sign = if b[0] * a[0] + b[1] * a[1] + b[2] * a[2] < 0.0 {
             -1.0
         } else {
@@ -285,12 +265,12 @@ impl PairTest {
         };
         let d = [a[0] - b[0] * sign, a[1] - b[1] * sign, a[2] - b[2] * sign];
         let dn2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-        let dh = self.lo[3] - pj.lo[3];
+        let dh = a[3] - b[3];
         let rho2 = dn2 / self.hn2 + dh * dh / self.hh2;
         let p = [
-            self.lo[0] - pj.lo[0],
-            self.lo[1] - pj.lo[1],
-            self.lo[2] - pj.lo[2],
+            self.x[0] - mj.x[0],
+            self.x[1] - mj.x[1],
+            self.x[2] - mj.x[2],
         ];
         let d2 = p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
         (rho2 < 1.0 || rho2.is_nan()) && d2 < self.r2
@@ -379,7 +359,7 @@ impl Segments {
     ) -> Vec<u64> {
         let n = graph.len();
         let f = Forest {
-            parent: (0..n as u32).map(AtomicU32::new).collect(),
+            parent: (0..n as u32).into_par_iter().map(AtomicU32::new).collect(),
         };
         (0..n).into_par_iter().for_each(|i| {
             if include(i) {
@@ -389,7 +369,10 @@ impl Segments {
         });
         // Every link is in: the roots no longer change.
         let roots: Vec<u32> = (0..n as u32).into_par_iter().map(|i| f.find(i)).collect();
-        let smallest: Vec<AtomicU64> = (0..n).map(|_| AtomicU64::new(u64::MAX)).collect();
+        let smallest: Vec<AtomicU64> = (0..n)
+            .into_par_iter()
+            .map(|_| AtomicU64::new(u64::MAX))
+            .collect();
         roots.par_iter().zip(ids).for_each(|(&r, &id)| {
             smallest[r as usize].fetch_min(id, Ordering::Relaxed);
         });

@@ -15,14 +15,21 @@ use super::range::{Bandwidth, Range};
 use rayon::prelude::*;
 
 /// A local mode `M_conv(p_i) = (x_i*, n_i*, H_i*)` (Eq. 10).
+///
+/// One cache line, laid out for the loads of step 3's vectorised test
+/// (`cluster`): the position in the first half, the range as one row of
+/// four `f64` in the second. Step 3 reads each mode about k times in random
+/// order; before this layout the modes were copied into such lines once
+/// per pass (64 bytes a point, written and read once more).
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(64))]
 pub struct Mode {
     /// Spatial part `x_i*`.
     pub x: Vec3,
-    /// Range part: the filtered normal `n_i*` (Eq. 11) and `H_i*`.
-    pub range: Range,
     /// Mean-shift steps taken.
     pub steps: u32,
+    /// Range part: the filtered normal `n_i*` (Eq. 11) and `H_i*`.
+    pub range: Range,
 }
 
 /// Settings of the mean-shift procedure.

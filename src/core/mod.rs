@@ -276,8 +276,10 @@ impl Region {
     /// `L∞^i` over its interior points (those whose terms are complete).
     pub fn bandwidth_terms(&self) -> BandwidthSum {
         let complete = hop(&self.range_valid, &self.graph);
-        let selected: Vec<usize> = (0..self.n_interior).filter(|&i| complete[i]).collect();
-        BandwidthSum::accumulate(&self.ranges, &self.graph, selected.into_par_iter())
+        let selected = (0..self.n_interior)
+            .into_par_iter()
+            .filter(move |&i| complete[i]);
+        BandwidthSum::accumulate(&self.ranges, &self.graph, selected)
     }
 
     /// Steps 2–4 of one pass with the given bandwidth; `last` computes the
@@ -313,9 +315,15 @@ impl Region {
                 epsilon: p.shift_epsilon,
             };
             let modes = ms.modes(&self.positions, &self.ranges, &self.graph);
-            let steps: u64 = modes.iter().map(|m| m.steps as u64).sum();
+            // One parallel read of the modes for both figures (integers: the
+            // same in any thread count); two serial ones were a tenth of
+            // the step at 1 M points.
+            let (steps, max) = modes
+                .par_iter()
+                .map(|m| (m.steps as u64, m.steps))
+                .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1.max(b.1)));
             stats.shift_steps_mean = steps as f64 / modes.len().max(1) as f64;
-            stats.shift_steps_max = modes.iter().map(|m| m.steps).max().unwrap_or(0);
+            stats.shift_steps_max = max;
             (Some(modes), hop(&self.range_valid, &self.graph))
         };
         stats.seconds.mean_shift = t.elapsed().as_secs_f64();
@@ -349,8 +357,8 @@ impl Region {
         // Step 4: move along the filtered normal.
         let t = Instant::now();
         let normals: Vec<Vec3> = match &modes {
-            Some(m) => m.iter().map(|m| m.range.n).collect(),
-            None => self.ranges.iter().map(|r| r.n).collect(),
+            Some(m) => m.par_iter().map(|m| m.range.n).collect(),
+            None => self.ranges.par_iter().map(|r| r.n).collect(),
         };
         let tri = Trilateral {
             spatial: p.sigma_spatial,

@@ -367,7 +367,7 @@ impl BandwidthSum {
     pub fn accumulate(
         ranges: &[Range],
         graph: &KnnGraph,
-        selected: impl IndexedParallelIterator<Item = usize>,
+        selected: impl ParallelIterator<Item = usize>,
     ) -> BandwidthSum {
         Self::accumulate_on(Isa::detect(), ranges, graph, selected)
     }
@@ -379,7 +379,7 @@ impl BandwidthSum {
         isa: Isa,
         ranges: &[Range],
         graph: &KnnGraph,
-        selected: impl IndexedParallelIterator<Item = usize>,
+        selected: impl ParallelIterator<Item = usize>,
     ) -> BandwidthSum {
         assert!(Isa::available().contains(&isa), "{isa:?} not available");
         selected
