@@ -169,7 +169,7 @@ impl MeanShift {
             if empty_window {
                 c.weigh::<V, G>(c.last, inv_n2_32, inv_h2_32);
             }
-            let (sw, sx) = spatial_sums(positions, o, nb, &c.w, c.w0 as f64);
+            let (sw, sx) = spatial_sums(positions, o, nb, c.weights(), c.w0 as f64);
             if sw > 0.0 {
                 geom::add(o, geom::scale(sx, 1.0 / sw))
             } else {
@@ -213,25 +213,40 @@ impl MeanShift {
 /// same operations). Types, not closures: a closure is a function of its
 /// own, compiled without AVX2, and the AVX lane operations it calls would
 /// not be inlined into it.
+///
+/// The weight is taken from the parts of `rho²` (Eq. 8 with DESIGN §1's
+/// `rho`): for unit normals `|M_n - (±n_q)|² = 2 m` with
+/// `m = max(1 - |M_n · n_q|, 0)`, so `rho² = 2 m / h_n² + dH² / h_H²`; each
+/// profile folds its constant factors into the two factors it is given
+/// (exact: they are powers of two), which saves two operations per lane
+/// and step in the loop that is most of the mean shift.
 trait Profile {
-    fn weight(rho2: f32) -> f32;
+    /// The factors of `m` and `dH²` in the weight's argument, from
+    /// `1 / h_n²` and `1 / h_H²`.
+    fn factors(inv_n2: f32, inv_h2: f32) -> (f32, f32);
+    fn weight(m: f32, dh2: f32, f: (f32, f32)) -> f32;
     /// # Safety
     ///
     /// As for `V`'s methods.
-    unsafe fn weight_lanes<V: Lanes>(rho2: V) -> V;
+    unsafe fn weight_lanes<V: Lanes>(m: V, dh2: V, f: (V, V)) -> V;
 }
 
-/// `g(t) = exp(-t / 2)`.
+/// `g(t) = exp(-t / 2)`: the argument is `-m / h_n² - dH² / (2 h_H²)`,
+/// bit for bit `-rho² / 2` (halving is exact).
 struct Gaussian;
 
 impl Profile for Gaussian {
     #[inline(always)]
-    fn weight(rho2: f32) -> f32 {
-        geom::exp_weight_f32(-0.5 * rho2)
+    fn factors(inv_n2: f32, inv_h2: f32) -> (f32, f32) {
+        (-inv_n2, -0.5 * inv_h2)
     }
     #[inline(always)]
-    unsafe fn weight_lanes<V: Lanes>(rho2: V) -> V {
-        geom::exp_weight_lanes_nonpositive(rho2.mul(V::splat(-0.5)))
+    fn weight(m: f32, dh2: f32, f: (f32, f32)) -> f32 {
+        geom::exp_weight_f32(m * f.0 + dh2 * f.1)
+    }
+    #[inline(always)]
+    unsafe fn weight_lanes<V: Lanes>(m: V, dh2: V, f: (V, V)) -> V {
+        geom::exp_weight_lanes_nonpositive(m.mul(f.0).add(dh2.mul(f.1)))
     }
 }
 
@@ -240,15 +255,20 @@ struct Epanechnikov;
 
 impl Profile for Epanechnikov {
     #[inline(always)]
-    fn weight(rho2: f32) -> f32 {
-        if rho2 < 1.0 {
+    fn factors(inv_n2: f32, inv_h2: f32) -> (f32, f32) {
+        (inv_n2, inv_h2)
+    }
+    #[inline(always)]
+    fn weight(m: f32, dh2: f32, f: (f32, f32)) -> f32 {
+        if (m + m) * f.0 + dh2 * f.1 < 1.0 {
             1.0
         } else {
             0.0
         }
     }
     #[inline(always)]
-    unsafe fn weight_lanes<V: Lanes>(rho2: V) -> V {
+    unsafe fn weight_lanes<V: Lanes>(m: V, dh2: V, f: (V, V)) -> V {
+        let rho2 = m.add(m).mul(f.0).add(dh2.mul(f.1));
         rho2.lt(V::splat(1.0)).and(V::splat(1.0))
     }
 }
@@ -314,6 +334,9 @@ fn spatial_sums(positions: &[Vec3], o: Vec3, nb: &[u32], w: &[f32], w0: f64) -> 
 /// Lanes of the weight sums: one AVX register of f32, two SSE registers.
 const LANES: usize = 8;
 
+/// Columns of [`Candidates::cols`].
+const COLUMNS: usize = 5;
+
 /// The candidates `N_k(i) ∪ {i}` of one mean shift, their range parts in
 /// single-precision columns padded to a whole number of lanes, so that the
 /// weights and weighted sums of all candidates are computed in one
@@ -323,12 +346,13 @@ const LANES: usize = 8;
 /// padding does not change any result.
 #[derive(Default)]
 struct Candidates {
-    nx: Vec<f32>,
-    ny: Vec<f32>,
-    nz: Vec<f32>,
-    h: Vec<f32>,
-    /// Weight of each candidate at the current step.
-    w: Vec<f32>,
+    /// Five columns of `padded` floats one after the other: `n_x`, `n_y`,
+    /// `n_z`, `H`, and the weight of each candidate at the current step.
+    /// One buffer, so one length to resize and check per point (five were
+    /// 5 % of the mean shift's instructions at k = 12).
+    cols: Vec<f32>,
+    /// The length of each column: the candidates padded to whole lanes.
+    padded: usize,
     /// `p_i^r` in full precision: where M starts. The point itself is kept
     /// out of the columns and its terms are added in double precision, so
     /// that a point alone in its window stays exactly where it is.
@@ -347,22 +371,14 @@ impl Candidates {
         let len = nb.len();
         let padded = len.div_ceil(LANES) * LANES;
         // Only resized (the buffer is reused from point to point): every
-        // slot is written below.
-        for v in [
-            &mut self.nx,
-            &mut self.ny,
-            &mut self.nz,
-            &mut self.h,
-            &mut self.w,
-        ] {
-            v.resize(padded, 0.0);
-        }
-        let (nx, ny, nz, h) = (
-            &mut self.nx[..padded],
-            &mut self.ny[..padded],
-            &mut self.nz[..padded],
-            &mut self.h[..padded],
-        );
+        // slot of the four range columns is written below, and the weights
+        // before they are read.
+        self.cols.resize(COLUMNS * padded, 0.0);
+        self.padded = padded;
+        let (nx, rest) = self.cols.split_at_mut(padded);
+        let (ny, rest) = rest.split_at_mut(padded);
+        let (nz, rest) = rest.split_at_mut(padded);
+        let h = &mut rest[..padded];
         let mut s = 0;
         #[cfg(target_arch = "x86_64")]
         {
@@ -396,7 +412,14 @@ impl Candidates {
         self.first = ranges[i];
     }
 
-    /// Weights at `m` into `self.w`, and the sums `Σ w`, `Σ w ±n_q` (each
+    /// The weights of the candidates at the last [`Candidates::weigh`], in
+    /// the order of `nb`, padding included.
+    #[inline(always)]
+    fn weights(&self) -> &[f32] {
+        &self.cols[4 * self.padded..COLUMNS * self.padded]
+    }
+
+    /// Weights at `m` into the weight column, and the sums `Σ w`, `Σ w ±n_q` (each
     /// normal with the sign that aligns it to `M_n`) and `Σ w H_q`.
     ///
     /// For unit normals, `|M_n - (±n_q)|² = 2 - 2 |M_n · n_q|`. The sums are
@@ -415,44 +438,44 @@ impl Candidates {
         inv_h2: f32,
     ) -> (f64, Vec3, f64) {
         let (mx, my, mz, mh) = (m.n[0] as f32, m.n[1] as f32, m.n[2] as f32, m.h as f32);
+        let (fn_, fh) = G::factors(inv_n2, inv_h2);
         // The point itself, by the same formula as the lanes below.
         let f = &self.first;
         let (w0, ws0) = {
             let (nx, ny, nz, h) = (f.n[0] as f32, f.n[1] as f32, f.n[2] as f32, f.h as f32);
             let d = mx * nx + my * ny + mz * nz;
             let dh = mh - h;
-            let dn2 = 2.0 - 2.0 * d.abs();
-            let dn2 = if dn2 > 0.0 { dn2 } else { 0.0 };
-            let wl = G::weight(dn2 * inv_n2 + dh * dh * inv_h2);
+            let m1 = 1.0 - d.abs();
+            let m1 = if m1 > 0.0 { m1 } else { 0.0 };
+            let wl = G::weight(m1, dh * dh, (fn_, fh));
             (wl, f32::from_bits(wl.to_bits() ^ (d.to_bits() & (1 << 31))))
         };
         self.w0 = w0;
-        let n = self.h.len();
+        let n = self.padded;
         assert!(
-            n % LANES == 0
-                && [&self.nx, &self.ny, &self.nz, &self.w]
-                    .iter()
-                    .all(|v| v.len() == n),
+            n % LANES == 0 && self.cols.len() == COLUMNS * n,
             "columns of one whole-lane length"
         );
         // Weights and sums in one loop: each lane the scalar formula above
-        // (`maxps(dn2, 0)` is `if dn2 > 0 { dn2 } else { 0 }`; the sign of
-        // `d` moved onto `w`).
+        // (`maxps(m, 0)` is `if m > 0 { m } else { 0 }`; the sign of `d`
+        // moved onto `w`).
         let (vmx, vmy, vmz, vmh) = (V::splat(mx), V::splat(my), V::splat(mz), V::splat(mh));
-        let (two, zero) = (V::splat(2.0), V::splat(0.0));
+        let (one, zero) = (V::splat(1.0), V::splat(0.0));
         let (abs, sign) = (V::splat(f32::from_bits(!(1 << 31))), V::splat(-0.0));
-        let (in2, ih2) = (V::splat(inv_n2), V::splat(inv_h2));
+        let factors = (V::splat(fn_), V::splat(fh));
         let mut a = [zero; 5];
         let mut c = 0;
         // Raw pointers taken once: through `self` they were reloaded at
         // every store to `w`, which might have aliased the vectors.
+        let pnx = self.cols.as_mut_ptr();
+        // SAFETY: offsets of whole columns inside `cols` (asserted above).
+        let (pny, pnz, ph, pw) = (pnx.add(n), pnx.add(2 * n), pnx.add(3 * n), pnx.add(4 * n));
         let (pnx, pny, pnz, ph) = (
-            self.nx.as_ptr(),
-            self.ny.as_ptr(),
-            self.nz.as_ptr(),
-            self.h.as_ptr(),
+            pnx as *const f32,
+            pny as *const f32,
+            pnz as *const f32,
+            ph as *const f32,
         );
-        let pw = self.w.as_mut_ptr();
         // SAFETY: every load and store is of LANES floats at `c`,
         // `c + LANES <= n`, in columns of length `n` (asserted above).
         while c < n {
@@ -462,8 +485,8 @@ impl Candidates {
             let h = V::load(ph.add(c));
             let d = vmx.mul(nx).add(vmy.mul(ny)).add(vmz.mul(nz));
             let dh = vmh.sub(h);
-            let dn2 = two.sub(two.mul(d.and(abs))).max(zero);
-            let w = G::weight_lanes(dn2.mul(in2).add(dh.mul(dh).mul(ih2)));
+            let m1 = one.sub(d.and(abs)).max(zero);
+            let w = G::weight_lanes(m1, dh.mul(dh), factors);
             let ws = w.xor(d.and(sign));
             w.store(pw.add(c));
             a[0] = a[0].add(w);
