@@ -11,6 +11,8 @@
 use super::geom::{self, Isa, Lanes, Vec3};
 use super::neighbors::KnnGraph;
 use super::params::Kernel;
+#[cfg(target_arch = "x86_64")]
+use super::range::columns3;
 use super::range::{Bandwidth, Range};
 use rayon::prelude::*;
 
@@ -169,7 +171,18 @@ impl MeanShift {
             if empty_window {
                 c.weigh::<V, G>(c.last, inv_n2_32, inv_h2_32);
             }
-            let (sw, sx) = spatial_sums(positions, o, nb, c.weights(), c.w0 as f64);
+            let w = c.weights();
+            #[cfg(target_arch = "x86_64")]
+            let (sw, sx) = if V::AVX2 {
+                // SAFETY: `V::AVX2` only for the AVX2 lanes, whose methods,
+                // being called, already need a CPU with AVX2.
+                spatial_sums_avx2(positions, o, nb, w)
+            } else {
+                spatial_sums(positions, o, nb, w)
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let (sw, sx) = spatial_sums(positions, o, nb, w);
+            let sw = c.w0 as f64 + sw;
             if sw > 0.0 {
                 geom::add(o, geom::scale(sx, 1.0 / sw))
             } else {
@@ -286,49 +299,82 @@ fn range_table(ranges: &[Range]) -> Vec<[f32; 4]> {
 }
 
 /// `(Σ w, Σ w (p_j - o))` over the candidates `nb` with weights `w` (in
-/// the order of `nb`), `Σ w` starting at `w0`: the spatial part of the mode,
-/// in double precision, as sequential sums in the order of `nb`.
+/// the order of `nb`): the spatial part of the mode, in double precision.
+///
+/// The candidate in slot `s` goes to lane `s % 4` of each sum and the lanes
+/// are added as `(l0 + l1) + (l2 + l3)`: a fixed order given by the slots
+/// alone, which [`spatial_sums_avx2`] follows four slots at a time (one
+/// sequential sum per component took 17 instructions per candidate, a
+/// fifth of the mean shift at k = 68).
 #[inline(always)]
-fn spatial_sums(positions: &[Vec3], o: Vec3, nb: &[u32], w: &[f32], w0: f64) -> (f64, Vec3) {
-    let w = &w[..nb.len()];
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::*;
-        // SAFETY: SSE2 is part of baseline x86-64; every load reads a
-        // `Vec3` of `positions` (indexed with a bounds check) or `o`.
-        unsafe {
-            // Two registers (x, y) and (z, 1): the 1 - after subtracting
-            // -1 from the 0 that `_mm_load_sd` leaves in the high lane -
-            // makes the high lane of the second sum `Σ w`, the same IEEE
-            // additions as a separate scalar sum.
-            let oxy = _mm_loadu_pd(o.as_ptr());
-            let oz1 = _mm_set_pd(-1.0, o[2]);
-            let (mut xy, mut z1) = (_mm_setzero_pd(), _mm_set_pd(w0, 0.0));
-            for (&j, &w) in nb.iter().zip(w) {
-                let p = &positions[j as usize];
-                let w = _mm_set1_pd(w as f64);
-                let dxy = _mm_sub_pd(_mm_loadu_pd(p.as_ptr()), oxy);
-                let dz1 = _mm_sub_pd(_mm_load_sd(p.as_ptr().add(2)), oz1);
-                xy = _mm_add_pd(xy, _mm_mul_pd(dxy, w));
-                z1 = _mm_add_pd(z1, _mm_mul_pd(dz1, w));
-            }
-            let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
-            _mm_storeu_pd(a.as_mut_ptr(), xy);
-            _mm_storeu_pd(b.as_mut_ptr(), z1);
-            (b[1], [a[0], a[1], b[0]])
-        }
+fn spatial_sums(positions: &[Vec3], o: Vec3, nb: &[u32], w: &[f32]) -> (f64, Vec3) {
+    let mut l = [[0.0f64; 4]; 4];
+    for (s, (&j, &w)) in nb.iter().zip(w).enumerate() {
+        let w = w as f64;
+        let d = geom::sub(positions[j as usize], o);
+        let lane = s % 4;
+        l[0][lane] += w;
+        l[1][lane] += w * d[0];
+        l[2][lane] += w * d[1];
+        l[3][lane] += w * d[2];
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let (mut sw, mut sx) = (w0, [0.0; 3]);
-        for (&j, &w) in nb.iter().zip(w) {
-            let w = w as f64;
-            let d = geom::sub(positions[j as usize], o);
-            sw += w;
-            sx = geom::add(sx, geom::scale(d, w));
+    let t = l.map(|v| (v[0] + v[1]) + (v[2] + v[3]));
+    (t[0], [t[1], t[2], t[3]])
+}
+
+/// [`spatial_sums`] four candidates at a time, the same operations lane by
+/// lane. A last, partial quad is filled with the centre itself and weight
+/// 0: every term `+0` (`0 · 0`), which leaves a sum unchanged (a lane sum
+/// that starts at `+0` is never `-0`).
+///
+/// # Safety
+///
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn spatial_sums_avx2(positions: &[Vec3], o: Vec3, nb: &[u32], w: &[f32]) -> (f64, Vec3) {
+    use std::arch::x86_64::*;
+    let len = nb.len().min(w.len());
+    let (nb, w) = (&nb[..len], &w[..len]);
+    let [ox, oy, oz] = o.map(|v| _mm256_set1_pd(v));
+    let mut acc = [_mm256_setzero_pd(); 4];
+    let mut quad = |p: [&Vec3; 4], w: __m256d| {
+        let [x, y, z] = columns3(p);
+        let d = [
+            _mm256_sub_pd(x, ox),
+            _mm256_sub_pd(y, oy),
+            _mm256_sub_pd(z, oz),
+        ];
+        acc[0] = _mm256_add_pd(acc[0], w);
+        for c in 0..3 {
+            acc[c + 1] = _mm256_add_pd(acc[c + 1], _mm256_mul_pd(w, d[c]));
         }
-        (sw, sx)
+    };
+    let quads = nb.chunks_exact(4);
+    let rest = quads.remainder();
+    for (q, wq) in quads.zip(w.chunks_exact(4)) {
+        // SAFETY: four floats of a chunk of four.
+        let wq = _mm256_cvtps_pd(_mm_loadu_ps(wq.as_ptr()));
+        quad([q[0], q[1], q[2], q[3]].map(|j| &positions[j as usize]), wq);
     }
+    if !rest.is_empty() {
+        let base = len - rest.len();
+        let wq: [f32; 4] = std::array::from_fn(|l| if l < rest.len() { w[base + l] } else { 0.0 });
+        // SAFETY: four floats of a `[f32; 4]`.
+        let wq = _mm256_cvtps_pd(_mm_loadu_ps(wq.as_ptr()));
+        quad(
+            std::array::from_fn(|l| rest.get(l).map_or(&o, |&j| &positions[j as usize])),
+            wq,
+        );
+    }
+    let mut l = [[0.0f64; 4]; 4];
+    for (v, a) in l.iter_mut().zip(acc) {
+        // SAFETY: four `f64` into a `[f64; 4]`.
+        _mm256_storeu_pd(v.as_mut_ptr(), a);
+    }
+    let t = l.map(|v| (v[0] + v[1]) + (v[2] + v[3]));
+    (t[0], [t[1], t[2], t[3]])
 }
 
 /// Lanes of the weight sums: one AVX register of f32, two SSE registers.
