@@ -595,7 +595,10 @@ impl<'a> NeighborIndex<'a> {
                 radius2: vec![0.0; queries.len()],
             };
         }
-        if queries.len() >= GRID_MIN_QUERIES {
+        // A grid already laid for this k serves any number of queries (a
+        // tile's halo rings after its interior).
+        let grid_ready = matches!(self.grid.get(), Some((gk, Some(_))) if *gk == k);
+        if queries.len() >= GRID_MIN_QUERIES || grid_ready {
             if let Some(graph) = self.graph_by_grid(queries, k) {
                 return graph;
             }
@@ -618,8 +621,8 @@ impl<'a> NeighborIndex<'a> {
     }
 }
 
-/// Below this many queries the grid does not pay for itself: they go
-/// through blocks of tree queries. (The noise estimate's sample of about
+/// Below this many queries the grid does not pay for itself, unless it is
+/// laid already: they go through blocks of tree queries. (The noise estimate's sample of about
 /// 4 000 scattered points took 451 M instructions on fandisk through the
 /// tree, 503 M through the grid.)
 const GRID_MIN_QUERIES: usize = 4096;
@@ -1079,12 +1082,16 @@ mod tests {
                 let g = index.graph(k);
                 let again = index.graph(k);
                 assert_eq!(again.neighbors, g.neighbors, "{isa:?} k={k}");
-                // The tree blocks answer fewer queries than the grid takes.
+                // Fewer queries than the grid takes: the tree blocks answer
+                // them on an index without a grid, the grid laid already on
+                // this one.
+                let fresh = NeighborIndex::new(&pts, &ids).with_isa(isa);
                 for part in every.chunks(GRID_MIN_QUERIES - 1) {
-                    let t = index.graph_of(part, k);
-                    for (row, &i) in part.iter().enumerate() {
-                        assert_eq!(t.of(row), g.of(i as usize), "{isa:?} k={k} i={i}");
-                        assert_eq!(t.radius2[row], g.radius2[i as usize]);
+                    for t in [fresh.graph_of(part, k), index.graph_of(part, k)] {
+                        for (row, &i) in part.iter().enumerate() {
+                            assert_eq!(t.of(row), g.of(i as usize), "{isa:?} k={k} i={i}");
+                            assert_eq!(t.radius2[row], g.radius2[i as usize]);
+                        }
                     }
                 }
                 let s = index.graph_of(&scrambled, k);
