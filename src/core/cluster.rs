@@ -374,7 +374,14 @@ impl Segments {
             .map(|_| AtomicU64::new(u64::MAX))
             .collect();
         roots.par_iter().zip(ids).for_each(|(&r, &id)| {
-            smallest[r as usize].fetch_min(id, Ordering::Relaxed);
+            // Read first: in a large component almost every point finds a
+            // smaller id there already, and the read leaves the root's
+            // cache line shared between the threads where a read-modify-
+            // write would bounce it from core to core at every point.
+            let s = &smallest[r as usize];
+            if id < s.load(Ordering::Relaxed) {
+                s.fetch_min(id, Ordering::Relaxed);
+            }
         });
         roots
             .par_iter()
