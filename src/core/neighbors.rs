@@ -653,6 +653,50 @@ const CELL_LEEWAY: f64 = 1.1;
 /// none).
 const SIZING_STRIDE: usize = 16;
 
+/// The rows of a graph under construction, written from several tasks,
+/// each row by exactly one (see [`NeighborIndex::graph_by_grid`]).
+struct RowWriter {
+    neighbors: *mut u32,
+    radius2: *mut f64,
+    k: usize,
+    rows: usize,
+}
+
+// SAFETY: the pointers are only written through `write`, whose callers
+// guarantee that no row is written twice.
+unsafe impl Sync for RowWriter {}
+unsafe impl Send for RowWriter {}
+
+impl RowWriter {
+    fn new(neighbors: &mut [u32], radius2: &mut [f64], k: usize) -> RowWriter {
+        assert_eq!(neighbors.len(), radius2.len() * k);
+        RowWriter {
+            neighbors: neighbors.as_mut_ptr(),
+            radius2: radius2.as_mut_ptr(),
+            k,
+            rows: radius2.len(),
+        }
+    }
+
+    /// Writes row `row`.
+    ///
+    /// # Safety
+    /// No other call, on any thread, may write the same row, and the slices
+    /// given to [`RowWriter::new`] must outlive every call.
+    unsafe fn write(&self, row: usize, nb: &[u32], r2: f64) {
+        assert!(
+            row < self.rows && nb.len() == self.k,
+            "a row inside the graph"
+        );
+        // SAFETY: inside the slices (asserted), and this row is written by
+        // this call alone (the caller's guarantee).
+        unsafe {
+            std::ptr::copy_nonoverlapping(nb.as_ptr(), self.neighbors.add(row * self.k), self.k);
+            *self.radius2.add(row) = r2;
+        }
+    }
+}
+
 /// Per-thread state of the grid path: the query scratch, the cube's row
 /// ranges, the chunk's query indices and its unsettled slots (with where
 /// their cube's first row began).
@@ -816,33 +860,34 @@ impl NeighborIndex<'_> {
             order.par_sort_unstable();
             order
         };
-        let mut sorted_nb = vec![0u32; queries.len() * k];
-        let mut sorted_r2 = vec![0.0f64; queries.len()];
-        sorted_nb
-            .par_chunks_mut(GRID_CHUNK * k)
-            .zip(sorted_r2.par_chunks_mut(GRID_CHUNK))
-            .zip(order.par_chunks(GRID_CHUNK))
-            .for_each_init(
-                || (self.scratch(), Vec::new(), Vec::new(), Vec::new()),
-                |state, ((out, r2), ord)| self.grid_chunk(grid, queries, ord, out, r2, state),
-            );
-
-        // Back to the order of `queries`.
-        let mut position = vec![0u32; queries.len()];
-        for (p, &(_, row)) in order.iter().enumerate() {
-            position[row as usize] = p as u32;
-        }
+        // Each task answers its queries into buffers of its own, in cell
+        // order, and writes them to their rows: no graph-sized copy in cell
+        // order to permute afterwards (on a 1 M-point sphere at k = 12 the
+        // permutation took 6 % of the graph's time).
         let mut neighbors = vec![0u32; queries.len() * k];
         let mut radius2 = vec![0.0f64; queries.len()];
-        neighbors
-            .par_chunks_mut(k)
-            .zip(radius2.par_iter_mut())
-            .zip(position.par_iter())
-            .for_each(|((row, r2), &p)| {
-                let p = p as usize;
-                row.copy_from_slice(&sorted_nb[p * k..(p + 1) * k]);
-                *r2 = sorted_r2[p];
-            });
+        let rows_out = RowWriter::new(&mut neighbors, &mut radius2, k);
+        order.par_chunks(GRID_CHUNK).for_each_init(
+            || {
+                (
+                    (self.scratch(), Vec::new(), Vec::new(), Vec::new()),
+                    Vec::new(),
+                    Vec::new(),
+                )
+            },
+            |(state, out, r2), ord| {
+                out.resize(ord.len() * k, 0);
+                r2.resize(ord.len(), 0.0);
+                self.grid_chunk(grid, queries, ord, out, r2, state);
+                for (s, &(_, row)) in ord.iter().enumerate() {
+                    // SAFETY: `order` holds each row of `queries` exactly
+                    // once (it is made from `0..queries.len()`, or from the
+                    // grid's points, a permutation of all of them when
+                    // `all`), so no two writes in any task share a row.
+                    unsafe { rows_out.write(row as usize, &out[s * k..(s + 1) * k], r2[s]) };
+                }
+            },
+        );
         Some(KnnGraph {
             k,
             neighbors,
