@@ -397,13 +397,7 @@ mod tests {
 
     #[test]
     fn vectorised_pairwise_test_gives_the_flags_of_similar_on_every_isa() {
-        let mut x = 7u64;
-        let mut rnd = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = crate::core::test_rng::unit(7);
         let (n, k) = (2000usize, 13usize);
         // Normals of both signs near each other, some exactly opposite, and
         // NaN curvature now and then: every branch of `similar`.
@@ -454,13 +448,7 @@ mod tests {
 
     #[test]
     fn labels_are_the_smallest_id_of_each_component_in_any_thread_count() {
-        let mut x = 99u64;
-        let mut rnd = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
-        };
+        let mut rnd = crate::core::test_rng::bits(99);
         let (n, k) = (3000usize, 6usize);
         let graph = KnnGraph {
             k,

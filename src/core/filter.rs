@@ -456,13 +456,7 @@ mod tests {
     /// A noisy cube surface (flat faces, sharp edges and corners): every
     /// branch of the kernels is met.
     fn noisy_cube(n: usize, sigma: f64) -> Vec<Vec3> {
-        let mut x = 0x2545_f491_4f6c_dd1du64;
-        let mut uniform = move || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut uniform = crate::core::test_rng::unit(0x2545_f491_4f6c_dd1d);
         (0..n)
             .map(|i| {
                 let (a, b) = (uniform(), uniform());

@@ -857,13 +857,8 @@ mod tests {
 
     #[test]
     fn random_matrices_agree_with_jacobi() {
-        let mut x = 12345u64;
-        let mut next = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut unit = crate::core::test_rng::unit(12345);
+        let mut next = || unit() - 0.5;
         for _ in 0..2000 {
             // Random PSD matrix B^T B.
             let b: [[f64; 3]; 3] = [

@@ -32,6 +32,27 @@ pub mod noise;
 pub mod params;
 pub mod range;
 
+/// Seeded xorshift64 sequences for the unit tests: reproducible random
+/// input, the same generator in every module's tests.
+#[cfg(test)]
+pub(crate) mod test_rng {
+    /// The raw xorshift64 sequence from `seed` (which must not be 0).
+    pub fn bits(mut x: u64) -> impl FnMut() -> u64 {
+        move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        }
+    }
+
+    /// Uniform values in [0, 1): the top 53 bits of [`bits`].
+    pub fn unit(seed: u64) -> impl FnMut() -> f64 {
+        let mut bits = bits(seed);
+        move || (bits() >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
 use cluster::{InfluenceRegions, ModeSimilarity, Segments};
 use filter::Trilateral;
 use geom::Vec3;

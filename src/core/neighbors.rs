@@ -1054,14 +1054,10 @@ mod tests {
         }
     }
 
-    /// A seeded xorshift: uniform values in [-0.5, 0.5).
-    fn jitter(mut x: u64) -> impl FnMut() -> f64 {
-        move || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        }
+    /// Uniform values in [-0.5, 0.5), seeded.
+    fn jitter(seed: u64) -> impl FnMut() -> f64 {
+        let mut unit = crate::core::test_rng::unit(seed);
+        move || unit() - 0.5
     }
 
     #[test]

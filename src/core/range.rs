@@ -615,13 +615,7 @@ mod tests {
 
     #[test]
     fn bandwidth_terms_are_the_same_on_every_isa() {
-        let mut x = 5u64;
-        let mut rnd = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = crate::core::test_rng::unit(5);
         let n = 3000usize;
         let ranges: Vec<Range> = (0..n)
             .map(|i| Range {

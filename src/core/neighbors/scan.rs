@@ -131,13 +131,7 @@ mod tests {
     fn every_path_keeps_the_same_keys_and_distances() {
         // Lengths around multiples of four, the query among the candidates
         // or not, thresholds that keep none, some, all, or tie exactly.
-        let mut s = 11u64;
-        let mut rnd = || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = crate::core::test_rng::unit(11);
         for n in [0usize, 1, 3, 4, 5, 8, 13, 64, 67] {
             let mut b = Block::default();
             let pts: Vec<Vec3> = (0..n).map(|_| [rnd(), rnd(), rnd()]).collect();
