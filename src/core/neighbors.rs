@@ -653,6 +653,13 @@ const CELL_LEEWAY: f64 = 1.1;
 /// none).
 const SIZING_STRIDE: usize = 16;
 
+/// The median (the upper one of an even count) of squared radii, as a
+/// radius; `None` for none.
+fn median_radius(mut r2: Vec<f64>) -> Option<f64> {
+    r2.sort_unstable_by(f64::total_cmp);
+    Some(r2.get(r2.len() / 2)?.sqrt())
+}
+
 /// The rows of a graph under construction, written from several tasks,
 /// each row by exactly one (see [`NeighborIndex::graph_by_grid`]).
 struct RowWriter {
@@ -697,6 +704,11 @@ impl RowWriter {
     }
 }
 
+/// Points in a cube's row ranges.
+fn cube_len(ranges: &[std::ops::Range<usize>]) -> usize {
+    ranges.iter().map(|r| r.len()).sum()
+}
+
 /// Per-thread state of the grid path: the query scratch, the cube's row
 /// ranges, the chunk's query indices and its unsettled slots (with where
 /// their cube's first row began).
@@ -728,20 +740,18 @@ impl NeighborIndex<'_> {
         let step = (queries.len() / CELL_SAMPLE).max(1);
         let sample: Vec<u32> = queries.iter().step_by(step).copied().collect();
         if self.has_tree() {
-            let mut exact: Vec<f64> = sample
+            let exact = sample
                 .par_iter()
                 .map_init(
                     || (self.scratch(), vec![0u32; k]),
                     |(scratch, row), &i| self.query(i as usize, row, scratch),
                 )
                 .collect();
-            exact.sort_unstable_by(f64::total_cmp);
-            let median = exact.get(exact.len() / 2)?.sqrt();
-            return Grid::new(&self.rotated, CELL_FACTOR * median);
+            return Grid::new(&self.rotated, CELL_FACTOR * median_radius(exact)?);
         }
         let estimate = CELL_LEEWAY * self.estimated_knn_radius(&sample, k)?;
         let grid = Grid::new(&self.rotated, CELL_FACTOR * estimate)?;
-        let mut exact: Vec<f64> = sample
+        let exact = sample
             .par_iter()
             .map_init(
                 || (self.scratch(), vec![0u32; k], Vec::new()),
@@ -753,8 +763,7 @@ impl NeighborIndex<'_> {
                 },
             )
             .collect();
-        exact.sort_unstable_by(f64::total_cmp);
-        let median = exact.get(exact.len() / 2)?.sqrt();
+        let median = median_radius(exact)?;
         if CELL_TOLERANCE.contains(&(median / estimate)) {
             return Some(grid);
         }
@@ -780,7 +789,7 @@ impl NeighborIndex<'_> {
         let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&sub).ok()?;
         let ask = NonZeroUsize::new((k + 1).min(sub.len()))?;
         let k_low = (k / 4).max(1);
-        let (mut high, mut low): (Vec<f64>, Vec<f64>) = sample
+        let (high, low): (Vec<f64>, Vec<f64>) = sample
             .par_iter()
             .map_init(
                 || tree.create_scratch::<SquaredEuclidean<f64>>(),
@@ -801,10 +810,7 @@ impl NeighborIndex<'_> {
                 },
             )
             .unzip();
-        high.sort_unstable_by(f64::total_cmp);
-        low.sort_unstable_by(f64::total_cmp);
-        let r_high = high.get(high.len() / 2)?.sqrt();
-        let r_low = low.get(low.len() / 2)?.sqrt();
+        let (r_high, r_low) = (median_radius(high)?, median_radius(low)?);
         if stride == 1 {
             return Some(r_high);
         }
@@ -820,8 +826,9 @@ impl NeighborIndex<'_> {
     /// [`NeighborIndex::graph_of`] with the shared candidates of each block
     /// from a [`Grid`]: the queries are taken cell by cell, each cell's
     /// queries answered together from the 3 × 3 × 3 cells around it, and
-    /// those the cube does not settle from the tree, one by one. `None`
-    /// when no grid can be laid over the region.
+    /// those the cube does not settle one by one (see
+    /// [`NeighborIndex::grid_chunk`]). `None` when no grid can be laid over
+    /// the region.
     fn graph_by_grid(&self, queries: &[u32], k: usize) -> Option<KnnGraph> {
         // The grid of the first k asked for is kept: a tile asks for the
         // same k once per ring of its halo, and rebuilding the grid (a sort
@@ -898,7 +905,7 @@ impl NeighborIndex<'_> {
     /// One task of [`NeighborIndex::graph_by_grid`]: the queries `ord` (cell
     /// key, row of `queries`), in key order, into `out` and `r2` in the
     /// same order; each cell's queries from its cube, the unsettled ones
-    /// from the tree.
+    /// from wider cubes, or from the tree when it is built already.
     fn grid_chunk(
         &self,
         grid: &Grid,
@@ -920,12 +927,9 @@ impl NeighborIndex<'_> {
             let end = start + ord[start..].partition_point(|e| e.0 == cell_key);
             let c = grid.cell_of(self.rotated[rows[start] as usize]);
             grid.neighbourhood(c, &mut cursors, ranges);
-            let candidates: usize = ranges.iter().map(|r| r.len()).sum();
+            let candidates = cube_len(ranges);
             if candidates <= cube_max {
-                let cube = ranges.iter().flat_map(|r| &grid.points()[r.clone()]);
-                scratch
-                    .4
-                    .fill(candidates, cube.copied(), &self.rotated, self.ids);
+                self.fill_from_cube(&mut scratch.4, grid, ranges, candidates);
                 let unsettled = self.settle_from_block(
                     &rows[start..end],
                     &mut out[start * k..end * k],
@@ -955,6 +959,19 @@ impl NeighborIndex<'_> {
         }
     }
 
+    /// Makes the points of a cube of `grid` (its row `ranges`, holding
+    /// `candidates` points) the shared candidates of `block`.
+    fn fill_from_cube(
+        &self,
+        block: &mut Block,
+        grid: &Grid,
+        ranges: &[std::ops::Range<usize>],
+        candidates: usize,
+    ) {
+        let cube = ranges.iter().flat_map(|r| &grid.points()[r.clone()]);
+        block.fill(candidates, cube.copied(), &self.rotated, self.ids);
+    }
+
     /// `N_k(i)` for one query from the `(2w + 1)³` cubes of cells around
     /// its own, w from `w_first` to [`WIDER_MAX`] (`from` is a position in
     /// the grid's keys near its cube's), and from the tree when they fall
@@ -975,15 +992,12 @@ impl NeighborIndex<'_> {
         let c = grid.cell_of(self.rotated[i as usize]);
         for w in w_first..=WIDER_MAX {
             grid.cube(c, w, from, ranges);
-            let candidates: usize = ranges.iter().map(|r| r.len()).sum();
-            // Cubes grow with w²on a surface: so does the bound.
+            let candidates = cube_len(ranges);
+            // Cubes grow with w² on a surface: so does the bound.
             if candidates > CUBE_MAX_PER_K * (k + 1) * (w * w) as usize {
                 break;
             }
-            let cube = ranges.iter().flat_map(|r| &grid.points()[r.clone()]);
-            scratch
-                .4
-                .fill(candidates, cube.copied(), &self.rotated, self.ids);
+            self.fill_from_cube(&mut scratch.4, grid, ranges, candidates);
             let mut r2 = [0.0];
             let unsettled =
                 self.settle_from_block(&[i], out, &mut r2, scratch, |q| grid.covered(q, c, w));
