@@ -13,8 +13,6 @@ use super::meanshift::Mode;
 use super::neighbors::KnnGraph;
 use super::params::Clustering;
 use super::range::Bandwidth;
-#[cfg(target_arch = "x86_64")]
-use super::range::{columns3, rows4};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 
@@ -183,8 +181,8 @@ impl ModeSimilarity {
         let mut out = flags.chunks_exact_mut(4);
         for (q, f) in quads.zip(&mut out) {
             let m = [q[0], q[1], q[2], q[3]].map(|j| &modes[j as usize]);
-            let [x0, x1, x2] = columns3(m.map(|m| &m.x));
-            let [bx, by, bz, bh] = rows4(m.map(|m| m.range.as_row()));
+            let [x0, x1, x2] = geom::columns3(m.map(|m| &m.x));
+            let [bx, by, bz, bh] = geom::rows4(m.map(|m| m.range.as_row()));
             let dn2 = geom::aligned_dist2_pd([a0, a1, a2], [bx, by, bz]);
             let dh = _mm256_sub_pd(ah, bh);
             let rho2 = _mm256_add_pd(

@@ -316,6 +316,66 @@ pub(crate) fn dot3_pd(
     )
 }
 
+/// Four rows of four `f64` (at `rows[0..4]`) transposed into four columns:
+/// lane `l` of column `c` is `rows[l][c]`. Loads only, no arithmetic.
+///
+/// # Safety
+/// The CPU must have AVX2 (the callers are compiled for it).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(crate) fn rows4(rows: [&[f64; 4]; 4]) -> [std::arch::x86_64::__m256d; 4] {
+    use std::arch::x86_64::*;
+    // Rows 0 and 2 share a register (low and high half), as do rows 1 and
+    // 3; an unpack then puts the four lanes of one column together.
+    let [r0, r1, r2, r3] = rows.map(|r| r.as_ptr());
+    // SAFETY: every load reads two `f64` at offset 0 or 2 of a `[f64; 4]`.
+    let (u0, u1, v0, v1) = unsafe {
+        (
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(r0)), _mm_loadu_pd(r2)),
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(r1)), _mm_loadu_pd(r3)),
+            _mm256_insertf128_pd::<1>(
+                _mm256_castpd128_pd256(_mm_loadu_pd(r0.add(2))),
+                _mm_loadu_pd(r2.add(2)),
+            ),
+            _mm256_insertf128_pd::<1>(
+                _mm256_castpd128_pd256(_mm_loadu_pd(r1.add(2))),
+                _mm_loadu_pd(r3.add(2)),
+            ),
+        )
+    };
+    [
+        _mm256_unpacklo_pd(u0, u1),
+        _mm256_unpackhi_pd(u0, u1),
+        _mm256_unpacklo_pd(v0, v1),
+        _mm256_unpackhi_pd(v0, v1),
+    ]
+}
+
+/// The columns x, y, z of four points (lane `l` is point `l`): x and y
+/// through two 128-bit halves and an unpack, z from four scalars.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(crate) fn columns3(p: [&Vec3; 4]) -> [std::arch::x86_64::__m256d; 3] {
+    use std::arch::x86_64::*;
+    let [p0, p1, p2, p3] = p.map(|p| p.as_ptr());
+    // SAFETY: two `f64` at offset 0, or one at offset 2, of a `[f64; 3]`.
+    unsafe {
+        let u0 =
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(p0)), _mm_loadu_pd(p2));
+        let u1 =
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(p1)), _mm_loadu_pd(p3));
+        let z01 = _mm_unpacklo_pd(_mm_load_sd(p0.add(2)), _mm_load_sd(p1.add(2)));
+        let z23 = _mm_unpacklo_pd(_mm_load_sd(p2.add(2)), _mm_load_sd(p3.add(2)));
+        [
+            _mm256_unpacklo_pd(u0, u1),
+            _mm256_unpackhi_pd(u0, u1),
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(z01), z23),
+        ]
+    }
+}
+
 /// `|a - aligned(b, a)|²` per lane of four doubles: [`aligned`] flips `b`
 /// where `a · b < 0` (not for NaN), then [`dot3_pd`] of the difference.
 #[cfg(target_arch = "x86_64")]

@@ -11,8 +11,6 @@
 use super::geom::{self, Isa, Lanes, Vec3};
 use super::neighbors::KnnGraph;
 use super::params::Kernel;
-#[cfg(target_arch = "x86_64")]
-use super::range::columns3;
 use super::range::{Bandwidth, Range};
 use rayon::prelude::*;
 
@@ -340,7 +338,7 @@ unsafe fn spatial_sums_avx2(positions: &[Vec3], o: Vec3, nb: &[u32], w: &[f32]) 
     let [ox, oy, oz] = o.map(|v| _mm256_set1_pd(v));
     let mut acc = [_mm256_setzero_pd(); 4];
     let mut quad = |p: [&Vec3; 4], w: __m256d| {
-        let [x, y, z] = columns3(p);
+        let [x, y, z] = geom::columns3(p);
         let d = [
             _mm256_sub_pd(x, ox),
             _mm256_sub_pd(y, oy),

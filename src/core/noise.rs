@@ -102,7 +102,7 @@ fn largest_in_plane_avx2(positions: &[Vec3], vi: Vec3, n: Vec3, nb: &[u32]) -> f
     let quads = nb.chunks_exact(4);
     let rest = quads.remainder();
     for q in quads {
-        let [x, y, z] = range::columns3([q[0], q[1], q[2], q[3]].map(|j| &positions[j as usize]));
+        let [x, y, z] = geom::columns3([q[0], q[1], q[2], q[3]].map(|j| &positions[j as usize]));
         let (dx, dy, dz) = (
             _mm256_sub_pd(x, ox),
             _mm256_sub_pd(y, oy),

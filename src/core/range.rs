@@ -12,7 +12,7 @@ use rayon::prelude::*;
 /// surface variation.
 ///
 /// `repr(C)`: four `f64` in the order `n[0], n[1], n[2], h`, which the
-/// vectorised loops load as one row of four lanes (see [`rows4`]).
+/// vectorised loops load as one row of four lanes (see [`geom::rows4`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[repr(C)]
 pub struct Range {
@@ -41,43 +41,6 @@ impl Bandwidth {
         let dh = a.h - b.h;
         dn2 / (self.normal * self.normal) + dh * dh / (self.curvature * self.curvature)
     }
-}
-
-/// Four rows of four `f64` (at `rows[0..4]`) transposed into four columns:
-/// lane `l` of column `c` is `rows[l][c]`. Loads only, no arithmetic.
-///
-/// # Safety
-/// The CPU must have AVX2 (the callers are compiled for it).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[inline]
-pub(crate) fn rows4(rows: [&[f64; 4]; 4]) -> [std::arch::x86_64::__m256d; 4] {
-    use std::arch::x86_64::*;
-    // Rows 0 and 2 share a register (low and high half), as do rows 1 and
-    // 3; an unpack then puts the four lanes of one column together.
-    // SAFETY: every load reads two `f64` at offset 0 or 2 of a `[f64; 4]`.
-    let [r0, r1, r2, r3] = rows.map(|r| r.as_ptr());
-    // SAFETY: every load reads two `f64` at offset 0 or 2 of a `[f64; 4]`.
-    let (u0, u1, v0, v1) = unsafe {
-        (
-            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(r0)), _mm_loadu_pd(r2)),
-            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(r1)), _mm_loadu_pd(r3)),
-            _mm256_insertf128_pd::<1>(
-                _mm256_castpd128_pd256(_mm_loadu_pd(r0.add(2))),
-                _mm_loadu_pd(r2.add(2)),
-            ),
-            _mm256_insertf128_pd::<1>(
-                _mm256_castpd128_pd256(_mm_loadu_pd(r1.add(2))),
-                _mm_loadu_pd(r3.add(2)),
-            ),
-        )
-    };
-    [
-        _mm256_unpacklo_pd(u0, u1),
-        _mm256_unpackhi_pd(u0, u1),
-        _mm256_unpacklo_pd(v0, v1),
-        _mm256_unpackhi_pd(v0, v1),
-    ]
 }
 
 impl Range {
@@ -159,30 +122,6 @@ fn sums_lanes(positions: &[Vec3], o: Vec3, neighbors: &[u32]) -> Sums {
     sums_of_lanes(&l)
 }
 
-/// The columns x, y, z of four points (lane `l` is point `l`): x and y
-/// through two 128-bit halves and an unpack, z from four scalars.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[inline]
-pub(crate) fn columns3(p: [&Vec3; 4]) -> [std::arch::x86_64::__m256d; 3] {
-    use std::arch::x86_64::*;
-    let [p0, p1, p2, p3] = p.map(|p| p.as_ptr());
-    // SAFETY: two `f64` at offset 0, or one at offset 2, of a `[f64; 3]`.
-    unsafe {
-        let u0 =
-            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(p0)), _mm_loadu_pd(p2));
-        let u1 =
-            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(_mm_loadu_pd(p1)), _mm_loadu_pd(p3));
-        let z01 = _mm_unpacklo_pd(_mm_load_sd(p0.add(2)), _mm_load_sd(p1.add(2)));
-        let z23 = _mm_unpacklo_pd(_mm_load_sd(p2.add(2)), _mm_load_sd(p3.add(2)));
-        [
-            _mm256_unpacklo_pd(u0, u1),
-            _mm256_unpackhi_pd(u0, u1),
-            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(z01), z23),
-        ]
-    }
-}
-
 /// [`sums_lanes`] four neighbours at a time, the same operations lane by
 /// lane. A last, partial quad is filled with the centre itself: `d = +0`,
 /// every term `+0`, and adding `+0` leaves a sum unchanged (a lane sum
@@ -194,7 +133,7 @@ fn sums_avx2(positions: &[Vec3], o: Vec3, neighbors: &[u32]) -> Sums {
     let [ox, oy, oz] = o.map(|v| _mm256_set1_pd(v));
     let mut acc = [_mm256_setzero_pd(); 10];
     let mut quad = |p: [&Vec3; 4]| {
-        let [x, y, z] = columns3(p);
+        let [x, y, z] = geom::columns3(p);
         let (dx, dy, dz) = (
             _mm256_sub_pd(x, ox),
             _mm256_sub_pd(y, oy),
@@ -485,7 +424,8 @@ fn largest_differences_avx2(ranges: &[Range], i: usize, nb: &[u32]) -> (f64, f64
     let quads = nb.chunks_exact(4);
     let rest = quads.remainder();
     for q in quads {
-        let [bx, by, bz, bh] = rows4([q[0], q[1], q[2], q[3]].map(|j| ranges[j as usize].as_row()));
+        let [bx, by, bz, bh] =
+            geom::rows4([q[0], q[1], q[2], q[3]].map(|j| ranges[j as usize].as_row()));
         let n2 = geom::aligned_dist2_pd([a0, a1, a2], [bx, by, bz]);
         vn = _mm256_max_pd(n2, vn);
         vh = _mm256_max_pd(_mm256_and_pd(_mm256_sub_pd(ah, bh), abs_mask), vh);
