@@ -299,6 +299,18 @@ impl Lanes for Sse8 {
     }
 }
 
+/// The largest of the four lanes of `v` and 0, taken as `f64::max` takes
+/// it (a NaN lane is passed over): the end of a vectorised running maximum.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+pub(crate) fn max_lanes_pd(v: std::arch::x86_64::__m256d) -> f64 {
+    let mut l = [0.0f64; 4];
+    // SAFETY: four `f64` into a `[f64; 4]`.
+    unsafe { std::arch::x86_64::_mm256_storeu_pd(l.as_mut_ptr(), v) };
+    l.iter().fold(0.0f64, |m, &x| m.max(x))
+}
+
 /// `a · b` per lane of four doubles, as `(a0 b0 + a1 b1) + a2 b2`: the
 /// order of the scalar `dot`, so the bits are the same. The one form of the
 /// dot products and squared distances of the AVX2 step kernels.

@@ -108,15 +108,11 @@ fn largest_in_plane_avx2(positions: &[Vec3], vi: Vec3, n: Vec3, nb: &[u32]) -> f
             _mm256_sub_pd(y, oy),
             _mm256_sub_pd(z, oz),
         );
-        let t = crate::core::geom::dot3_pd([dx, dy, dz], [n0, n1, n2]);
-        let d2 = crate::core::geom::dot3_pd([dx, dy, dz], [dx, dy, dz]);
+        let t = geom::dot3_pd([dx, dy, dz], [n0, n1, n2]);
+        let d2 = geom::dot3_pd([dx, dy, dz], [dx, dy, dz]);
         m = _mm256_max_pd(_mm256_sub_pd(d2, _mm256_mul_pd(t, t)), m);
     }
-    let mut l = [0.0f64; 4];
-    // SAFETY: four `f64` into a `[f64; 4]`.
-    unsafe { _mm256_storeu_pd(l.as_mut_ptr(), m) };
-    let start = l.iter().fold(0.0f64, |m, &v| m.max(v));
-    largest_in_plane(positions, vi, n, rest, start)
+    largest_in_plane(positions, vi, n, rest, geom::max_lanes_pd(m))
 }
 
 /// Median of a list (sorted in place); the mean of the middle two for an

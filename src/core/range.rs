@@ -430,16 +430,7 @@ fn largest_differences_avx2(ranges: &[Range], i: usize, nb: &[u32]) -> (f64, f64
         vn = _mm256_max_pd(n2, vn);
         vh = _mm256_max_pd(_mm256_and_pd(_mm256_sub_pd(ah, bh), abs_mask), vh);
     }
-    let (mut ln, mut lh) = ([0.0f64; 4], [0.0f64; 4]);
-    // SAFETY: each store writes four `f64` into a `[f64; 4]`.
-    unsafe {
-        _mm256_storeu_pd(ln.as_mut_ptr(), vn);
-        _mm256_storeu_pd(lh.as_mut_ptr(), vh);
-    }
-    let start = (
-        ln.iter().fold(0.0f64, |m, &v| m.max(v)),
-        lh.iter().fold(0.0f64, |m, &v| m.max(v)),
-    );
+    let start = (geom::max_lanes_pd(vn), geom::max_lanes_pd(vh));
     largest_differences(ranges, ri, rest, start)
 }
 
