@@ -122,9 +122,13 @@ type Scratch = (
     Option<kiddo::QueryScratch<kiddo::Eytzinger, f64, 3>>,
     Vec<Cand>,
     f64,
-    (Vec<u64>, Vec<Cand>),
+    SortBuf,
     Block,
 );
+
+/// The buffers of [`smallest_sorted`]: sort keys, the candidates kept, and
+/// the scratch of [`scan::sort_distinct`].
+type SortBuf = (Vec<u64>, Vec<Cand>, Vec<u64>);
 
 /// Queries answered together from one shared candidate set (see
 /// [`NeighborIndex::query_block`]). Measured on a noisy sphere of 100 000
@@ -207,8 +211,8 @@ const IDX_MASK: u64 = (1 << IDX_BITS) - 1;
 /// 2^-32 of each other, never reorder them; an insertion pass with the full
 /// key then fixes the order inside such groups, and the selection keeps
 /// every candidate whose truncated key ties with the k-th.
-fn smallest_sorted(cand: &mut Vec<Cand>, k: usize, buf: &mut (Vec<u64>, Vec<Cand>)) {
-    let (keys, out) = buf;
+fn smallest_sorted(isa: Isa, cand: &mut Vec<Cand>, k: usize, buf: &mut SortBuf) {
+    let (keys, out, padded) = buf;
     if cand.len() > IDX_MASK as usize {
         if cand.len() > k {
             cand.select_nth_unstable_by(k - 1, by_key);
@@ -219,7 +223,7 @@ fn smallest_sorted(cand: &mut Vec<Cand>, k: usize, buf: &mut (Vec<u64>, Vec<Cand
     }
     keys.clear();
     keys.extend(cand.iter().enumerate().map(|(i, c)| sort_key(c.0, i)));
-    smallest_of_keys(keys, k, |j| cand[j], out);
+    smallest_of_keys(isa, keys, k, |j| cand[j], (out, padded));
     std::mem::swap(cand, out);
 }
 
@@ -232,13 +236,20 @@ fn sort_key(d2: f64, pos: usize) -> u64 {
 
 /// Up to this many keys, [`smallest_of_keys`] sorts them all rather than
 /// selecting first. (A counting sort on the distances, which are close to
-/// uniform in d², was no faster at k = 68.)
+/// uniform in d², was no faster at k = 68; nor was a bucket sort with as
+/// many buckets as keys, linear in d².)
 const SORT_ALL_MAX: usize = 48;
 
 /// The core of [`smallest_sorted`]: `keys` are [`sort_key`]s of candidates
 /// `get(pos)`; leaves the `k` smallest candidates by [`by_key`] in `out`.
 #[inline(always)]
-fn smallest_of_keys(keys: &mut [u64], k: usize, get: impl Fn(usize) -> Cand, out: &mut Vec<Cand>) {
+fn smallest_of_keys(
+    isa: Isa,
+    keys: &mut [u64],
+    k: usize,
+    get: impl Fn(usize) -> Cand,
+    (out, padded): (&mut Vec<Cand>, &mut Vec<u64>),
+) {
     let mut len = keys.len();
     if len > SORT_ALL_MAX && k > 0 {
         keys.select_nth_unstable(k - 1);
@@ -252,7 +263,7 @@ fn smallest_of_keys(keys: &mut [u64], k: usize, get: impl Fn(usize) -> Cand, out
         }
     }
     let keys = &mut keys[..len];
-    keys.sort_unstable();
+    scan::sort_distinct(isa, keys, padded);
     if len > k && k > 0 {
         // Every key tied with the k-th (truncated) goes on to the exact
         // comparison below.
@@ -347,7 +358,7 @@ impl<'a> NeighborIndex<'a> {
             if cand.len() < k {
                 return false;
             }
-            smallest_sorted(cand, k, buf);
+            smallest_sorted(self.isa, cand, k, buf);
             cand[k - 1].0 < covered * (1.0 - SLACK)
         };
 
@@ -536,7 +547,7 @@ impl<'a> NeighborIndex<'a> {
             } else {
                 &[covered]
             };
-            let (keys, out_c) = &mut *buf;
+            let (keys, out_c, padded) = &mut *buf;
             let settled = thresholds.iter().any(|&t| {
                 // Distances as `query` computes them (the same expression,
                 // so the same bits), and the keys of the candidates within
@@ -552,7 +563,7 @@ impl<'a> NeighborIndex<'a> {
                 }
                 let bx = &*b;
                 let get = |j: usize| (bx.d2[j], bx.id[j], bx.local[j]);
-                smallest_of_keys(&mut keys[..m], k, get, out_c);
+                smallest_of_keys(self.isa, &mut keys[..m], k, get, (out_c, padded));
                 out_c[k - 1].0 < t * (1.0 - SLACK)
             });
             if settled {

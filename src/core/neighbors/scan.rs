@@ -123,9 +123,87 @@ unsafe fn scan_avx2(b: &mut Block, q: Vec3, i: u32, t: f64, keys: &mut [u64]) ->
     scan_from(b, q, i, t, keys, j, m)
 }
 
+/// Up to this many keys, [`sort_distinct`] sorts by rank on AVX2: its cost
+/// grows with the square of the count, a comparison sort's with a branch
+/// mispredicted at about every other comparison. (The graph at k = 12 of a
+/// 200 000-point noisy sphere, one thread, best of 12 alternating runs:
+/// 0.178 s with `sort_unstable`, 0.139 s by rank. A limit of 96, which
+/// took in the lists of about 85 keys at k = 68, made that graph slower.)
+pub(super) const RANK_SORT_MAX: usize = 32;
+
+/// Sorts `keys` ascending. They must be distinct and below 2^63 (the
+/// [`sort_key`]s of one list are: each holds its own position, and a
+/// non-negative distance leaves the top bit clear). `padded` is scratch.
+pub(super) fn sort_distinct(isa: Isa, keys: &mut [u64], padded: &mut Vec<u64>) {
+    match isa {
+        // SAFETY: `Isa::Avx2` is only ever detected (or listed as
+        // available) on a CPU that has AVX2.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 if keys.len() <= RANK_SORT_MAX => unsafe { rank_sort_avx2(keys, padded) },
+        _ => keys.sort_unstable(),
+    }
+}
+
+/// [`sort_distinct`] by counting, for each key, the keys below it (four
+/// comparisons per instruction, no branch on the data) and storing it at
+/// that rank: the ranks of distinct keys are a permutation.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn rank_sort_avx2(keys: &mut [u64], padded: &mut Vec<u64>) {
+    use std::arch::x86_64::*;
+    let n = keys.len();
+    let quads = n.div_ceil(4);
+    // Padding no key is above (every key is below 2^63 - 1).
+    padded.clear();
+    padded.extend_from_slice(keys);
+    padded.resize(4 * quads, i64::MAX as u64);
+    for &key in padded[..n].iter() {
+        let k = _mm256_set1_epi64x(key as i64);
+        let mut below = _mm256_setzero_si256();
+        for quad in padded.chunks_exact(4) {
+            // SAFETY: four u64 of a chunk of four.
+            let q = unsafe { _mm256_loadu_si256(quad.as_ptr() as *const __m256i) };
+            // Each lane below `key` adds -1 (all bits set), subtracted.
+            below = _mm256_sub_epi64(below, _mm256_cmpgt_epi64(k, q));
+        }
+        let two = _mm_add_epi64(
+            _mm256_castsi256_si128(below),
+            _mm256_extracti128_si256::<1>(below),
+        );
+        let rank = _mm_cvtsi128_si64(_mm_add_epi64(two, _mm_unpackhi_epi64(two, two)));
+        keys[rank as usize] = key;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_path_sorts_distinct_keys() {
+        // Lengths around multiples of four and the rank-sort limit, keys
+        // up to 2^63 - 2 (the largest a sort key can be).
+        let mut bits = crate::core::test_rng::bits(5);
+        let mut padded = Vec::new();
+        for n in [0usize, 1, 2, 3, 4, 5, 7, 16, 17, 31, 32, 33, 200] {
+            let mut keys: Vec<u64> = (0..n)
+                .map(|j| (bits() >> 1) & !super::super::IDX_MASK | j as u64)
+                .collect();
+            if n > 1 {
+                keys[1] = (i64::MAX as u64 - 1) & !super::super::IDX_MASK | 1;
+            }
+            let mut want = keys.clone();
+            want.sort_unstable();
+            for isa in Isa::available() {
+                let mut got = keys.clone();
+                sort_distinct(isa, &mut got, &mut padded);
+                assert_eq!(got, want, "{isa:?} n={n}");
+            }
+        }
+    }
 
     #[test]
     fn every_path_keeps_the_same_keys_and_distances() {
