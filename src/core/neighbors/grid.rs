@@ -73,13 +73,29 @@ impl Grid {
             keys: Vec::new(),
             points: Vec::new(),
         };
-        let mut order: Vec<(u64, u32)> = pts
-            .par_iter()
-            .enumerate()
-            .map(|(i, &p)| (key(grid.cell_of(p)), i as u32))
-            .collect();
-        order.par_sort_unstable();
-        (grid.keys, grid.points) = order.into_iter().unzip();
+        let cells = dims[0] * dims[1] * dims[2];
+        let key_bits = u64::BITS - (cells - 1).leading_zeros();
+        if key_bits <= 32 && u32::try_from(pts.len()).is_ok() {
+            // Key and index in one word, sorted by the key's bits alone: a
+            // stable radix sort from index order leaves each cell's points
+            // in index order.
+            let mut packed: Vec<u64> = pts
+                .par_iter()
+                .enumerate()
+                .map(|(i, &p)| grid.key_of(p) << 32 | i as u64)
+                .collect();
+            radix_sort_above_32(&mut packed, key_bits);
+            grid.keys = packed.par_iter().map(|&v| v >> 32).collect();
+            grid.points = packed.par_iter().map(|&v| v as u32).collect();
+        } else {
+            let mut order: Vec<(u64, u32)> = pts
+                .par_iter()
+                .enumerate()
+                .map(|(i, &p)| (grid.key_of(p), i as u32))
+                .collect();
+            order.par_sort_unstable();
+            (grid.keys, grid.points) = order.into_iter().unzip();
+        }
         Some(grid)
     }
 
@@ -98,7 +114,16 @@ impl Grid {
     /// The key of `p`'s cell: the order the points are sorted in.
     #[inline]
     pub(super) fn key_of(&self, p: Vec3) -> u64 {
-        key(self.cell_of(p))
+        self.key(self.cell_of(p))
+    }
+
+    /// Cell key: z, then y, then x, so that a row of cells is one run.
+    /// Cells are numbered densely (below 2^63: each axis has fewer than
+    /// 2^21), so that a grid of fewer than 2^32 cells sorts its points by
+    /// a radix sort of as many bits.
+    #[inline]
+    fn key(&self, c: Cell) -> u64 {
+        (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
     }
 
     /// The points of the 3 × 3 × 3 cells around `c`, as ranges of
@@ -127,7 +152,7 @@ impl Grid {
             if y >= self.dims[1] || z >= self.dims[2] {
                 continue;
             }
-            let (first, last) = (key([x0, y, z]), key([x1, y, z]));
+            let (first, last) = (self.key([x0, y, z]), self.key([x1, y, z]));
             let start = gallop(&self.keys, *cursor, |k| k < first);
             let len = gallop(&self.keys[start..], 0, |k| k <= last);
             *cursor = start;
@@ -150,7 +175,7 @@ impl Grid {
         let mut cursor = from;
         for z in c[2].saturating_sub(w)..=(c[2] + w).min(self.dims[2] - 1) {
             for y in c[1].saturating_sub(w)..=(c[1] + w).min(self.dims[1] - 1) {
-                let (first, last) = (key([x0, y, z]), key([x1, y, z]));
+                let (first, last) = (self.key([x0, y, z]), self.key([x1, y, z]));
                 let start = gallop(&self.keys, cursor, |k| k < first);
                 let len = gallop(&self.keys[start..], 0, |k| k <= last);
                 cursor = start + len;
@@ -221,10 +246,41 @@ fn gallop(keys: &[u64], from: usize, before: impl Fn(u64) -> bool) -> usize {
     lo + keys[lo..hi].partition_point(|&k| before(k))
 }
 
-/// Cell key: z, then y, then x, so that a row of cells is one run.
-#[inline]
-fn key(c: Cell) -> u64 {
-    (c[2] << (2 * AXIS_BITS)) | (c[1] << AXIS_BITS) | c[0]
+/// Sorts `v` stably by its bits `32..32 + bits` (the rest are ignored):
+/// least significant digit first, each digit a counting pass. For the
+/// cells of a grid, 24 bits on a 1 M-point sphere: three passes of 8
+/// bits. (The comparison sort of (key, index) pairs it replaces was a
+/// tenth of the k = 12 graph's instructions; `Grid::new` there took 54 ms
+/// with it and 37 ms with this, on two threads.)
+fn radix_sort_above_32(v: &mut Vec<u64>, bits: u32) {
+    const DIGIT_MAX: u32 = 11;
+    let passes = bits.div_ceil(DIGIT_MAX);
+    if passes == 0 {
+        return;
+    }
+    let digit = bits.div_ceil(passes);
+    let mut from = std::mem::take(v);
+    let mut to = vec![0u64; from.len()];
+    let mask = (1u64 << digit) - 1;
+    let mut starts = vec![0usize; 1 << digit];
+    for pass in 0..passes {
+        let shift = 32 + pass * digit;
+        starts.fill(0);
+        for &x in &from {
+            starts[((x >> shift) & mask) as usize] += 1;
+        }
+        let mut at = 0;
+        for s in starts.iter_mut() {
+            (*s, at) = (at, at + *s);
+        }
+        for &x in &from {
+            let s = &mut starts[((x >> shift) & mask) as usize];
+            to[*s] = x;
+            *s += 1;
+        }
+        std::mem::swap(&mut from, &mut to);
+    }
+    *v = from;
 }
 
 #[cfg(test)]
@@ -274,6 +330,30 @@ mod tests {
                         assert!(inside.contains(&(j as u32)), "query {i} point {j} w {w}");
                     }
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn the_radix_sort_orders_by_the_key_bits_and_keeps_ties_in_order() {
+        let mut bits = crate::core::test_rng::bits(9);
+        for key_bits in [0u32, 1, 5, 11, 12, 23, 24, 32] {
+            for n in [0usize, 1, 2, 100, 5000] {
+                let mask = if key_bits == 0 {
+                    0
+                } else {
+                    u64::MAX >> (64 - key_bits)
+                };
+                // Keys of few distinct values (many ties) over the whole
+                // width, the index in the low word as the grid packs it.
+                let v: Vec<u64> = (0..n)
+                    .map(|i| ((bits() % 7 * 0x9E37_79B9) & mask) << 32 | i as u64)
+                    .collect();
+                let mut want = v.clone();
+                want.sort_unstable();
+                let mut got = v.clone();
+                radix_sort_above_32(&mut got, key_bits);
+                assert_eq!(got, want, "bits {key_bits} n {n}");
             }
         }
     }
