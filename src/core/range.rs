@@ -187,6 +187,20 @@ fn pca_and_spacing(
     centre: usize,
     neighbors: &[u32],
 ) -> (Range, [f64; 3], f64) {
+    let (c, spacing) = covariance_and_spacing(isa, positions, centre, neighbors);
+    let (r, ev) = range_of_covariance(&c);
+    (r, ev, spacing)
+}
+
+/// The covariance `C_i` of Eq. 5 and the mean distance from the centre to
+/// its neighbours.
+#[inline(always)]
+fn covariance_and_spacing(
+    isa: Isa,
+    positions: &[Vec3],
+    centre: usize,
+    neighbors: &[u32],
+) -> (Sym3, f64) {
     let count = (neighbors.len() + 1) as f64;
     // Centre on v_i before summing: the covariance of points that are far
     // from the origin loses digits otherwise. With d = q - v_i (0 for v_i
@@ -209,7 +223,13 @@ fn pca_and_spacing(
         s2[4] - count * m[1] * m[2],
         s2[5] - count * m[2] * m[2],
     ];
-    let (r, ev) = match geom::sym3_eigen(&c) {
+    (c, spacing)
+}
+
+/// The range `(n_i, H_i)` (Eqs. 6, 7) and the eigenvalues of a covariance.
+#[inline(always)]
+fn range_of_covariance(c: &Sym3) -> (Range, [f64; 3]) {
+    match geom::sym3_eigen(c) {
         Some(e) => {
             let [l1, l2, l3] = e.values;
             let total = l1 + l2 + l3;
@@ -230,8 +250,7 @@ fn pca_and_spacing(
             },
             [0.0; 3],
         ),
-    };
-    (r, ev, spacing)
+    }
 }
 
 /// Step 1 for every point of the region: `p_i^r` from the current positions.
@@ -256,14 +275,33 @@ pub fn estimate_with_spacing_on(
     graph: &KnnGraph,
 ) -> (Vec<Range>, Vec<f64>) {
     assert!(Isa::available().contains(&isa), "{isa:?} not available");
-    (0..positions.len())
-        .into_par_iter()
-        .map(|i| {
-            let (r, _, s) = pca_and_spacing(isa, positions, i, graph.of(i));
-            (r, s)
-        })
-        .unzip()
+    let n = positions.len();
+    let mut ranges = vec![Range::default(); n];
+    let mut spacing = vec![0.0; n];
+    ranges
+        .par_chunks_mut(EIGEN_RUN)
+        .zip(spacing.par_chunks_mut(EIGEN_RUN))
+        .enumerate()
+        .for_each(|(chunk, (ranges, spacing))| {
+            // The covariances of a run of points first, then their
+            // eigen-decompositions: those are chains of divisions and
+            // square roots, and one after another, with no gathers of
+            // neighbours between them, the CPU overlaps them.
+            let first = chunk * EIGEN_RUN;
+            let mut c = [[0.0; 6]; EIGEN_RUN];
+            for (j, (c, s)) in c.iter_mut().zip(spacing.iter_mut()).enumerate() {
+                let i = first + j;
+                (*c, *s) = covariance_and_spacing(isa, positions, i, graph.of(i));
+            }
+            for (r, c) in ranges.iter_mut().zip(&c) {
+                *r = range_of_covariance(c).0;
+            }
+        });
+    (ranges, spacing)
 }
+
+/// Points per run of [`estimate_with_spacing_on`].
+const EIGEN_RUN: usize = 64;
 
 /// Mean distance from each point to its neighbours at the current
 /// positions: the local point spacing that scales every spatial default.
