@@ -310,7 +310,12 @@ impl<'a> NeighborIndex<'a> {
     /// only case construction fails).
     fn tree(&self) -> Option<&ImmutableKdTree<f64, 3>> {
         self.tree
-            .get_or_init(|| ImmutableKdTree::new_from_slice(&self.rotated).ok())
+            .get_or_init(|| {
+                ImmutableKdTree::builder()
+                    .with_parallel_construction_threshold(TREE_PARALLEL_MIN)
+                    .build_from_slice(&self.rotated)
+                    .ok()
+            })
             .as_ref()
     }
 
@@ -631,6 +636,11 @@ impl<'a> NeighborIndex<'a> {
         }
     }
 }
+
+/// From this many points the kd-tree is built on every thread (kiddo's
+/// default waits for 262 144): on fandisk's 100 000 points the build took
+/// 14 ms on one thread, 9–10 ms on two, and the noise estimate waits for it.
+const TREE_PARALLEL_MIN: usize = 32_768;
 
 /// Below this many queries the grid does not pay for itself, unless it is
 /// laid already: they go through blocks of tree queries. (The noise estimate's sample of about
