@@ -156,7 +156,7 @@ unsafe fn rank_sort_avx2(keys: &mut [u64], padded: &mut Vec<u64>) {
     use std::arch::x86_64::*;
     let n = keys.len();
     let quads = n.div_ceil(4);
-    // Padding no key is above (every key is below 2^63 - 1).
+    // Padding no key is above (every key is at most i64::MAX).
     padded.clear();
     padded.extend_from_slice(keys);
     padded.resize(4 * quads, i64::MAX as u64);
@@ -176,6 +176,8 @@ unsafe fn rank_sort_avx2(keys: &mut [u64], padded: &mut Vec<u64>) {
         let rank = _mm_cvtsi128_si64(_mm_add_epi64(two, _mm_unpackhi_epi64(two, two)));
         keys[rank as usize] = key;
     }
+    // Equal keys would have shared a rank and left a slot stale.
+    debug_assert!(keys.windows(2).all(|w| w[0] < w[1]), "distinct keys");
 }
 
 #[cfg(test)]
