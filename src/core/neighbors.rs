@@ -309,14 +309,7 @@ impl<'a> NeighborIndex<'a> {
     /// The kd-tree, built on first use; `None` for an empty region (the
     /// only case construction fails).
     fn tree(&self) -> Option<&ImmutableKdTree<f64, 3>> {
-        self.tree
-            .get_or_init(|| {
-                ImmutableKdTree::builder()
-                    .with_parallel_construction_threshold(TREE_PARALLEL_MIN)
-                    .build_from_slice(&self.rotated)
-                    .ok()
-            })
-            .as_ref()
+        self.tree.get_or_init(|| kd_tree(&self.rotated)).as_ref()
     }
 
     /// The same index with its block scans compiled for `isa`, one of
@@ -637,10 +630,19 @@ impl<'a> NeighborIndex<'a> {
     }
 }
 
-/// From this many points the kd-tree is built on every thread (kiddo's
+/// From this many points a kd-tree is built on every thread (kiddo's
 /// default waits for 262 144): on fandisk's 100 000 points the build took
 /// 14 ms on one thread, 9–10 ms on two, and the noise estimate waits for it.
 const TREE_PARALLEL_MIN: usize = 32_768;
+
+/// A kd-tree over `points`: the region's own, or the sizing subsample's;
+/// `None` for no points (the only case construction fails).
+fn kd_tree(points: &[Vec3]) -> Option<ImmutableKdTree<f64, 3>> {
+    ImmutableKdTree::builder()
+        .with_parallel_construction_threshold(TREE_PARALLEL_MIN)
+        .build_from_slice(points)
+        .ok()
+}
 
 /// Below this many queries the grid does not pay for itself, unless it is
 /// laid already: they go through blocks of tree queries. (The noise estimate's sample of about
@@ -807,7 +809,7 @@ impl NeighborIndex<'_> {
             1
         };
         let sub: Vec<Vec3> = self.rotated.iter().step_by(stride).copied().collect();
-        let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&sub).ok()?;
+        let tree = kd_tree(&sub)?;
         let ask = NonZeroUsize::new((k + 1).min(sub.len()))?;
         let k_low = (k / 4).max(1);
         let (high, low): (Vec<f64>, Vec<f64>) = sample
@@ -873,20 +875,14 @@ impl NeighborIndex<'_> {
                 .par_iter()
                 .enumerate()
                 .all(|(row, &i)| i as usize == row);
-        let order: Vec<(u64, u32)> = if all {
-            grid.keys()
-                .par_iter()
-                .copied()
-                .zip(grid.points().par_iter().copied())
-                .collect()
+        let sorted;
+        let (cell_keys, rows): (&[u64], &[u32]) = if all {
+            (grid.keys(), grid.points())
         } else {
-            let mut order: Vec<(u64, u32)> = queries
-                .par_iter()
-                .enumerate()
-                .map(|(row, &i)| (grid.key_of(self.rotated[i as usize]), row as u32))
-                .collect();
-            order.par_sort_unstable();
-            order
+            sorted = grid.sort_by_cell(queries.len(), |row| {
+                grid.key_of(self.rotated[queries[row] as usize])
+            });
+            (&sorted.0, &sorted.1)
         };
         // Each task answers its queries into buffers of its own, in cell
         // order, and writes them to their rows: no graph-sized copy in cell
@@ -895,27 +891,31 @@ impl NeighborIndex<'_> {
         let mut neighbors = vec![0u32; queries.len() * k];
         let mut radius2 = vec![0.0f64; queries.len()];
         let rows_out = RowWriter::new(&mut neighbors, &mut radius2, k);
-        order.par_chunks(GRID_CHUNK).for_each_init(
-            || {
-                (
-                    (self.scratch(), Vec::new(), Vec::new(), Vec::new()),
-                    Vec::new(),
-                    Vec::new(),
-                )
-            },
-            |(state, out, r2), ord| {
-                out.resize(ord.len() * k, 0);
-                r2.resize(ord.len(), 0.0);
-                self.grid_chunk(grid, queries, ord, out, r2, state);
-                for (s, &(_, row)) in ord.iter().enumerate() {
-                    // SAFETY: `order` holds each row of `queries` exactly
-                    // once (it is made from `0..queries.len()`, or from the
-                    // grid's points, a permutation of all of them when
-                    // `all`), so no two writes in any task share a row.
-                    unsafe { rows_out.write(row as usize, &out[s * k..(s + 1) * k], r2[s]) };
-                }
-            },
-        );
+        cell_keys
+            .par_chunks(GRID_CHUNK)
+            .zip(rows.par_chunks(GRID_CHUNK))
+            .for_each_init(
+                || {
+                    (
+                        (self.scratch(), Vec::new(), Vec::new(), Vec::new()),
+                        Vec::new(),
+                        Vec::new(),
+                    )
+                },
+                |(state, out, r2), (cell_keys, rows)| {
+                    out.resize(rows.len() * k, 0);
+                    r2.resize(rows.len(), 0.0);
+                    self.grid_chunk(grid, queries, (cell_keys, rows), out, r2, state);
+                    for (s, &row) in rows.iter().enumerate() {
+                        // SAFETY: `rows` holds each row of `queries` exactly
+                        // once (it is sorted from `0..queries.len()`, or is
+                        // the grid's points, a permutation of all of them
+                        // when `all`), so no two writes in any task share a
+                        // row.
+                        unsafe { rows_out.write(row as usize, &out[s * k..(s + 1) * k], r2[s]) };
+                    }
+                },
+            );
         Some(KnnGraph {
             k,
             neighbors,
@@ -923,29 +923,30 @@ impl NeighborIndex<'_> {
         })
     }
 
-    /// One task of [`NeighborIndex::graph_by_grid`]: the queries `ord` (cell
-    /// key, row of `queries`), in key order, into `out` and `r2` in the
-    /// same order; each cell's queries from its cube, the unsettled ones
-    /// from wider cubes, or from the tree when it is built already.
+    /// One task of [`NeighborIndex::graph_by_grid`]: the queries at rows
+    /// `order.1` of `queries`, with cell keys `order.0`, in key order, into
+    /// `out` and `r2` in the same order; each cell's queries from its cube,
+    /// the unsettled ones from wider cubes, or from the tree when it is
+    /// built already.
     fn grid_chunk(
         &self,
         grid: &Grid,
         queries: &[u32],
-        ord: &[(u64, u32)],
+        (cell_keys, order): (&[u64], &[u32]),
         out: &mut [u32],
         r2: &mut [f64],
         (scratch, ranges, rows, failed): &mut GridScratch,
     ) {
-        let k = out.len() / ord.len().max(1);
+        let k = out.len() / order.len().max(1);
         let cube_max = CUBE_MAX_PER_K * (k + 1);
         let mut cursors = [0; 9];
         rows.clear();
-        rows.extend(ord.iter().map(|&(_, row)| queries[row as usize]));
+        rows.extend(order.iter().map(|&row| queries[row as usize]));
         failed.clear();
         let mut start = 0;
-        while start < ord.len() {
-            let cell_key = ord[start].0;
-            let end = start + ord[start..].partition_point(|e| e.0 == cell_key);
+        while start < order.len() {
+            let cell_key = cell_keys[start];
+            let end = start + cell_keys[start..].partition_point(|&key| key == cell_key);
             let c = grid.cell_of(self.rotated[rows[start] as usize]);
             grid.neighbourhood(c, &mut cursors, ranges);
             let candidates = cube_len(ranges);

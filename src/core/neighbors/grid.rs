@@ -73,29 +73,8 @@ impl Grid {
             keys: Vec::new(),
             points: Vec::new(),
         };
-        let cells = dims[0] * dims[1] * dims[2];
-        let key_bits = u64::BITS - (cells - 1).leading_zeros();
-        if key_bits <= 32 && u32::try_from(pts.len()).is_ok() {
-            // Key and index in one word, sorted by the key's bits alone: a
-            // stable radix sort from index order leaves each cell's points
-            // in index order.
-            let mut packed: Vec<u64> = pts
-                .par_iter()
-                .enumerate()
-                .map(|(i, &p)| grid.key_of(p) << 32 | i as u64)
-                .collect();
-            radix_sort_above_32(&mut packed, key_bits);
-            grid.keys = packed.par_iter().map(|&v| v >> 32).collect();
-            grid.points = packed.par_iter().map(|&v| v as u32).collect();
-        } else {
-            let mut order: Vec<(u64, u32)> = pts
-                .par_iter()
-                .enumerate()
-                .map(|(i, &p)| (grid.key_of(p), i as u32))
-                .collect();
-            order.par_sort_unstable();
-            (grid.keys, grid.points) = order.into_iter().unzip();
-        }
+        let by_cell = grid.sort_by_cell(pts.len(), |i| grid.key_of(pts[i]));
+        (grid.keys, grid.points) = by_cell;
         Some(grid)
     }
 
@@ -109,6 +88,37 @@ impl Grid {
             c[a] = v.min(self.dims[a] - 1);
         }
         c
+    }
+
+    /// Items `0..n` (fewer than 2^32) in the order of their cell keys
+    /// `key(item)`, ties in item order: the keys and the items in that
+    /// order. A grid of fewer than 2^32 cells packs key and item into one
+    /// word and radix-sorts it by the key's bits; a larger one sorts pairs.
+    pub(super) fn sort_by_cell(
+        &self,
+        n: usize,
+        key: impl Fn(usize) -> u64 + Sync,
+    ) -> (Vec<u64>, Vec<u32>) {
+        debug_assert!(u32::try_from(n).is_ok(), "items numbered in u32");
+        let cells = self.dims[0] * self.dims[1] * self.dims[2];
+        let key_bits = u64::BITS - (cells - 1).leading_zeros();
+        if key_bits <= 32 {
+            // A stable radix sort from item order leaves ties in item order.
+            let mut packed: Vec<u64> = (0..n)
+                .into_par_iter()
+                .map(|i| key(i) << 32 | i as u64)
+                .collect();
+            radix_sort_above_32(&mut packed, key_bits);
+            (
+                packed.par_iter().map(|&v| v >> 32).collect(),
+                packed.par_iter().map(|&v| v as u32).collect(),
+            )
+        } else {
+            let mut order: Vec<(u64, u32)> =
+                (0..n).into_par_iter().map(|i| (key(i), i as u32)).collect();
+            order.par_sort_unstable();
+            order.into_iter().unzip()
+        }
     }
 
     /// The key of `p`'s cell: the order the points are sorted in.
