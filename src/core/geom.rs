@@ -311,6 +311,28 @@ pub(crate) fn max_lanes_pd(v: std::arch::x86_64::__m256d) -> f64 {
     l.iter().fold(0.0f64, |m, &x| m.max(x))
 }
 
+/// Each of `N` four-lane sums added up as `(l0 + l1) + (l2 + l3)`: the
+/// fixed order in which the kernels that sum into lane `s % 4` (slot `s`)
+/// finish, in scalar and vector form alike, so that both give the same bits.
+#[inline(always)]
+pub(crate) fn sum_lanes<const N: usize>(lanes: [[f64; 4]; N]) -> [f64; N] {
+    lanes.map(|v| (v[0] + v[1]) + (v[2] + v[3]))
+}
+
+/// [`sum_lanes`] of `N` AVX accumulators.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+pub(crate) fn sum_lanes_pd<const N: usize>(acc: [std::arch::x86_64::__m256d; N]) -> [f64; N] {
+    let lanes = acc.map(|a| {
+        let mut l = [0.0f64; 4];
+        // SAFETY: four `f64` into a `[f64; 4]`.
+        unsafe { std::arch::x86_64::_mm256_storeu_pd(l.as_mut_ptr(), a) };
+        l
+    });
+    sum_lanes(lanes)
+}
+
 /// `a · b` per lane of four doubles, as `(a0 b0 + a1 b1) + a2 b2`: the
 /// order of the scalar `dot`, so the bits are the same. The one form of the
 /// dot products and squared distances of the AVX2 step kernels.

@@ -316,8 +316,8 @@ fn spatial_sums(positions: &[Vec3], o: Vec3, nb: &[u32], w: &[f32]) -> (f64, Vec
         l[2][lane] += w * d[1];
         l[3][lane] += w * d[2];
     }
-    let t = l.map(|v| (v[0] + v[1]) + (v[2] + v[3]));
-    (t[0], [t[1], t[2], t[3]])
+    let [sw, x, y, z] = geom::sum_lanes(l);
+    (sw, [x, y, z])
 }
 
 /// [`spatial_sums`] four candidates at a time, the same operations lane by
@@ -366,13 +366,8 @@ unsafe fn spatial_sums_avx2(positions: &[Vec3], o: Vec3, nb: &[u32], w: &[f32]) 
             wq,
         );
     }
-    let mut l = [[0.0f64; 4]; 4];
-    for (v, a) in l.iter_mut().zip(acc) {
-        // SAFETY: four `f64` into a `[f64; 4]`.
-        _mm256_storeu_pd(v.as_mut_ptr(), a);
-    }
-    let t = l.map(|v| (v[0] + v[1]) + (v[2] + v[3]));
-    (t[0], [t[1], t[2], t[3]])
+    let [sw, x, y, z] = geom::sum_lanes_pd(acc);
+    (sw, [x, y, z])
 }
 
 /// Lanes of the weight sums: one AVX register of f32, two SSE registers.

@@ -85,10 +85,10 @@ fn sums(isa: Isa, positions: &[Vec3], o: Vec3, neighbors: &[u32]) -> Sums {
     }
 }
 
-/// Adds the lanes of each of the ten sums in [`Sums`]' fixed order.
+/// The ten sums of [`Sums`], each added up from its lanes
+/// ([`geom::sum_lanes`]).
 #[inline(always)]
-fn sums_of_lanes(l: &[[f64; 4]; 10]) -> Sums {
-    let t = l.map(|v| (v[0] + v[1]) + (v[2] + v[3]));
+fn sums_of_totals(t: [f64; 10]) -> Sums {
     Sums {
         s1: [t[0], t[1], t[2]],
         s2: [t[3], t[4], t[5], t[6], t[7], t[8]],
@@ -119,7 +119,7 @@ fn sums_lanes(positions: &[Vec3], o: Vec3, neighbors: &[u32]) -> Sums {
             acc[s % 4] += t;
         }
     }
-    sums_of_lanes(&l)
+    sums_of_totals(geom::sum_lanes(l))
 }
 
 /// [`sums_lanes`] four neighbours at a time, the same operations lane by
@@ -170,12 +170,7 @@ fn sums_avx2(positions: &[Vec3], o: Vec3, neighbors: &[u32]) -> Sums {
             rest.get(l).map_or(&o, |&j| &positions[j as usize])
         }));
     }
-    let mut l = [[0.0f64; 4]; 10];
-    for (v, a) in l.iter_mut().zip(acc) {
-        // SAFETY: four `f64` into a `[f64; 4]`.
-        unsafe { _mm256_storeu_pd(v.as_mut_ptr(), a) };
-    }
-    sums_of_lanes(&l)
+    sums_of_totals(geom::sum_lanes_pd(acc))
 }
 
 /// [`pca`] and the mean distance from the centre to its neighbours, from
