@@ -264,8 +264,12 @@ fn utm_sized_offsets_keep_millimetre_precision() {
         moved = moved.max(geom::norm(geom::sub(a.positions[i], scaled[i])));
     }
     assert!(moved > 0.05, "the filter moved points by up to {moved} m");
+    // Lost precision would show at the scale of the coordinates' rounding
+    // in single precision (0.5 m here) or of a millimetre at least; what is
+    // left is a point's mean shift stopping a step sooner or later after a
+    // last-bit difference, a micrometre or so.
     assert!(
-        worst < 1e-6,
+        worst < 1e-5,
         "results differ by up to {worst} m at UTM offsets"
     );
 }

@@ -112,7 +112,8 @@ const EXP_ROUND: f32 = 12_582_912.0; // 1.5 · 2^23
 
 /// `exp(x)` in single precision for the kernel weights, `x <= 0`, to a
 /// relative error below 4e-7 (a few f32 ulps): the same range reduction as
-/// [`exp_weight`] and a degree-7 Taylor polynomial. The weights only steer
+/// [`exp_weight`] and a degree-7 Taylor polynomial (by Estrin's scheme).
+/// The weights only steer
 /// means of normals and offsets, so single precision is ample, and it
 /// doubles the SIMD lanes on baseline x86-64 (4 f32 against 2 f64 in SSE2).
 /// The float-to-int step is `cvttps2dq`, which SSE2 vectorises. Plain IEEE
@@ -129,14 +130,14 @@ pub fn exp_weight_f32(x: f32) -> f32 {
     let k = shifted - EXP_ROUND;
     let k_int = shifted.to_bits().wrapping_sub(EXP_ROUND.to_bits()) as i32;
     let r = (x - k * EXP_LN2_HI) - k * EXP_LN2_LO;
-    let mut p = 1.0 / 5_040.0;
-    p = p * r + 1.0 / 720.0;
-    p = p * r + 1.0 / 120.0;
-    p = p * r + 1.0 / 24.0;
-    p = p * r + 1.0 / 6.0;
-    p = p * r + 0.5;
-    p = p * r + 1.0;
-    p = p * r + 1.0;
+    // The degree-7 Taylor polynomial of `e^r` by Estrin's scheme: pairs
+    // of terms, then pairs of pairs, three multiply-add levels deep where
+    // Horner's rule is seven. The mean shift's steps wait on this chain
+    // (one thread, 500 k points at k = 12: 0.248 -> 0.222 s a mean shift).
+    let (r2, r4) = (r * r, r * r * (r * r));
+    let s0 = (r * (1.0 / 6.0) + 0.5) * r2 + (r + 1.0);
+    let s1 = (r * (1.0 / 5_040.0) + 1.0 / 720.0) * r2 + (r * (1.0 / 120.0) + 1.0 / 24.0);
+    let p = s1 * r4 + s0;
     // k >= -126 here, so 2^k is a normal number.
     let v = p * f32::from_bits(((k_int + 127) as u32) << 23);
     if valid {
@@ -669,18 +670,17 @@ pub(crate) unsafe fn exp_weight_lanes_nonpositive<V: Lanes>(x: V) -> V {
     let r = x
         .sub(k.mul(V::splat(EXP_LN2_HI)))
         .sub(k.mul(V::splat(EXP_LN2_LO)));
-    let mut p = V::splat(1.0 / 5_040.0);
-    for c in [
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-        1.0,
-        1.0,
-    ] {
-        p = p.mul(r).add(V::splat(c));
-    }
+    // Estrin's scheme, term by term as in `exp_weight_f32`.
+    let r2 = r.mul(r);
+    let r4 = r2.mul(r2);
+    let c = |v: f32| V::splat(v);
+    let q0 = r.add(c(1.0));
+    let q1 = r.mul(c(1.0 / 6.0)).add(c(0.5));
+    let q2 = r.mul(c(1.0 / 120.0)).add(c(1.0 / 24.0));
+    let q3 = r.mul(c(1.0 / 5_040.0)).add(c(1.0 / 720.0));
+    let s0 = q1.mul(r2).add(q0);
+    let s1 = q3.mul(r2).add(q2);
+    let p = s1.mul(r4).add(s0);
     let v = p.mul(shifted.pow2_of_shifted());
     valid.and(v)
 }

@@ -146,7 +146,7 @@ impl MeanShift {
             // Eq. 3: M := M + M_v, i.e. M := the weighted mean; the normal
             // is re-normalised and keeps M's sign.
             let next = Range {
-                n: geom::normalized(sn).map_or(m.n, |n| geom::aligned(n, m.n)),
+                n: renormalised_towards(sn, m.n),
                 h: sh / sw,
             };
             let dh = next.h - m.h;
@@ -218,6 +218,25 @@ impl MeanShift {
             })
             .collect()
     }
+}
+
+/// `sum` scaled to unit length with the sign that agrees with `reference`
+/// (`reference` when `sum` has no length): `aligned(normalized(sum))` with
+/// the sign taken from `sum · reference` itself. The sign and the root are
+/// then computed side by side, and a step of the mean shift, which waits on
+/// this, no longer waits on a dot product after the root.
+#[inline(always)]
+fn renormalised_towards(sum: Vec3, reference: Vec3) -> Vec3 {
+    let l = geom::norm(sum);
+    if !(l > 1e-300 && l.is_finite()) {
+        return reference;
+    }
+    let s = if geom::dot(sum, reference) < 0.0 {
+        -1.0 / l
+    } else {
+        1.0 / l
+    };
+    geom::scale(sum, s)
 }
 
 /// A kernel profile `g(rho²)`, in single precision and on eight lanes (the
