@@ -1,6 +1,11 @@
 //! Small fixed-size linear algebra: 3-vectors and the symmetric 3×3
 //! eigenproblem behind the PCA of step 1.
 
+#[cfg(target_arch = "x86_64")]
+mod eigen4;
+#[cfg(target_arch = "x86_64")]
+pub(crate) use eigen4::sym3_eigen4;
+
 /// A point or vector in 3D.
 pub type Vec3 = [f64; 3];
 

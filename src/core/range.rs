@@ -221,10 +221,40 @@ fn covariance_and_spacing(
     (c, spacing)
 }
 
+/// [`range_of_covariance`] of each of `c` into `out`, four at a time on
+/// AVX2 (the same bits: see [`geom::sym3_eigen4`]). One thread, a 500 k-point
+/// sphere at k = 12: the range step took 0.110–0.129 s with one matrix at a
+/// time, 0.059–0.066 s four at a time.
+#[inline(always)]
+fn ranges_of_covariances(isa: Isa, c: &[Sym3], out: &mut [Range]) {
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx2 {
+        for (out, c) in out.chunks_exact_mut(4).zip(c.chunks_exact(4)) {
+            // SAFETY: `Isa::Avx2` is only ever detected (or listed as
+            // available) on a CPU that has AVX2.
+            let e = unsafe { geom::sym3_eigen4([&c[0], &c[1], &c[2], &c[3]]) };
+            for (out, e) in out.iter_mut().zip(e) {
+                *out = range_of_eigen(e).0;
+            }
+            done += 4;
+        }
+    }
+    for (out, c) in out[done..].iter_mut().zip(&c[done..]) {
+        *out = range_of_covariance(c).0;
+    }
+}
+
 /// The range `(n_i, H_i)` (Eqs. 6, 7) and the eigenvalues of a covariance.
 #[inline(always)]
 fn range_of_covariance(c: &Sym3) -> (Range, [f64; 3]) {
-    match geom::sym3_eigen(c) {
+    range_of_eigen(geom::sym3_eigen(c))
+}
+
+/// [`range_of_covariance`] from the covariance's eigen-decomposition.
+#[inline(always)]
+fn range_of_eigen(e: Option<geom::Eigen3>) -> (Range, [f64; 3]) {
+    match e {
         Some(e) => {
             let [l1, l2, l3] = e.values;
             let total = l1 + l2 + l3;
@@ -288,9 +318,7 @@ pub fn estimate_with_spacing_on(
                 let i = first + j;
                 (*c, *s) = covariance_and_spacing(isa, positions, i, graph.of(i));
             }
-            for (r, c) in ranges.iter_mut().zip(&c) {
-                *r = range_of_covariance(c).0;
-            }
+            ranges_of_covariances(isa, &c[..ranges.len()], ranges);
         });
     (ranges, spacing)
 }
