@@ -348,6 +348,22 @@ pub fn mean_neighbor_distance(positions: &[Vec3], graph: &KnnGraph) -> Vec<f64> 
 /// bandwidth is the same whichever way the cloud is split into tiles.
 const FIXED_POINT: f64 = (1u64 << 40) as f64;
 
+/// `(x · FIXED_POINT).round() as u128`, without the two library calls
+/// (`round`, and the float-to-u128 conversion) where the product is below
+/// 2^52: there, truncating to u64 and the fraction left are exact, and
+/// rounding half away from zero is adding 1 from a fraction of one half.
+/// (The two calls were half the cost of the bandwidth terms.)
+#[inline(always)]
+fn fixed_point(x: f64) -> u128 {
+    let v = x * FIXED_POINT;
+    if (0.0..4_503_599_627_370_496.0).contains(&v) {
+        let t = v as u64;
+        (t + u64::from(v - t as f64 >= 0.5)) as u128
+    } else {
+        v.round() as u128
+    }
+}
+
 /// The neighbourhood size the paper's automatic bandwidth rule is
 /// calibrated at.
 pub const PAPER_K: usize = 12;
@@ -390,8 +406,8 @@ impl BandwidthSum {
                 // one root per point instead of one per neighbour).
                 let dn = dn2.sqrt();
                 BandwidthSum {
-                    normal: (dn * FIXED_POINT).round() as u128,
-                    curvature: (dh * FIXED_POINT).round() as u128,
+                    normal: fixed_point(dn),
+                    curvature: fixed_point(dh),
                     count: 1,
                 }
             })
@@ -629,6 +645,42 @@ mod tests {
                 let got = BandwidthSum::accumulate_on(isa, &ranges, &graph, (0..n).into_par_iter());
                 assert_eq!(got, want, "{isa:?}, k = {k}");
             }
+        }
+    }
+
+    #[test]
+    fn fixed_point_rounds_as_round_does() {
+        let ulp_steps =
+            |x: f64| (-3i64..=3).map(move |d| f64::from_bits((x.to_bits() as i64 + d) as u64));
+        let mut xs: Vec<f64> = vec![
+            0.0,
+            -0.0,
+            -1e-30,
+            f64::NAN,
+            f64::INFINITY,
+            1e300,
+            2.0,
+            1.0 / 3.0,
+        ];
+        // Halves and their neighbours, small and near the 2^52 limit.
+        for n in [
+            0u64,
+            1,
+            2,
+            7,
+            1 << 20,
+            (1 << 51) - 1,
+            1 << 51,
+            (1 << 52) - 1,
+            1 << 52,
+        ] {
+            xs.extend(ulp_steps((n as f64 + 0.5) / FIXED_POINT));
+            xs.extend(ulp_steps(n as f64 / FIXED_POINT));
+        }
+        let mut rnd = crate::core::test_rng::unit(3);
+        xs.extend((0..10_000).map(|_| 2.0 * rnd()));
+        for x in xs {
+            assert_eq!(fixed_point(x), (x * FIXED_POINT).round() as u128, "{x:e}");
         }
     }
 
