@@ -555,11 +555,11 @@ fn las_point(format: u8, i: usize, extra: usize) -> Point {
         } else {
             ScanDirection::RightToLeft
         },
-        is_edge_of_flight_line: i % 2 == 0,
+        is_edge_of_flight_line: i.is_multiple_of(2),
         classification: Classification::new(2 + (i % 3) as u8).unwrap(),
-        is_synthetic: i % 3 == 0,
-        is_key_point: i % 4 == 0,
-        is_withheld: i % 5 == 0,
+        is_synthetic: i.is_multiple_of(3),
+        is_key_point: i.is_multiple_of(4),
+        is_withheld: i.is_multiple_of(5),
         is_overlap: ext && i % 2 == 1,
         scanner_channel: if ext { (i % 4) as u8 } else { 0 },
         scan_angle: if ext {

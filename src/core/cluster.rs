@@ -456,10 +456,10 @@ mod tests {
         // Sparse edges: many components of many sizes.
         let regions = InfluenceRegions {
             k,
-            member: (0..n * k).map(|_| rnd() % 7 == 0).collect(),
+            member: (0..n * k).map(|_| rnd().is_multiple_of(7)).collect(),
         };
         let ids: Vec<u64> = (0..n as u64).map(|i| (i * 7919) % 3001).collect();
-        let include = |i: usize| i % 11 != 0;
+        let include = |i: usize| !i.is_multiple_of(11);
         // Reference: sequential relabelling until nothing changes.
         let mut want = ids.clone();
         loop {

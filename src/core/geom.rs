@@ -1057,7 +1057,7 @@ mod tests {
             f32::MAX,
             f32::MIN,
         ]);
-        while xs.len() % 8 != 0 {
+        while !xs.len().is_multiple_of(8) {
             xs.push(-1.5);
         }
         let want: Vec<u32> = xs.iter().map(|&x| exp_weight_f32(x).to_bits()).collect();

@@ -511,7 +511,7 @@ impl Candidates {
         self.w0 = w0;
         let n = self.padded;
         assert!(
-            n % LANES == 0 && self.cols.len() == COLUMNS * n,
+            n.is_multiple_of(LANES) && self.cols.len() == COLUMNS * n,
             "columns of one whole-lane length"
         );
         // Weights and sums in one loop: each lane the scalar formula above

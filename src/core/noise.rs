@@ -163,7 +163,7 @@ pub fn estimate(
 ) -> NoiseEstimate {
     let stride = sample_stride(n_total);
     let sample: Vec<u32> = (0..positions.len() as u32)
-        .filter(|&i| ids[i as usize] % stride == 0)
+        .filter(|&i| ids[i as usize].is_multiple_of(stride))
         .collect();
     let mut k = START_K;
     // N_k(i) is the first k of one fixed order (distance, then id), so the
@@ -260,7 +260,7 @@ mod tests {
     fn estimate_by_rounds(pts: &[Vec3], ids: &[u64], index: &NeighborIndex) -> NoiseEstimate {
         let stride = sample_stride(pts.len() as u64);
         let sample: Vec<u32> = (0..pts.len() as u32)
-            .filter(|&i| ids[i as usize] % stride == 0)
+            .filter(|&i| ids[i as usize].is_multiple_of(stride))
             .collect();
         let mut k = START_K;
         loop {

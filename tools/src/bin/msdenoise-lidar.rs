@@ -162,7 +162,7 @@ fn main() -> Result<()> {
         let line = i / per_line;
         let along = (i % per_line) as f64;
         // Serpentine strips, jittered like a scanner's footprints.
-        let xs = if line % 2 == 0 {
+        let xs = if line.is_multiple_of(2) {
             along
         } else {
             per_line as f64 - 1.0 - along
@@ -208,7 +208,7 @@ fn main() -> Result<()> {
         let (mut px, mut py) = (x, y);
         px += 0.3 * a.noise * gauss(key ^ 22);
         py += 0.3 * a.noise * gauss(key ^ 23);
-        if a.outlier_every > 0 && mix(key ^ 31) % a.outlier_every == 0 {
+        if a.outlier_every > 0 && mix(key ^ 31).is_multiple_of(a.outlier_every) {
             class = 7;
             let u = uni(key ^ 32);
             z += if u < 0.2 {
