@@ -6,6 +6,7 @@
 //! cloud (tile) is loaded and whichever thread asks, so the set and its order
 //! are a property of the cloud alone.
 
+mod bitonic;
 mod grid;
 mod scan;
 
@@ -235,7 +236,10 @@ fn sort_key(d2: f64, pos: usize) -> u64 {
 }
 
 /// Up to this many keys, [`smallest_of_keys`] sorts them all rather than
-/// selecting first. (A counting sort on the distances, which are close to
+/// selecting first; up to [`bitonic::NETWORK_MAX`] where the CPU sorts
+/// them by a network (fandisk, 100 000 points, k = 68: the k-NN graph
+/// 0.139–0.178 s with selection and `sort_unstable`, 0.111–0.140 s by the
+/// network, five alternating runs). (A counting sort on the distances, which are close to
 /// uniform in d², was no faster at k = 68; nor was a bucket sort with as
 /// many buckets as keys, linear in d².)
 const SORT_ALL_MAX: usize = 48;
@@ -251,7 +255,7 @@ fn smallest_of_keys(
     (out, padded): (&mut Vec<Cand>, &mut Vec<u64>),
 ) {
     let mut len = keys.len();
-    if len > SORT_ALL_MAX && k > 0 {
+    if len > SORT_ALL_MAX && k > 0 && !scan::sorts_without_branches(isa, len) {
         keys.select_nth_unstable(k - 1);
         let t = keys[k - 1] & !IDX_MASK;
         len = k;

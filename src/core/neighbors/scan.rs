@@ -9,6 +9,7 @@
 //! operations in the same order (no fused multiply-add), so they give the
 //! same bits and keep the same candidates.
 
+use super::bitonic::{self, NETWORK_MAX};
 use super::{sort_key, Block};
 use crate::core::geom::{Isa, Vec3};
 
@@ -140,8 +141,18 @@ pub(super) fn sort_distinct(isa: Isa, keys: &mut [u64], padded: &mut Vec<u64>) {
         // available) on a CPU that has AVX2.
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 if keys.len() <= RANK_SORT_MAX => unsafe { rank_sort_avx2(keys, padded) },
+        // SAFETY: `bitonic::available` has checked the CPU.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 if sorts_without_branches(isa, keys.len()) => unsafe { bitonic::sort(keys) },
         _ => keys.sort_unstable(),
     }
+}
+
+/// Whether [`sort_distinct`] sorts `len` keys with no branch on the data
+/// (by rank, or by a network on AVX-512): then sorting all of a query's
+/// candidates costs less than selecting the k smallest first.
+pub(super) fn sorts_without_branches(isa: Isa, len: usize) -> bool {
+    isa == Isa::Avx2 && (len <= RANK_SORT_MAX || (len <= NETWORK_MAX && bitonic::available()))
 }
 
 /// [`sort_distinct`] by counting, for each key, the keys below it (four

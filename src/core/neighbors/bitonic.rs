@@ -1,0 +1,180 @@
+//! Sorting networks on AVX-512 for candidate lists of up to 128 keys.
+//!
+//! At k = 68 a query keeps about 85 candidate keys and needs them sorted;
+//! a comparison sort mispredicts a branch at about every other comparison
+//! (the selection and sort were 14 % of a whole fandisk run). A bitonic
+//! network has no branch on the data: 8 or 16 registers of eight `u64`,
+//! unsigned min and max per instruction. Exact on integers, so the order is
+//! the same on every instruction set.
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
+/// The most keys [`sort`] takes.
+pub(super) const NETWORK_MAX: usize = 128;
+
+/// Whether the CPU has the AVX-512 instructions [`sort`] needs.
+pub(super) fn available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        static AVX512F: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        *AVX512F.get_or_init(|| std::arch::is_x86_feature_detected!("avx512f"))
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// Sorts `keys` ascending, `keys.len() <= NETWORK_MAX`, by a bitonic
+/// network over 8 registers (64 keys) or 16 (128), padded with `u64::MAX`.
+///
+/// # Safety
+///
+/// The CPU must have AVX-512F ([`available`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+pub(super) unsafe fn sort(keys: &mut [u64]) {
+    assert!(keys.len() <= NETWORK_MAX, "at most {NETWORK_MAX} keys");
+    if keys.len() <= 64 {
+        sort_in::<8>(keys)
+    } else {
+        sort_in::<16>(keys)
+    }
+}
+
+/// [`sort`] in `R` registers (`8 R >= keys.len()`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn sort_in<const R: usize>(keys: &mut [u64]) {
+    let n = keys.len();
+    // The lanes of register r that hold keys (the rest load u64::MAX, which
+    // sorts last: it is above every key, and padding stays in the padding).
+    let mask = |r: usize| -> __mmask8 {
+        let held = n.saturating_sub(8 * r).min(8);
+        ((1u32 << held) - 1) as __mmask8
+    };
+    let pad = _mm512_set1_epi64(-1);
+    let mut v: [__m512i; R] = std::array::from_fn(|r| {
+        // SAFETY: masked lanes are not read; the others are keys
+        // `8 r .. 8 r + held` of `keys`.
+        unsafe { _mm512_mask_loadu_epi64(pad, mask(r), keys.as_ptr().add(8 * r) as *const i64) }
+    });
+    network(&mut v);
+    for (r, v) in v.iter().enumerate() {
+        // SAFETY: as for the loads.
+        unsafe { _mm512_mask_storeu_epi64(keys.as_mut_ptr().add(8 * r) as *mut i64, mask(r), *v) };
+    }
+}
+
+/// The bitonic sort of the `8 R` keys of `v` (key `8 r + l` in lane `l` of
+/// register `r`), ascending, in the form with no descending runs: merging
+/// blocks of `b` keys compares each key of a block's lower half with its
+/// mirror image in the upper half (`i` with `i ^ (b - 1)`), then each with
+/// the key at distance `j = b / 4, ..., 1` (`i` with `i ^ j`); the lower
+/// index takes the minimum.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn network<const R: usize>(v: &mut [__m512i; R]) {
+    // Blocks of 2, 4 and 8 keys: inside each register.
+    for b in [2usize, 4, 8] {
+        for x in std::iter::once(b - 1).chain(halvings(b / 4, 1)) {
+            for v in v.iter_mut() {
+                *v = in_register(*v, x);
+            }
+        }
+    }
+    // Blocks of 16 keys and more: registers `r` and `r ^ (b/8 - 1)` for
+    // the mirror step (lane `l` against lane `7 - l`), `r` and `r | j/8`
+    // for distances of a register or more, then inside the registers.
+    let mut b = 16;
+    while b <= 8 * R {
+        let (block, half) = (b / 8, b / 16);
+        for r in (0..R).filter(|r| r & half == 0) {
+            let r2 = r ^ (block - 1);
+            let mirrored = reversed(v[r2]);
+            let (lo, hi) = (
+                _mm512_min_epu64(v[r], mirrored),
+                _mm512_max_epu64(v[r], mirrored),
+            );
+            v[r] = lo;
+            v[r2] = reversed(hi);
+        }
+        for j in halvings(b / 4, 8) {
+            let d = j / 8;
+            for r in (0..R).filter(|r| r & d == 0) {
+                let (lo, hi) = (
+                    _mm512_min_epu64(v[r], v[r | d]),
+                    _mm512_max_epu64(v[r], v[r | d]),
+                );
+                v[r] = lo;
+                v[r | d] = hi;
+            }
+        }
+        for x in [4, 2, 1] {
+            for v in v.iter_mut() {
+                *v = in_register(*v, x);
+            }
+        }
+        b *= 2;
+    }
+}
+
+/// `from, from / 2, ...` down to `to` (none when `from < to`).
+fn halvings(from: usize, to: usize) -> impl Iterator<Item = usize> {
+    std::iter::successors(Some(from), |&j| Some(j / 2)).take_while(move |&j| j >= to && j > 0)
+}
+
+/// One compare-exchange step inside a register: lane `l` against lane
+/// `l ^ x` (`x` in 1..8), the lower lane of each pair keeping the minimum.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn in_register(v: __m512i, x: usize) -> __m512i {
+    let partner: [i64; 8] = std::array::from_fn(|l| (l ^ x) as i64);
+    let keep_min = (0..8).filter(|&l| l < l ^ x).fold(0u8, |m, l| m | 1 << l);
+    // SAFETY: eight i64 of an `[i64; 8]`.
+    let idx = unsafe { _mm512_loadu_si512(partner.as_ptr() as *const __m512i) };
+    let p = _mm512_permutexvar_epi64(idx, v);
+    _mm512_mask_blend_epi64(keep_min, _mm512_max_epu64(v, p), _mm512_min_epu64(v, p))
+}
+
+/// The lanes of `v` in reverse order.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn reversed(v: __m512i) -> __m512i {
+    _mm512_permutexvar_epi64(_mm512_set_epi64(0, 1, 2, 3, 4, 5, 6, 7), v)
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sorts_every_length_as_sort_unstable_does() {
+        if !available() {
+            return;
+        }
+        let mut rnd = crate::core::test_rng::bits(17);
+        for n in 0..=NETWORK_MAX {
+            for round in 0..20 {
+                // Keys of few distinct high bits (the d² part of the k-NN
+                // keys clusters), distinct low bits, below 2^63; some
+                // repeated, which a network sorts as well.
+                let mut keys: Vec<u64> = (0..n)
+                    .map(|i| match round % 3 {
+                        0 => rnd() >> 1,
+                        1 => ((rnd() % 5) << 40) | i as u64,
+                        _ => rnd() % 7,
+                    })
+                    .collect();
+                let mut want = keys.clone();
+                want.sort_unstable();
+                // SAFETY: AVX-512F is available (checked above).
+                unsafe { sort(&mut keys) };
+                assert_eq!(keys, want, "n = {n}, round {round}");
+            }
+        }
+    }
+}
