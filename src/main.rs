@@ -127,6 +127,8 @@ impl DenoiseArgs {
             sigma_spatial: self.sigma_spatial,
             sigma_offset: self.sigma_offset,
             sigma_curvature: self.sigma_curvature,
+            // Made only to be written.
+            segment_labels: self.write_segment,
         }
     }
 }

@@ -221,3 +221,27 @@ fn other_methods_octree_and_non_finite_points() {
     let mem = memory(&empty, &Params::default());
     assert_same("empty", &mem, &tiled(&empty, &Params::default(), 100, 1));
 }
+
+/// Without segment labels (what the CLI asks for unless `--write-segment`)
+/// both paths skip them and every other result stays the same.
+#[test]
+fn segment_labels_only_when_asked_for() {
+    let case = common::cube(30_000, 0.005, 13);
+    let params = Params {
+        k: Some(16),
+        iterations: Some(2),
+        ..Params::default()
+    };
+    let without = Params {
+        segment_labels: false,
+        ..params.clone()
+    };
+    let mem = memory(&case.noisy, &params);
+    let mem_without = memory(&case.noisy, &without);
+    assert!(mem.labels.is_some() && mem_without.labels.is_none());
+    assert_eq!(bits(&mem.positions), bits(&mem_without.positions));
+    assert_eq!(bits(&mem.normals), bits(&mem_without.normals));
+    let t = tiled(&case.noisy, &without, 5_000, 2);
+    assert!(t.labels.is_none() && t.report.tiles > 1);
+    assert_same("no labels", &mem_without, &t);
+}

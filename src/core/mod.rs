@@ -579,7 +579,7 @@ pub fn denoise(
         let mut st = region.filter_pass(
             &settings,
             settings.bandwidth(automatic),
-            pass + 1 == settings.iterations,
+            pass + 1 == settings.iterations && params.segment_labels,
         );
         st.seconds.range = range_seconds;
         progress.end("filter");

@@ -75,6 +75,12 @@ pub struct Params {
     pub sigma_offset: f64,
     /// Curvature kernel width `s_H` of Eq. 14, in units of `h_H`.
     pub sigma_curvature: f64,
+    /// Whether to label the segments (step 3's connected components of
+    /// similar modes) at the last pass, for the mean-shift method. The
+    /// influence regions `Q_i` that the filter uses are made either way;
+    /// the labels are an output only (a union-find over every edge: 4 % of
+    /// a pass at k = 12), so a caller that does not write them can skip them.
+    pub segment_labels: bool,
 }
 
 impl Default for Params {
@@ -93,6 +99,7 @@ impl Default for Params {
             sigma_spatial: 1.0,
             sigma_offset: 1.5,
             sigma_curvature: 2.0,
+            segment_labels: true,
         }
     }
 }

@@ -1702,7 +1702,9 @@ impl Engine<'_> {
         let mut next = new_store("positions-b")?;
         let mut normals = new_store("normals")?;
         let iterations = settings.iterations;
-        let with_labels = settings.params.method == Method::MeanShift && iterations > 0;
+        let with_labels = settings.params.method == Method::MeanShift
+            && iterations > 0
+            && settings.params.segment_labels;
         let mut labels = if with_labels {
             Some(match &dir {
                 Some(d) => Store::<u64>::file(&d.join("labels"), n)?,
@@ -1920,7 +1922,8 @@ impl Engine<'_> {
                             .collect();
                         let mut r = st.into_region(positions);
                         r.set_ranges(ranges);
-                        r.filter_pass(&settings, bw, last);
+                        // The last pass labels the segments, where wanted.
+                        r.filter_pass(&settings, bw, last && with_labels);
                         let complete = r.complete();
                         if let Some(i) = (0..n_interior).find(|&i| !complete[i]) {
                             return Err(Error::InvalidParameter {
