@@ -239,9 +239,10 @@ fn sort_key(d2: f64, pos: usize) -> u64 {
 /// selecting first; up to [`bitonic::NETWORK_MAX`] where the CPU sorts
 /// them by a network (fandisk, 100 000 points, k = 68: the k-NN graph
 /// 0.139–0.178 s with selection and `sort_unstable`, 0.111–0.140 s by the
-/// network, five alternating runs). (A counting sort on the distances, which are close to
-/// uniform in d², was no faster at k = 68; nor was a bucket sort with as
-/// many buckets as keys, linear in d².)
+/// network, five alternating runs). A counting sort on the distances, which
+/// are close to uniform in d², was no faster at k = 68 than selection and
+/// `sort_unstable`; nor was a bucket sort with as many buckets as keys,
+/// linear in d².
 const SORT_ALL_MAX: usize = 48;
 
 /// The core of [`smallest_sorted`]: `keys` are [`sort_key`]s of candidates

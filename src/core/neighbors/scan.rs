@@ -141,7 +141,9 @@ pub(super) fn sort_distinct(isa: Isa, keys: &mut [u64], padded: &mut Vec<u64>) {
         // available) on a CPU that has AVX2.
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 if keys.len() <= RANK_SORT_MAX => unsafe { rank_sort_avx2(keys, padded) },
-        // SAFETY: `bitonic::available` has checked the CPU.
+        // Longer lists, on a CPU with AVX-512.
+        // SAFETY: `bitonic::available` (in `sorts_without_branches`, for a
+        // length above `RANK_SORT_MAX`) has checked the CPU.
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 if sorts_without_branches(isa, keys.len()) => unsafe { bitonic::sort(keys) },
         _ => keys.sort_unstable(),
