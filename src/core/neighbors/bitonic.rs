@@ -47,22 +47,29 @@ pub(super) unsafe fn sort(keys: &mut [u64]) {
 #[inline]
 fn sort_in<const R: usize>(keys: &mut [u64]) {
     let n = keys.len();
-    // The lanes of register r that hold keys (the rest load u64::MAX, which
-    // sorts last: it is above every key, and padding stays in the padding).
-    let mask = |r: usize| -> __mmask8 {
-        let held = n.saturating_sub(8 * r).min(8);
-        ((1u32 << held) - 1) as __mmask8
-    };
+    // The keys register r holds: lanes `0..held` (the rest load u64::MAX,
+    // which sorts last: it is above every key, and padding stays in the
+    // padding).
+    let held = |r: usize| n.saturating_sub(8 * r).min(8);
+    let mask = |r: usize| ((1u32 << held(r)) - 1) as __mmask8;
     let pad = _mm512_set1_epi64(-1);
     let mut v: [__m512i; R] = std::array::from_fn(|r| {
-        // SAFETY: masked lanes are not read; the others are keys
-        // `8 r .. 8 r + held` of `keys`.
+        if held(r) == 0 {
+            // Not even a pointer past the keys.
+            return pad;
+        }
+        // SAFETY: keys `8 r .. 8 r + held` of `keys` (8 r < n); the masked
+        // lanes are not read.
         unsafe { _mm512_mask_loadu_epi64(pad, mask(r), keys.as_ptr().add(8 * r) as *const i64) }
     });
     network(&mut v);
     for (r, v) in v.iter().enumerate() {
-        // SAFETY: as for the loads.
-        unsafe { _mm512_mask_storeu_epi64(keys.as_mut_ptr().add(8 * r) as *mut i64, mask(r), *v) };
+        if held(r) > 0 {
+            // SAFETY: as for the loads.
+            unsafe {
+                _mm512_mask_storeu_epi64(keys.as_mut_ptr().add(8 * r) as *mut i64, mask(r), *v)
+            };
+        }
     }
 }
 
