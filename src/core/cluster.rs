@@ -322,6 +322,13 @@ impl Forest {
         let mut r = None;
         for b in bs {
             let mut ra = r.unwrap_or_else(|| self.find(a));
+            // Most edges join a point to one already below `a`'s root: one
+            // read tells (`ra` may have been linked below another root
+            // since, but `b` is then in its set all the same).
+            if b == ra || self.parent[b as usize].load(Ordering::Acquire) == ra {
+                r = Some(ra);
+                continue;
+            }
             loop {
                 let rb = self.find(b);
                 if ra == rb {
