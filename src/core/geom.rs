@@ -305,16 +305,24 @@ impl Lanes for Sse8 {
     }
 }
 
+/// The four lanes of `v`, lane 0 first.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+pub(crate) fn lanes_pd(v: std::arch::x86_64::__m256d) -> [f64; 4] {
+    let mut l = [0.0f64; 4];
+    // SAFETY: four `f64` into a `[f64; 4]`.
+    unsafe { std::arch::x86_64::_mm256_storeu_pd(l.as_mut_ptr(), v) };
+    l
+}
+
 /// The largest of the four lanes of `v` and 0, taken as `f64::max` takes
 /// it (a NaN lane is passed over): the end of a vectorised running maximum.
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx2")]
 pub(crate) fn max_lanes_pd(v: std::arch::x86_64::__m256d) -> f64 {
-    let mut l = [0.0f64; 4];
-    // SAFETY: four `f64` into a `[f64; 4]`.
-    unsafe { std::arch::x86_64::_mm256_storeu_pd(l.as_mut_ptr(), v) };
-    l.iter().fold(0.0f64, |m, &x| m.max(x))
+    lanes_pd(v).iter().fold(0.0f64, |m, &x| m.max(x))
 }
 
 /// Each of `N` four-lane sums added up as `(l0 + l1) + (l2 + l3)`: the
@@ -330,13 +338,7 @@ pub(crate) fn sum_lanes<const N: usize>(lanes: [[f64; 4]; N]) -> [f64; N] {
 #[inline]
 #[target_feature(enable = "avx2")]
 pub(crate) fn sum_lanes_pd<const N: usize>(acc: [std::arch::x86_64::__m256d; N]) -> [f64; N] {
-    let lanes = acc.map(|a| {
-        let mut l = [0.0f64; 4];
-        // SAFETY: four `f64` into a `[f64; 4]`.
-        unsafe { std::arch::x86_64::_mm256_storeu_pd(l.as_mut_ptr(), a) };
-        l
-    });
-    sum_lanes(lanes)
+    sum_lanes(acc.map(|a| lanes_pd(a)))
 }
 
 /// `a · b` per lane of four doubles, as `(a0 b0 + a1 b1) + a2 b2`: the

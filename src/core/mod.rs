@@ -304,7 +304,8 @@ impl Region {
     }
 
     /// Steps 2–4 of one pass with the given bandwidth; `last` computes the
-    /// segment labels too. Requires [`Region::estimate_range`] first.
+    /// segment labels too, where `Params::segment_labels` asks for them.
+    /// Requires [`Region::estimate_range`] first.
     pub fn filter_pass(&mut self, s: &Settings, bandwidth: Bandwidth, last: bool) -> PassStats {
         let p = &s.params;
         let mut stats = PassStats {
@@ -363,7 +364,7 @@ impl Region {
                 };
                 let regions = sim.influence_regions(modes, &self.spacing, &self.graph);
                 let q_valid = hop(&mode_valid, &self.graph);
-                if last {
+                if last && p.segment_labels {
                     self.labels = Some(Segments::labels(&self.graph, &regions, &self.ids, |i| {
                         q_valid[i]
                     }));
@@ -579,7 +580,7 @@ pub fn denoise(
         let mut st = region.filter_pass(
             &settings,
             settings.bandwidth(automatic),
-            pass + 1 == settings.iterations && params.segment_labels,
+            pass + 1 == settings.iterations,
         );
         st.seconds.range = range_seconds;
         progress.end("filter");

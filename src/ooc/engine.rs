@@ -1922,8 +1922,7 @@ impl Engine<'_> {
                             .collect();
                         let mut r = st.into_region(positions);
                         r.set_ranges(ranges);
-                        // The last pass labels the segments, where wanted.
-                        r.filter_pass(&settings, bw, last && with_labels);
+                        r.filter_pass(&settings, bw, last);
                         let complete = r.complete();
                         if let Some(i) = (0..n_interior).find(|&i| !complete[i]) {
                             return Err(Error::InvalidParameter {

@@ -4,7 +4,7 @@
 //! divisions and square roots (about eight per matrix), which the scalar
 //! code issues one at a time. Four lanes issue four per instruction.
 
-use super::{sym3_eigen, Eigen3, Sym3};
+use super::{lanes_pd, sym3_eigen, Eigen3, Sym3};
 use std::arch::x86_64::*;
 
 /// [`sym3_eigen`] of each of `a`: lane by lane the same IEEE operations in
@@ -159,13 +159,7 @@ fn common_path(a: [&Sym3; 4]) -> (i32, [Eigen3; 4]) {
         mul(l3, max_abs),
     ];
 
-    let lanes = |x: __m256d| {
-        let mut l = [0.0f64; 4];
-        // SAFETY: four `f64` into a `[f64; 4]`.
-        unsafe { _mm256_storeu_pd(l.as_mut_ptr(), x) };
-        l
-    };
-    let (v, values) = (v.map(lanes), values.map(lanes));
+    let (v, values) = (v.map(|x| lanes_pd(x)), values.map(|x| lanes_pd(x)));
     let e = std::array::from_fn(|l| Eigen3 {
         values: [values[0][l], values[1][l], values[2][l]],
         smallest_vector: [v[0][l], v[1][l], v[2][l]],

@@ -13,13 +13,11 @@ use std::arch::x86_64::*;
 /// The most keys [`sort`] takes.
 pub(super) const NETWORK_MAX: usize = 128;
 
-/// Whether the CPU has the AVX-512 instructions [`sort`] needs.
+/// Whether the CPU has the AVX-512 instructions [`sort`] needs (std
+/// caches the detection: one load after the first call).
 pub(super) fn available() -> bool {
     #[cfg(target_arch = "x86_64")]
-    {
-        static AVX512F: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-        *AVX512F.get_or_init(|| std::arch::is_x86_feature_detected!("avx512f"))
-    }
+    return std::arch::is_x86_feature_detected!("avx512f");
     #[cfg(not(target_arch = "x86_64"))]
     false
 }
