@@ -1004,6 +1004,116 @@ fn ply_failed_write_leaves_no_temp_file() {
     assert_eq!(files_in(dir.path()), ["in.ply"]);
 }
 
+/// Enough vertices that the binary reader and writer split them into
+/// several parallel runs (of 16 384 and 4 096 records), the last one short:
+/// every record must still come back in its place.
+#[test]
+fn ply_binary_many_vertices_roundtrip() {
+    let n = 40_123;
+    let col = |name, ty, g: fn(usize) -> f64| Prop {
+        name,
+        ty,
+        vals: (0..n).map(g).collect(),
+    };
+    for enc in [Enc::Le, Enc::Be] {
+        let props = vec![
+            col("x", "double", |i| i as f64 * 0.5),
+            col("red", "uchar", |i| (i % 251) as f64),
+            col("y", "float", |i| (i % 1000) as f64 * 0.25),
+            col("label", "int", |i| -(i as f64)),
+            col("z", "double", |i| (i * 7 % 10_007) as f64),
+            col("d", "double", |i| i as f64 / 3.0),
+        ];
+        let (bytes, _) = make_ply(enc, &props, &faces());
+        let dir = tempfile::tempdir().unwrap();
+        let input = dir.path().join("in.ply");
+        std::fs::write(&input, &bytes).unwrap();
+        let set = io::read(&input).unwrap();
+        let want: Vec<[f64; 3]> = (0..n)
+            .map(|i| [props[0].vals[i], props[2].vals[i], props[4].vals[i]])
+            .collect();
+        assert_eq!(set.positions(), &want[..], "{enc:?}");
+        for p in &props {
+            assert_eq!(set.scalar(p.name).unwrap(), p.vals, "{enc:?} {}", p.name);
+        }
+        let same = dir.path().join("same.ply");
+        io::write(&same, &set, set.positions(), &ExtraFields::default()).unwrap();
+        assert_eq!(std::fs::read(&same).unwrap(), bytes, "{enc:?}");
+        let new = moved(set.positions(), [1.0, 2.0, -3.0]);
+        let out = dir.path().join("out.ply");
+        io::write(&out, &set, &new, &ExtraFields::default()).unwrap();
+        let back = io::read(&out).unwrap();
+        assert_eq!(back.positions(), &new[..], "{enc:?}");
+        assert_eq!(back.scalar("label").unwrap(), props[3].vals, "{enc:?}");
+    }
+}
+
+/// With values that do not fit in two properties, in different parallel
+/// runs of the writer, the error names the first point that has one.
+#[test]
+fn ply_unfit_value_error_names_the_first_point() {
+    let dir = tempfile::tempdir().unwrap();
+    let n = 10_000;
+    let mut text = format!(
+        "ply\nformat binary_little_endian 1.0\nelement vertex {n}\nproperty float x\n\
+         property float y\nproperty float z\nproperty uchar segment\n\
+         property uchar displacement\nend_header\n"
+    )
+    .into_bytes();
+    for i in 0..n {
+        for v in [i as f32, 0.0, 1.0] {
+            text.extend_from_slice(&v.to_le_bytes());
+        }
+        text.extend_from_slice(&[1, 2]);
+    }
+    let input = dir.path().join("in.ply");
+    std::fs::write(&input, &text).unwrap();
+    let set = io::read(&input).unwrap();
+    let mut segment = vec![1u64; n];
+    segment[9_000] = 300;
+    let mut displacement = vec![2.0; n];
+    displacement[5_000] = 0.5;
+    let err = io::write(
+        &dir.path().join("out.ply"),
+        &set,
+        set.positions(),
+        &ExtraFields {
+            segment: Some(&segment),
+            displacement: Some(&displacement),
+            ..Default::default()
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("'displacement'") && err.contains("point 5000"),
+        "{err}"
+    );
+    assert_eq!(files_in(dir.path()), ["in.ply"]);
+}
+
+/// A PLY that cannot be mapped (a named pipe) is read all the same.
+#[cfg(unix)]
+#[test]
+fn ply_from_a_pipe_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("pipe.ply");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    let body = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n\
+                property float z\nend_header\n0 1 2\n3 4 5\n";
+    let writer = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::write(fifo, body).unwrap())
+    };
+    let set = io::read(&fifo).unwrap();
+    writer.join().unwrap();
+    assert_eq!(set.positions(), &[[0.0, 1.0, 2.0], [3.0, 4.0, 5.0]]);
+}
+
 // ---------------------------------------------------------------- cross-format
 
 #[test]

@@ -19,6 +19,7 @@
 use super::column::{decode_strided, get_num, put_num, Col, ColView, ColumnData, Num, ScalarType};
 use super::{unfit_value, write_err, NewFields};
 use crate::{Error, Result};
+use rayon::prelude::*;
 use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::path::Path;
@@ -399,14 +400,38 @@ fn parse_header(path: &Path, bytes: &[u8]) -> Result<(PlyData, usize)> {
 
 /// Reads a PLY file.
 pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, PlyData)> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let (mut data, body) = parse_header(path, &bytes)?;
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    // Mapped rather than read into a buffer: no copy and no fresh pages for
+    // the whole file (a third of the read of a 7 MB cloud). What cannot be
+    // mapped (a pipe) is read.
+    // SAFETY: a read-only map of a file we do not write; a concurrent
+    // truncation by another process would be the user's doing.
+    let map = unsafe { memmap2::Mmap::map(&file) };
+    let owned;
+    let bytes: &[u8] = match &map {
+        Ok(m) => {
+            let _ = m.advise(memmap2::Advice::Sequential);
+            m
+        }
+        Err(_) => {
+            // From the file already open: a pipe opened again would wait
+            // for a writer that has gone.
+            let mut buf = Vec::new();
+            std::io::Read::read_to_end(&mut &file, &mut buf).map_err(|e| Error::io(path, e))?;
+            owned = buf;
+            &owned
+        }
+    };
+    let (mut data, body) = parse_header(path, bytes)?;
     let positions = match data.encoding {
-        Encoding::Ascii => read_ascii(path, &bytes, body, &mut data)?,
-        Encoding::BinaryLe | Encoding::BinaryBe => read_binary(path, &bytes, body, &mut data)?,
+        Encoding::Ascii => read_ascii(path, bytes, body, &mut data)?,
+        Encoding::BinaryLe | Encoding::BinaryBe => read_binary(path, bytes, body, &mut data)?,
     };
     Ok((positions, data))
 }
+
+/// Records per parallel task of the positions' decoding.
+const DECODE_CHUNK: usize = 16_384;
 
 fn truncated(path: &Path, element: &str, need: usize, at: usize, have: usize) -> Error {
     malformed(
@@ -449,18 +474,49 @@ fn read_binary(
             let block = &bytes[pos..pos + len];
             if ei == data.vertex {
                 positions = vec![[0.0f64; 3]; n];
-                let mut off = 0;
-                for (p, col) in el.props.iter().zip(data.vcols.iter_mut()) {
-                    let PropKind::Scalar(t, _) = p.kind else {
-                        unreachable!("fixed stride implies scalars")
-                    };
-                    match col {
-                        VCol::Pos(a) => decode_axis(block, stride, off, t, be, *a, &mut positions),
-                        VCol::Scalar(c) => *c = decode_strided(block, n, stride, off, t, be),
-                        VCol::List { .. } => unreachable!("fixed stride implies scalars"),
-                    }
-                    off += t.size();
-                }
+                // Each property's type and offset in the record.
+                let fields: Vec<(ScalarType, usize)> = el
+                    .props
+                    .iter()
+                    .scan(0, |off, p| {
+                        let PropKind::Scalar(t, _) = p.kind else {
+                            unreachable!("fixed stride implies scalars")
+                        };
+                        *off += t.size();
+                        Some((t, *off - t.size()))
+                    })
+                    .collect();
+                let axes: Vec<(usize, ScalarType, usize)> = (data.vcols.iter().zip(&fields))
+                    .filter_map(|(col, &(t, off))| match col {
+                        VCol::Pos(a) => Some((*a, t, off)),
+                        _ => None,
+                    })
+                    .collect();
+                // The positions by blocks of records and every other
+                // property by column, in parallel: each pass over the body
+                // reads all of it (a record is longer than a cache line).
+                rayon::join(
+                    || {
+                        positions
+                            .par_chunks_mut(DECODE_CHUNK)
+                            .zip(block.par_chunks(DECODE_CHUNK * stride))
+                            .for_each(|(p, b)| {
+                                for &(a, t, off) in &axes {
+                                    decode_axis(b, stride, off, t, be, a, p);
+                                }
+                            })
+                    },
+                    || {
+                        data.vcols
+                            .par_iter_mut()
+                            .zip(&fields)
+                            .for_each(|(col, &(t, off))| {
+                                if let VCol::Scalar(c) = col {
+                                    *c = decode_strided(block, n, stride, off, t, be);
+                                }
+                            })
+                    },
+                );
             } else {
                 data.elements[ei].body = block.to_vec();
             }
@@ -1051,24 +1107,30 @@ fn write_vertices_binary(
         let mut start = 0;
         while start < n {
             let m = CHUNK.min(n - start);
-            let rows = start..start + m;
             let block = &mut buf[..m * stride];
-            let mut off = 0;
-            for p in props {
-                match &p.kind {
-                    OutKind::Pos(a, t, _) => {
-                        encode_axis(&positions[rows.clone()], *a, *t, be, block, stride, off)
-                    }
-                    OutKind::Scalar(t, _, v) => v
-                        .encode_strided(*t, rows.clone(), block, stride, off, be)
-                        .map_err(|i| {
-                            unfit_value(path, &p.name, base + i, v.num(i).to_f64(), t.ply_name())
-                        })?,
-                    OutKind::List { .. } => unreachable!("fixed stride implies scalars"),
-                }
-                if let OutKind::Pos(_, t, _) | OutKind::Scalar(t, _, _) = &p.kind {
-                    off += t.size();
-                }
+            // Runs of records encoded in parallel; the error is the first
+            // value that does not fit, in (row, property) order.
+            let unfit = block
+                .par_chunks_mut(ENCODE_RUN * stride)
+                .enumerate()
+                .filter_map(|(r, run)| {
+                    let first = start + r * ENCODE_RUN;
+                    let rows = first..first + run.len() / stride;
+                    encode_records(props, positions, rows, run, stride, be)
+                })
+                .min();
+            if let Some((i, pi)) = unfit {
+                let p = &props[pi];
+                let OutKind::Scalar(t, _, v) = &p.kind else {
+                    unreachable!("only scalar columns can hold values that do not fit")
+                };
+                return Err(unfit_value(
+                    path,
+                    &p.name,
+                    base + i,
+                    v.num(i).to_f64(),
+                    t.ply_name(),
+                ));
             }
             out.write_all(block).map_err(write_err(path))?;
             start += m;
@@ -1123,6 +1185,39 @@ fn write_vertices_binary(
         }
     }
     out.write_all(&buf).map_err(write_err(path))
+}
+
+/// Records per parallel task of [`write_vertices_binary`].
+const ENCODE_RUN: usize = 4096;
+
+/// Encodes the fixed-size records of the vertices `rows` into `run`; the
+/// first value that does not fit its type, as (row, property index).
+fn encode_records(
+    props: &[OutProp<'_>],
+    positions: &[[f64; 3]],
+    rows: std::ops::Range<usize>,
+    run: &mut [u8],
+    stride: usize,
+    be: bool,
+) -> Option<(usize, usize)> {
+    let mut off = 0;
+    let mut unfit = None;
+    for (pi, p) in props.iter().enumerate() {
+        match &p.kind {
+            OutKind::Pos(a, t, _) => {
+                encode_axis(&positions[rows.clone()], *a, *t, be, run, stride, off);
+                off += t.size();
+            }
+            OutKind::Scalar(t, _, v) => {
+                if let Err(i) = v.encode_strided(*t, rows.clone(), run, stride, off, be) {
+                    unfit = Some(unfit.map_or((i, pi), |u: (usize, usize)| u.min((i, pi))));
+                }
+                off += t.size();
+            }
+            OutKind::List { .. } => unreachable!("fixed stride implies scalars"),
+        }
+    }
+    unfit
 }
 
 fn push(buf: &mut Vec<u8>, t: ScalarType, n: Num, be: bool) -> bool {
