@@ -504,6 +504,9 @@ pub fn resolve(
     s
 }
 
+/// The local index of a point that is not in the region (a non-finite one).
+const NOT_LOCAL: u32 = u32::MAX;
+
 /// Denoises a whole cloud in memory: the region whose points are all interior.
 pub fn denoise(
     input: &[Vec3],
@@ -517,12 +520,10 @@ pub fn denoise(
         .filter(|&i| input[i].iter().all(|v| v.is_finite()))
         .collect();
     let bounds = Aabb::of(finite.iter().map(|&i| input[i]));
-    let mut out_pos = input.to_vec();
-    let mut out_n = vec![[0.0; 3]; input.len()];
     let Some(bounds) = bounds else {
         return Ok(Denoised {
-            positions: out_pos,
-            normals: out_n,
+            positions: input.to_vec(),
+            normals: vec![[0.0; 3]; input.len()],
             labels: (params.method == Method::MeanShift).then(|| vec![u64::MAX; input.len()]),
             report: Report {
                 settings: Settings::explicit(
@@ -591,15 +592,30 @@ pub fn denoise(
         region.normals = region.ranges.iter().map(|r| r.n).collect();
     }
 
-    let mut labels = region.labels.as_ref().map(|_| vec![u64::MAX; input.len()]);
+    // The results in input order, gathered in parallel through the inverse
+    // of the Morton order (a scatter by id, on one thread, took 1 % of a
+    // fandisk run).
+    let mut local_of = vec![NOT_LOCAL; input.len()];
     for (local_i, &id) in region.ids.iter().enumerate() {
-        let i = id as usize;
-        out_pos[i] = geom::add(region.positions[local_i], origin);
-        out_n[i] = region.normals[local_i];
-        if let (Some(l), Some(rl)) = (labels.as_mut(), region.labels.as_ref()) {
-            l[i] = rl[local_i];
-        }
+        local_of[id as usize] = local_i as u32;
     }
+    let (out_pos, out_n): (Vec<Vec3>, Vec<Vec3>) = local_of
+        .par_iter()
+        .zip(input)
+        .map(|(&l, &p)| match l {
+            NOT_LOCAL => (p, [0.0; 3]),
+            l => (
+                geom::add(region.positions[l as usize], origin),
+                region.normals[l as usize],
+            ),
+        })
+        .unzip();
+    let labels = region.labels.as_ref().map(|rl| {
+        local_of
+            .par_iter()
+            .map(|&l| rl.get(l as usize).copied().unwrap_or(u64::MAX))
+            .collect()
+    });
     Ok(Denoised {
         positions: out_pos,
         normals: out_n,
