@@ -655,11 +655,25 @@ fn kd_tree(points: &[Vec3]) -> Option<ImmutableKdTree<f64, 3>> {
 /// tree, 503 M through the grid.)
 const GRID_MIN_QUERIES: usize = 4096;
 /// The grid's cell side, in units of the median k-NN radius of a sample of
-/// the queries.
-/// (Measured on fandisk, 100 000 points, one thread, instructions per
-/// graph: 1.0, 1.2, 1.5 give 728, 583, 605 M at k = 12 and 2003, 1996,
-/// 2455 M at k = 68.)
-const CELL_FACTOR: f64 = 1.2;
+/// the queries. Larger cells settle more queries in their 3 × 3 × 3 cube
+/// and scan more candidates for each. For small k the unsettled queries
+/// (6 % on fandisk at k = 12 with 1.2) cost more than the wider scan; for
+/// larger k the scan and the longer key lists cost more.
+///
+/// Measured on fandisk, 100 000 points, one thread, instructions of a run
+/// of `KnnGraph::build` (the same rest in every run): 1.2, 1.3, 1.4, 1.5
+/// give 1165, 1139, 1136, 1149 M at k = 12; 1.2 and 1.4 give 1253 and
+/// 1216 M at k = 16, 1366 and 1392 M at k = 24. On a 1 M-point noisy
+/// sphere at k = 12, one thread, 3 runs each: 0.60-0.70 s with 1.2,
+/// 0.56-0.63 s with 1.4. (Earlier, at k = 68: 1.0, 1.2, 1.5 took 2003,
+/// 1996, 2455 M per graph.)
+fn cell_factor(k: usize) -> f64 {
+    if k <= 16 {
+        1.4
+    } else {
+        1.2
+    }
+}
 /// Queries sampled for that median.
 const CELL_SAMPLE: usize = 256;
 /// A cube with more candidates than this times k + 1 (a dense spot: many
@@ -775,10 +789,10 @@ impl NeighborIndex<'_> {
                     |(scratch, row), &i| self.query(i as usize, row, scratch),
                 )
                 .collect();
-            return Grid::new(&self.rotated, CELL_FACTOR * median_radius(exact)?);
+            return Grid::new(&self.rotated, cell_factor(k) * median_radius(exact)?);
         }
         let estimate = CELL_LEEWAY * self.estimated_knn_radius(&sample, k)?;
-        let grid = Grid::new(&self.rotated, CELL_FACTOR * estimate)?;
+        let grid = Grid::new(&self.rotated, cell_factor(k) * estimate)?;
         let exact = sample
             .par_iter()
             .map_init(
@@ -796,7 +810,7 @@ impl NeighborIndex<'_> {
             return Some(grid);
         }
         drop(grid);
-        Grid::new(&self.rotated, CELL_FACTOR * median)
+        Grid::new(&self.rotated, cell_factor(k) * median)
     }
 
     /// An estimate of the median k-NN radius of `sample`, from a kd-tree over
