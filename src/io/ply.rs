@@ -1124,13 +1124,7 @@ fn write_vertices_binary(
                 let OutKind::Scalar(t, _, v) = &p.kind else {
                     unreachable!("only scalar columns can hold values that do not fit")
                 };
-                return Err(unfit_value(
-                    path,
-                    &p.name,
-                    base + i,
-                    v.num(i).to_f64(),
-                    t.ply_name(),
-                ));
+                return Err(unfit_scalar(path, &p.name, *t, v, i, base));
             }
             out.write_all(block).map_err(write_err(path))?;
             start += m;
@@ -1147,13 +1141,7 @@ fn write_vertices_binary(
                 }
                 OutKind::Scalar(t, _, v) => {
                     if !push(&mut buf, *t, v.num(i), be) {
-                        return Err(unfit_value(
-                            path,
-                            &p.name,
-                            base + i,
-                            v.num(i).to_f64(),
-                            t.ply_name(),
-                        ));
+                        return Err(unfit_scalar(path, &p.name, *t, v, i, base));
                     }
                 }
                 OutKind::List {
@@ -1185,6 +1173,19 @@ fn write_vertices_binary(
         }
     }
     out.write_all(&buf).map_err(write_err(path))
+}
+
+/// The error for row `i` of the column `v` of property `name`, whose value
+/// does not fit type `t` (the row is point `base + i` of the file).
+fn unfit_scalar(
+    path: &Path,
+    name: &str,
+    t: ScalarType,
+    v: &ColView<'_>,
+    i: usize,
+    base: usize,
+) -> Error {
+    unfit_value(path, name, base + i, v.num(i).to_f64(), t.ply_name())
 }
 
 /// Records per parallel task of [`write_vertices_binary`].
