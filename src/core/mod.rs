@@ -613,7 +613,10 @@ pub fn denoise(
     let labels = region.labels.as_ref().map(|rl| {
         local_of
             .par_iter()
-            .map(|&l| rl.get(l as usize).copied().unwrap_or(u64::MAX))
+            .map(|&l| match l {
+                NOT_LOCAL => u64::MAX,
+                l => rl[l as usize],
+            })
             .collect()
     });
     Ok(Denoised {

@@ -660,8 +660,9 @@ const GRID_MIN_QUERIES: usize = 4096;
 /// (6 % on fandisk at k = 12 with 1.2) cost more than the wider scan; for
 /// larger k the scan and the longer key lists cost more.
 ///
-/// Measured on fandisk, 100 000 points, one thread, instructions of a run
-/// of `KnnGraph::build` (the same rest in every run): 1.2, 1.3, 1.4, 1.5
+/// Measured on fandisk, 100 000 points, one thread, instructions of a
+/// probe that reads it, sorts it and runs `KnnGraph::build` once (the rest
+/// the same in every run): 1.2, 1.3, 1.4, 1.5
 /// give 1165, 1139, 1136, 1149 M at k = 12; 1.2 and 1.4 give 1253 and
 /// 1216 M at k = 16, 1366 and 1392 M at k = 24. On a 1 M-point noisy
 /// sphere at k = 12, one thread, 3 runs each: 0.60-0.70 s with 1.2,
