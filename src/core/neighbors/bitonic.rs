@@ -3,7 +3,7 @@
 //! At k = 68 a query keeps about 85 candidate keys and needs them sorted;
 //! a comparison sort mispredicts a branch at about every other comparison
 //! (the selection and sort were 14 % of a whole fandisk run). A bitonic
-//! network has no branch on the data: 8 or 16 registers of eight `u64`,
+//! network has no branch on the data: 8, 12 or 16 registers of eight `u64`,
 //! unsigned min and max per instruction. Exact on integers, so the order is
 //! the same on every instruction set.
 
@@ -23,7 +23,7 @@ pub(super) fn available() -> bool {
 }
 
 /// Sorts `keys` ascending, `keys.len() <= NETWORK_MAX`, by a bitonic
-/// network over 8 registers (64 keys) or 16 (128), padded with `u64::MAX`.
+/// network over 8 registers (64 keys), 12 (96) or 16 (128), padded with `u64::MAX`.
 ///
 /// # Safety
 ///
@@ -32,14 +32,14 @@ pub(super) fn available() -> bool {
 #[target_feature(enable = "avx512f")]
 pub(super) unsafe fn sort(keys: &mut [u64]) {
     assert!(keys.len() <= NETWORK_MAX, "at most {NETWORK_MAX} keys");
-    if keys.len() <= 64 {
-        sort_in::<8>(keys)
-    } else {
-        sort_in::<16>(keys)
+    match keys.len() {
+        0..=64 => sort_in::<8>(keys),
+        65..=96 => sort_in::<12>(keys),
+        _ => sort_in::<16>(keys),
     }
 }
 
-/// [`sort`] in `R` registers (`8 R >= keys.len()`).
+/// [`sort`] in `R` registers (`8 R >= keys.len()`; 8, 12 or 16).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
@@ -60,7 +60,10 @@ fn sort_in<const R: usize>(keys: &mut [u64]) {
         // lanes are not read.
         unsafe { _mm512_mask_loadu_epi64(pad, mask(r), keys.as_ptr().add(8 * r) as *const i64) }
     });
-    network(&mut v);
+    match <&mut [__m512i; 12]>::try_from(&mut v[..]) {
+        Ok(v) => network_96(v),
+        Err(_) => network(&mut v),
+    }
     for (r, v) in v.iter().enumerate() {
         if held(r) > 0 {
             // SAFETY: as for the loads.
@@ -122,6 +125,59 @@ fn network<const R: usize>(v: &mut [__m512i; R]) {
             }
         }
         b *= 2;
+    }
+}
+
+/// [`network`] over 16 registers whose last four hold only padding
+/// (`u64::MAX`), computed on the twelve others: a step that pairs a key with
+/// padding leaves both as they are (the minimum is the key), so the padding
+/// stays in place and those steps are left out. Up to blocks of 64 keys
+/// the network sorts each block on its own: registers 0–7 as 64 keys,
+/// 8–11 as 32 (the 64-key stage over 8–15 would find them sorted and the
+/// rest padding). Then the last merge, of blocks of 128 keys. About 30 %
+/// fewer operations than the 16-register network for 65–96 keys (k = 68
+/// keeps about 85).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn network_96(v: &mut [__m512i; 12]) {
+    const LIVE: usize = 12;
+    let (low, high) = v.split_at_mut(8);
+    if let (Ok(low), Ok(high)) = (
+        <&mut [__m512i; 8]>::try_from(low),
+        <&mut [__m512i; 4]>::try_from(high),
+    ) {
+        network(low);
+        network(high);
+    }
+    // The merge of blocks of 128 keys (16 registers), as in `network`.
+    for r in 0..8 {
+        let r2 = r ^ 15;
+        if r2 >= LIVE {
+            continue;
+        }
+        let mirrored = reversed(v[r2]);
+        let (lo, hi) = (
+            _mm512_min_epu64(v[r], mirrored),
+            _mm512_max_epu64(v[r], mirrored),
+        );
+        v[r] = lo;
+        v[r2] = reversed(hi);
+    }
+    for d in [4, 2, 1] {
+        for r in (0..LIVE).filter(|r| r & d == 0 && (r | d) < LIVE) {
+            let (lo, hi) = (
+                _mm512_min_epu64(v[r], v[r | d]),
+                _mm512_max_epu64(v[r], v[r | d]),
+            );
+            v[r] = lo;
+            v[r | d] = hi;
+        }
+    }
+    for x in [4, 2, 1] {
+        for v in v.iter_mut() {
+            *v = in_register(*v, x);
+        }
     }
 }
 
