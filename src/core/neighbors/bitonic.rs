@@ -3,7 +3,7 @@
 //! At k = 68 a query keeps about 85 candidate keys and needs them sorted;
 //! a comparison sort mispredicts a branch at about every other comparison
 //! (the selection and sort were 14 % of a whole fandisk run). A bitonic
-//! network has no branch on the data: 8, 12 or 16 registers of eight `u64`,
+//! network has no branch on the data: 4 to 16 registers of eight `u64`,
 //! unsigned min and max per instruction. Exact on integers, so the order is
 //! the same on every instruction set.
 
@@ -23,7 +23,8 @@ pub(super) fn available() -> bool {
 }
 
 /// Sorts `keys` ascending, `keys.len() <= NETWORK_MAX`, by a bitonic
-/// network over 8 registers (64 keys), 12 (96) or 16 (128), padded with `u64::MAX`.
+/// network over 4, 6, 8, 12 or 16 registers (32 to 128 keys), padded with
+/// `u64::MAX`.
 ///
 /// # Safety
 ///
@@ -33,13 +34,15 @@ pub(super) fn available() -> bool {
 pub(super) unsafe fn sort(keys: &mut [u64]) {
     assert!(keys.len() <= NETWORK_MAX, "at most {NETWORK_MAX} keys");
     match keys.len() {
-        0..=64 => sort_in::<8>(keys),
+        0..=32 => sort_in::<4>(keys),
+        33..=48 => sort_in::<6>(keys),
+        49..=64 => sort_in::<8>(keys),
         65..=96 => sort_in::<12>(keys),
         _ => sort_in::<16>(keys),
     }
 }
 
-/// [`sort`] in `R` registers (`8 R >= keys.len()`; 8, 12 or 16).
+/// [`sort`] in `R` registers (`8 R >= keys.len()`).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
@@ -60,9 +63,13 @@ fn sort_in<const R: usize>(keys: &mut [u64]) {
         // lanes are not read.
         unsafe { _mm512_mask_loadu_epi64(pad, mask(r), keys.as_ptr().add(8 * r) as *const i64) }
     });
-    match <&mut [__m512i; 12]>::try_from(&mut v[..]) {
-        Ok(v) => network_96(v),
-        Err(_) => network(&mut v),
+    // A power of two, or three quarters of one (see `split_network`).
+    if let Ok(v) = <&mut [__m512i; 12]>::try_from(&mut v[..]) {
+        split_network::<8, 4, 12>(v)
+    } else if let Ok(v) = <&mut [__m512i; 6]>::try_from(&mut v[..]) {
+        split_network::<4, 2, 6>(v)
+    } else {
+        network(&mut v)
     }
     for (r, v) in v.iter().enumerate() {
         if held(r) > 0 {
@@ -128,32 +135,32 @@ fn network<const R: usize>(v: &mut [__m512i; R]) {
     }
 }
 
-/// [`network`] over 16 registers whose last four hold only padding
-/// (`u64::MAX`), computed on the twelve others: a step that pairs a key with
-/// padding leaves both as they are (the minimum is the key), so the padding
-/// stays in place and those steps are left out. Up to blocks of 64 keys
-/// the network sorts each block on its own: registers 0–7 as 64 keys,
-/// 8–11 as 32 (the 64-key stage over 8–15 would find them sorted and the
-/// rest padding). Then the last merge, of blocks of 128 keys. About 30 %
-/// fewer operations than the 16-register network for 65–96 keys (k = 68
-/// keeps about 85).
+/// [`network`] over `2 A` registers whose last `A - B` hold only padding
+/// (`u64::MAX`), computed on the `R = A + B` others (`B <= A`, both powers
+/// of two): a step that pairs a key with padding leaves both as they are
+/// (the minimum is the key), so the padding stays in place and those steps
+/// are left out. Up to blocks of `8 A` keys the network sorts each block
+/// on its own: registers `0..A` as `8 A` keys, `A..R` as `8 B` (the stage
+/// over all of `A..2 A` would find them sorted and the rest padding). Then
+/// the last merge, of blocks of `16 A` keys. For 65–96 keys (k = 68 keeps
+/// about 85) about 30 % fewer operations than the 16-register network.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-fn network_96(v: &mut [__m512i; 12]) {
-    const LIVE: usize = 12;
-    let (low, high) = v.split_at_mut(8);
+fn split_network<const A: usize, const B: usize, const R: usize>(v: &mut [__m512i; R]) {
+    assert!(A + B == R && B <= A && A.is_power_of_two() && B.is_power_of_two());
+    let (low, high) = v.split_at_mut(A);
     if let (Ok(low), Ok(high)) = (
-        <&mut [__m512i; 8]>::try_from(low),
-        <&mut [__m512i; 4]>::try_from(high),
+        <&mut [__m512i; A]>::try_from(low),
+        <&mut [__m512i; B]>::try_from(high),
     ) {
         network(low);
         network(high);
     }
-    // The merge of blocks of 128 keys (16 registers), as in `network`.
-    for r in 0..8 {
-        let r2 = r ^ 15;
-        if r2 >= LIVE {
+    // The merge of blocks of `2 A` registers, as in `network`.
+    for r in 0..A {
+        let r2 = r ^ (2 * A - 1);
+        if r2 >= R {
             continue;
         }
         let mirrored = reversed(v[r2]);
@@ -164,8 +171,8 @@ fn network_96(v: &mut [__m512i; 12]) {
         v[r] = lo;
         v[r2] = reversed(hi);
     }
-    for d in [4, 2, 1] {
-        for r in (0..LIVE).filter(|r| r & d == 0 && (r | d) < LIVE) {
+    for d in halvings(A / 2, 1) {
+        for r in (0..R).filter(|r| r & d == 0 && (r | d) < R) {
             let (lo, hi) = (
                 _mm512_min_epu64(v[r], v[r | d]),
                 _mm512_max_epu64(v[r], v[r | d]),
