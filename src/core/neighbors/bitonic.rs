@@ -150,13 +150,8 @@ fn network<const R: usize>(v: &mut [__m512i; R]) {
 fn split_network<const A: usize, const B: usize, const R: usize>(v: &mut [__m512i; R]) {
     assert!(A + B == R && B <= A && A.is_power_of_two() && B.is_power_of_two());
     let (low, high) = v.split_at_mut(A);
-    if let (Ok(low), Ok(high)) = (
-        <&mut [__m512i; A]>::try_from(low),
-        <&mut [__m512i; B]>::try_from(high),
-    ) {
-        network(low);
-        network(high);
-    }
+    network::<A>(low.try_into().expect("A registers (asserted above)"));
+    network::<B>(high.try_into().expect("B registers (asserted above)"));
     // The merge of blocks of `2 A` registers, as in `network`.
     for r in 0..A {
         let r2 = r ^ (2 * A - 1);
