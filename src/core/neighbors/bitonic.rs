@@ -99,39 +99,53 @@ fn network<const R: usize>(v: &mut [__m512i; R]) {
             }
         }
     }
-    // Blocks of 16 keys and more: registers `r` and `r ^ (b/8 - 1)` for
-    // the mirror step (lane `l` against lane `7 - l`), `r` and `r | j/8`
-    // for distances of a register or more, then inside the registers.
-    let mut b = 16;
-    while b <= 8 * R {
-        let (block, half) = (b / 8, b / 16);
-        for r in (0..R).filter(|r| r & half == 0) {
-            let r2 = r ^ (block - 1);
-            let mirrored = reversed(v[r2]);
+    // Blocks of 16 keys and more: whole registers (see `merge_blocks`).
+    let mut block = 2;
+    while block <= R {
+        merge_blocks(v, block);
+        block *= 2;
+    }
+}
+
+/// One merge of [`network`], of blocks of `block` registers (`8 block`
+/// keys): each register of a block's lower half against the mirror image
+/// of its partner in the upper half, then at distances of `block / 4, ...,
+/// 1` registers, then inside the registers. Over the registers of `v`;
+/// the ones a block would need beyond them are taken as padding
+/// (`u64::MAX`): a step that pairs a key with padding changes neither, so
+/// it is left out.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn merge_blocks(v: &mut [__m512i], block: usize) {
+    let live = v.len();
+    for r in (0..live).filter(|r| r & (block / 2) == 0) {
+        let r2 = r ^ (block - 1);
+        if r2 >= live {
+            continue;
+        }
+        let mirrored = reversed(v[r2]);
+        let (lo, hi) = (
+            _mm512_min_epu64(v[r], mirrored),
+            _mm512_max_epu64(v[r], mirrored),
+        );
+        v[r] = lo;
+        v[r2] = reversed(hi);
+    }
+    for d in halvings(block / 4, 1) {
+        for r in (0..live).filter(|r| r & d == 0 && (r | d) < live) {
             let (lo, hi) = (
-                _mm512_min_epu64(v[r], mirrored),
-                _mm512_max_epu64(v[r], mirrored),
+                _mm512_min_epu64(v[r], v[r | d]),
+                _mm512_max_epu64(v[r], v[r | d]),
             );
             v[r] = lo;
-            v[r2] = reversed(hi);
+            v[r | d] = hi;
         }
-        for j in halvings(b / 4, 8) {
-            let d = j / 8;
-            for r in (0..R).filter(|r| r & d == 0) {
-                let (lo, hi) = (
-                    _mm512_min_epu64(v[r], v[r | d]),
-                    _mm512_max_epu64(v[r], v[r | d]),
-                );
-                v[r] = lo;
-                v[r | d] = hi;
-            }
+    }
+    for x in [4, 2, 1] {
+        for v in v.iter_mut() {
+            *v = in_register(*v, x);
         }
-        for x in [4, 2, 1] {
-            for v in v.iter_mut() {
-                *v = in_register(*v, x);
-            }
-        }
-        b *= 2;
     }
 }
 
@@ -152,35 +166,8 @@ fn split_network<const A: usize, const B: usize, const R: usize>(v: &mut [__m512
     let (low, high) = v.split_at_mut(A);
     network::<A>(low.try_into().expect("A registers (asserted above)"));
     network::<B>(high.try_into().expect("B registers (asserted above)"));
-    // The merge of blocks of `2 A` registers, as in `network`.
-    for r in 0..A {
-        let r2 = r ^ (2 * A - 1);
-        if r2 >= R {
-            continue;
-        }
-        let mirrored = reversed(v[r2]);
-        let (lo, hi) = (
-            _mm512_min_epu64(v[r], mirrored),
-            _mm512_max_epu64(v[r], mirrored),
-        );
-        v[r] = lo;
-        v[r2] = reversed(hi);
-    }
-    for d in halvings(A / 2, 1) {
-        for r in (0..R).filter(|r| r & d == 0 && (r | d) < R) {
-            let (lo, hi) = (
-                _mm512_min_epu64(v[r], v[r | d]),
-                _mm512_max_epu64(v[r], v[r | d]),
-            );
-            v[r] = lo;
-            v[r | d] = hi;
-        }
-    }
-    for x in [4, 2, 1] {
-        for v in v.iter_mut() {
-            *v = in_register(*v, x);
-        }
-    }
+    // The last merge, of blocks of `2 A` registers.
+    merge_blocks(v, 2 * A);
 }
 
 /// `from, from / 2, ...` down to `to` (none when `from < to`).
