@@ -407,7 +407,7 @@ pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, PlyData)> {
     // SAFETY: a read-only map of a file we do not write; a concurrent
     // truncation by another process would be the user's doing.
     let map = unsafe { memmap2::Mmap::map(&file) };
-    let owned;
+    let mut owned = Vec::new();
     let bytes: &[u8] = match &map {
         Ok(m) => {
             let _ = m.advise(memmap2::Advice::Sequential);
@@ -416,9 +416,7 @@ pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, PlyData)> {
         Err(_) => {
             // From the file already open: a pipe opened again would wait
             // for a writer that has gone.
-            let mut buf = Vec::new();
-            std::io::Read::read_to_end(&mut &file, &mut buf).map_err(|e| Error::io(path, e))?;
-            owned = buf;
+            std::io::Read::read_to_end(&mut &file, &mut owned).map_err(|e| Error::io(path, e))?;
             &owned
         }
     };
