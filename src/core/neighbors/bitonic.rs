@@ -3,7 +3,7 @@
 //! At k = 68 a query keeps about 85 candidate keys and needs them sorted;
 //! a comparison sort mispredicts a branch at about every other comparison
 //! (the selection and sort were 14 % of a whole fandisk run). A bitonic
-//! network has no branch on the data: 4 to 16 registers of eight `u64`,
+//! network has no branch on the data: 1 to 16 registers of eight `u64`,
 //! unsigned min and max per instruction. Exact on integers, so the order is
 //! the same on every instruction set.
 
@@ -23,8 +23,8 @@ pub(super) fn available() -> bool {
 }
 
 /// Sorts `keys` ascending, `keys.len() <= NETWORK_MAX`, by a bitonic
-/// network over 4, 6, 8, 12 or 16 registers (32 to 128 keys), padded with
-/// `u64::MAX`.
+/// network over 1, 2, 3, 4, 6, 8, 12 or 16 registers (8 to 128 keys),
+/// padded with `u64::MAX`.
 ///
 /// # Safety
 ///
@@ -34,7 +34,10 @@ pub(super) fn available() -> bool {
 pub(super) unsafe fn sort(keys: &mut [u64]) {
     assert!(keys.len() <= NETWORK_MAX, "at most {NETWORK_MAX} keys");
     match keys.len() {
-        0..=32 => sort_in::<4>(keys),
+        0..=8 => sort_in::<1>(keys),
+        9..=16 => sort_in::<2>(keys),
+        17..=24 => sort_in::<3>(keys),
+        25..=32 => sort_in::<4>(keys),
         33..=48 => sort_in::<6>(keys),
         49..=64 => sort_in::<8>(keys),
         65..=96 => sort_in::<12>(keys),
@@ -68,6 +71,8 @@ fn sort_in<const R: usize>(keys: &mut [u64]) {
         split_network::<8, 4, 12>(v)
     } else if let Ok(v) = <&mut [__m512i; 6]>::try_from(&mut v[..]) {
         split_network::<4, 2, 6>(v)
+    } else if let Ok(v) = <&mut [__m512i; 3]>::try_from(&mut v[..]) {
+        split_network::<2, 1, 3>(v)
     } else {
         network(&mut v)
     }

@@ -124,8 +124,8 @@ unsafe fn scan_avx2(b: &mut Block, q: Vec3, i: u32, t: f64, keys: &mut [u64]) ->
     scan_from(b, q, i, t, keys, j, m)
 }
 
-/// Up to this many keys, [`sort_distinct`] sorts by rank on AVX2: its cost
-/// grows with the square of the count, a comparison sort's with a branch
+/// Up to this many keys, [`sort_distinct`] sorts by rank on a CPU with
+/// AVX2 but not AVX-512 (which takes the network instead). Its cost grows with the square of the count, a comparison sort's with a branch
 /// mispredicted at about every other comparison. (The graph at k = 12 of a
 /// 200 000-point noisy sphere, one thread, best of 12 alternating runs:
 /// 0.178 s with `sort_unstable`, 0.139 s by rank. A limit of 96, which
@@ -135,17 +135,24 @@ pub(super) const RANK_SORT_MAX: usize = 32;
 /// Sorts `keys` ascending. They must be distinct and below 2^63 (the
 /// [`sort_key`]s of one list are: each holds its own position, and a
 /// non-negative distance leaves the top bit clear). `padded` is scratch.
+///
+/// With AVX-512 even short lists go to the network, in as few registers as
+/// they fill (k = 12 keeps about 16 keys, two registers): the 1 M-point
+/// sphere's graph at k = 12, one thread, 40 runs alternating in one
+/// process, min 0.527 → 0.490 s and median 0.625 → 0.588 s against the rank
+/// sort; at k = 24 (200 000 points) 0.125 → 0.115 s and 0.158 → 0.132 s.
 pub(super) fn sort_distinct(isa: Isa, keys: &mut [u64], padded: &mut Vec<u64>) {
     match isa {
+        // On a CPU with AVX-512, every list the network takes.
+        // SAFETY: `bitonic::available` has checked the CPU.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 if keys.len() <= NETWORK_MAX && bitonic::available() => unsafe {
+            bitonic::sort(keys)
+        },
         // SAFETY: `Isa::Avx2` is only ever detected (or listed as
         // available) on a CPU that has AVX2.
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 if keys.len() <= RANK_SORT_MAX => unsafe { rank_sort_avx2(keys, padded) },
-        // Longer lists, on a CPU with AVX-512.
-        // SAFETY: `bitonic::available` (in `sorts_without_branches`, for a
-        // length above `RANK_SORT_MAX`) has checked the CPU.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 if sorts_without_branches(isa, keys.len()) => unsafe { bitonic::sort(keys) },
         _ => keys.sort_unstable(),
     }
 }
@@ -216,6 +223,15 @@ mod tests {
                 let mut got = keys.clone();
                 sort_distinct(isa, &mut got, &mut padded);
                 assert_eq!(got, want, "{isa:?} n={n}");
+            }
+            // The rank sort, which `sort_distinct` leaves aside on a CPU
+            // with AVX-512.
+            #[cfg(target_arch = "x86_64")]
+            if n <= RANK_SORT_MAX && Isa::available().contains(&Isa::Avx2) {
+                let mut got = keys.clone();
+                // SAFETY: the CPU has AVX2.
+                unsafe { rank_sort_avx2(&mut got, &mut padded) };
+                assert_eq!(got, want, "rank sort n={n}");
             }
         }
     }
