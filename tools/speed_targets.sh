@@ -1,0 +1,82 @@
+#!/usr/bin/env bash
+# Measures the speed targets of the core denoiser on this machine and prints
+# each figure beside its target:
+#   1. fandisk, 100 000 points, noise 0.5 % of the diagonal, defaults: the
+#      whole process (read, denoise, write), RUNS runs: min, median, max.
+#      Target: 0.5 s, and 2x faster than PCL's MLS (0.97 s), i.e. 0.485 s.
+#   2. criterion (`benches/pipeline.rs`): a whole pass at k = 12 on 100 000
+#      and 1 000 000 points beside a bare kiddo k-NN pass over the same
+#      points, in the same run. Targets: >= 1 M points/s at 1 M points, and
+#      a whole pass in at most 2x the bare pass's time.
+# This machine's speed varies from minute to minute: the ratio to the bare
+# pass is the stable figure, the absolute ones hold for the minute they
+# were taken in (the script prints the time).
+#
+#   tools/speed_targets.sh [RUNS] [--no-bench]      (RUNS default 8)
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+root="$(cd "$here/.." && pwd)"
+runs=8
+bench=1
+for a in "$@"; do
+    case "$a" in
+        --no-bench) bench=0 ;;
+        *[!0-9]*|"") echo "usage: tools/speed_targets.sh [RUNS] [--no-bench]" >&2; exit 2 ;;
+        *) runs="$a" ;;
+    esac
+done
+cd "$root"
+cargo build --release --workspace --quiet
+target="$(cargo metadata --format-version 1 --no-deps \
+    | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')"
+bin="$target/release"
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+
+echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $(git rev-parse --short HEAD 2>/dev/null || echo '?'), $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
+"$bin/msdenoise-gen" --mesh tools/data/fandisk.off --points 100000 --noise 0.005 --seed 1 \
+    -o "$work/noisy.ply" 2>/dev/null
+python3 - "$bin/msdenoise" "$work" "$runs" <<'PY'
+import statistics, subprocess, sys, time
+exe, work, runs = sys.argv[1], sys.argv[2], int(sys.argv[3])
+cmd = [exe, "denoise", f"{work}/noisy.ply", "-o", f"{work}/out.ply", "--quiet"]
+subprocess.run(cmd, check=True)  # warm the page cache
+times = []
+for _ in range(runs):
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True)
+    times.append(time.perf_counter() - t)
+lo, med, hi = min(times), statistics.median(times), max(times)
+verdict = "met" if hi <= 0.485 else ("met by the median" if med <= 0.485 else "NOT met")
+print(f"fandisk 100 000 points, sigma 0.5 %, whole process, {runs} runs: "
+      f"min {lo:.3f} s, median {med:.3f} s, max {hi:.3f} s "
+      f"(target <= 0.5 s and <= 0.485 s: {verdict})")
+PY
+
+[ "$bench" = 1 ] || exit 0
+# The whole pass and the bare pass at k = 12 only (the other steps' benches
+# are skipped; their set-up still runs).
+if ! cargo bench --bench pipeline -- 'steps/[0-9]+/(whole_pass|knn_bare_kiddo)/12$' \
+    >"$work/bench.log" 2>&1; then
+    cat "$work/bench.log" >&2
+    exit 1
+fi
+python3 - "$target/criterion" <<'PY'
+import json, sys
+base = sys.argv[1]
+def seconds(n, name):
+    with open(f"{base}/steps_{n}/{name}/12/new/estimates.json") as f:
+        e = json.load(f)["mean"]
+    ci = e["confidence_interval"]
+    return e["point_estimate"] / 1e9, ci["lower_bound"] / 1e9, ci["upper_bound"] / 1e9
+for n in (100_000, 1_000_000):
+    w, wl, wu = seconds(n, "whole_pass")
+    b, _, _ = seconds(n, "knn_bare_kiddo")
+    rate = n / w / 1e6
+    line = (f"{n:>9} points, k = 12: whole pass {rate:.2f} M/s ({n / wu / 1e6:.2f}-{n / wl / 1e6:.2f}), "
+            f"bare k-NN pass {n / b / 1e6:.2f} M/s, whole / bare {w / b:.2f}x (target <= 2x: "
+            f"{'met' if w <= 2 * b else 'NOT met'})")
+    if n == 1_000_000:
+        line += f"; target >= 1 M/s: {'met' if rate >= 1.0 else 'NOT met'}"
+    print(line)
+PY
