@@ -36,7 +36,10 @@ impl Progress for TerminalProgress {
         .unwrap_or_else(|_| ProgressStyle::default_spinner());
         bar.set_style(style);
         bar.set_prefix(step.to_string());
-        bar.enable_steady_tick(std::time::Duration::from_millis(200));
+        // The ticker is a thread of its own: none for bars nobody sees.
+        if !self.multi.is_hidden() {
+            bar.enable_steady_tick(std::time::Duration::from_millis(200));
+        }
         if let Ok(mut c) = self.current.lock() {
             *c = Some(bar);
         }
