@@ -6,8 +6,8 @@
 #      Target: 0.5 s, and 2x faster than PCL's MLS (0.97 s), i.e. 0.485 s.
 #   2. criterion (`benches/pipeline.rs`): a whole pass at k = 12 on 100 000
 #      and 1 000 000 points beside a bare kiddo k-NN pass over the same
-#      points, in the same run. Targets: >= 1 M points/s at 1 M points, and
-#      a whole pass in at most 2x the bare pass's time.
+#      points, in the same run. Targets: >= 1 M points/s (at both sizes),
+#      and a whole pass in at most 2x the bare pass's time.
 # This machine's speed varies from minute to minute: the ratio to the bare
 # pass is the stable figure, the absolute ones hold for the minute they
 # were taken in (the script prints the time).
@@ -75,8 +75,7 @@ for n in (100_000, 1_000_000):
     rate = n / w / 1e6
     line = (f"{n:>9} points, k = 12: whole pass {rate:.2f} M/s ({n / wu / 1e6:.2f}-{n / wl / 1e6:.2f}), "
             f"bare k-NN pass {n / b / 1e6:.2f} M/s, whole / bare {w / b:.2f}x (target <= 2x: "
-            f"{'met' if w <= 2 * b else 'NOT met'})")
-    if n == 1_000_000:
-        line += f"; target >= 1 M/s: {'met' if rate >= 1.0 else 'NOT met'}"
+            f"{'met' if w <= 2 * b else 'NOT met'}); target >= 1 M/s: "
+            f"{'met' if rate >= 1.0 else 'NOT met'}")
     print(line)
 PY
