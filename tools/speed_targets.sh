@@ -13,6 +13,8 @@
 # were taken in (the script prints the time).
 #
 #   tools/speed_targets.sh [RUNS] [--no-bench]      (RUNS default 8)
+#
+# About a minute once built; the first run also builds the bench profile.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
@@ -33,7 +35,7 @@ bin="$target/release"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 
-echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $(git rev-parse --short HEAD 2>/dev/null || echo '?'), $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
+echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $(git rev-parse --short HEAD 2>/dev/null || echo '?'), $(nproc 2>/dev/null || echo '?') cores, load $(cut -d' ' -f1-3 /proc/loadavg 2>/dev/null || echo '?')"
 "$bin/msdenoise-gen" --mesh tools/data/fandisk.off --points 100000 --noise 0.005 --seed 1 \
     -o "$work/noisy.ply" 2>/dev/null
 python3 - "$bin/msdenoise" "$work" "$runs" <<'PY'
