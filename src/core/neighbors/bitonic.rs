@@ -23,8 +23,9 @@ pub(super) fn available() -> bool {
 }
 
 /// Sorts `keys` ascending, `keys.len() <= NETWORK_MAX`, by a bitonic
-/// network over 1, 2, 3, 4, 6, 8, 12 or 16 registers (8 to 128 keys),
-/// padded with `u64::MAX`.
+/// network over the fewest registers that hold them: 1, 2, 3, 4, 6, 8, 12
+/// or 16 (up to 8, 16, 24, 32, 48, 64, 96 or 128 keys), padded with
+/// `u64::MAX`.
 ///
 /// # Safety
 ///

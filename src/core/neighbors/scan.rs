@@ -125,7 +125,8 @@ unsafe fn scan_avx2(b: &mut Block, q: Vec3, i: u32, t: f64, keys: &mut [u64]) ->
 }
 
 /// Up to this many keys, [`sort_distinct`] sorts by rank on a CPU with
-/// AVX2 but not AVX-512 (which takes the network instead). Its cost grows with the square of the count, a comparison sort's with a branch
+/// AVX2 but not AVX-512 (which takes the network instead). Its cost grows
+/// with the square of the count, a comparison sort's with a branch
 /// mispredicted at about every other comparison. (The graph at k = 12 of a
 /// 200 000-point noisy sphere, one thread, best of 12 alternating runs:
 /// 0.178 s with `sort_unstable`, 0.139 s by rank. A limit of 96, which
