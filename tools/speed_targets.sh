@@ -16,8 +16,7 @@
 #
 # About a minute once built; the first run also builds the bench profile.
 set -euo pipefail
-here="$(cd "$(dirname "$0")" && pwd)"
-root="$(cd "$here/.." && pwd)"
+root="$(cd "$(dirname "$0")/.." && pwd)"
 runs=8
 bench=1
 for a in "$@"; do
@@ -58,16 +57,20 @@ PY
 [ "$bench" = 1 ] || exit 0
 # The whole pass and the bare pass at k = 12 only (the other steps' benches
 # are skipped; their set-up still runs).
+touch "$work/bench.start"
 if ! cargo bench --bench pipeline -- 'steps/[0-9]+/(whole_pass|knn_bare_kiddo)/12$' \
     >"$work/bench.log" 2>&1; then
     cat "$work/bench.log" >&2
     exit 1
 fi
-python3 - "$target/criterion" <<'PY'
-import json, sys
-base = sys.argv[1]
+python3 - "$target/criterion" "$work/bench.start" <<'PY'
+import json, os, sys
+base, start = sys.argv[1], os.path.getmtime(sys.argv[2])
 def seconds(n, name):
-    with open(f"{base}/steps_{n}/{name}/12/new/estimates.json") as f:
+    path = f"{base}/steps_{n}/{name}/12/new/estimates.json"
+    if os.path.getmtime(path) < start:
+        sys.exit(f"speed_targets.sh: {path} was not written by this run")
+    with open(path) as f:
         e = json.load(f)["mean"]
     ci = e["confidence_interval"]
     return e["point_estimate"] / 1e9, ci["lower_bound"] / 1e9, ci["upper_bound"] / 1e9
