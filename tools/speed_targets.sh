@@ -34,6 +34,19 @@ bin="$target/release"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 
+# CPU time the hypervisor took from this machine while measuring (Linux:
+# the steal column of /proc/stat), printed at the end: a slow run with
+# steal is the host's doing, not the code's.
+stat_start="$(head -1 /proc/stat 2>/dev/null || true)"
+steal() {
+    python3 - "$stat_start" "$(head -1 /proc/stat 2>/dev/null || true)" <<'PY'
+import sys
+a, b = (s.split()[1:] for s in sys.argv[1:3])
+if len(a) >= 8 and len(b) >= 8:
+    d = [int(y) - int(x) for x, y in zip(a, b)]
+    print(f"steal: {100 * d[7] / max(sum(d[:8]), 1):.1f} % of this machine's CPU time while measuring")
+PY
+}
 echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $(git rev-parse --short HEAD 2>/dev/null || echo '?'), $(nproc 2>/dev/null || echo '?') cores, load $(cut -d' ' -f1-3 /proc/loadavg 2>/dev/null || echo '?')"
 "$bin/msdenoise-gen" --mesh tools/data/fandisk.off --points 100000 --noise 0.005 --seed 1 \
     -o "$work/noisy.ply" 2>/dev/null
@@ -54,7 +67,7 @@ print(f"fandisk 100 000 points, sigma 0.5 %, whole process, {runs} runs: "
       f"(target <= 0.5 s and <= 0.485 s: {verdict})")
 PY
 
-[ "$bench" = 1 ] || exit 0
+[ "$bench" = 1 ] || { steal; exit 0; }
 # The whole pass and the bare pass at k = 12 only (the other steps' benches
 # are skipped; their set-up still runs).
 touch "$work/bench.start"
@@ -84,3 +97,4 @@ for n in (100_000, 1_000_000):
             f"{'met' if rate >= 1.0 else 'NOT met'}")
     print(line)
 PY
+steal
