@@ -67,7 +67,12 @@ fn sort_in<const R: usize>(keys: &mut [u64]) {
         // lanes are not read.
         unsafe { _mm512_mask_loadu_epi64(pad, mask(r), keys.as_ptr().add(8 * r) as *const i64) }
     });
-    // A power of two, or three quarters of one (see `split_network`).
+    // A power of two, or three quarters of one (see `split_network`). The
+    // split is spelled out per size: the networks need their register
+    // counts as constants to be unrolled, and stable Rust cannot derive
+    // `A` and `B` from `R` in const generics. (`network` over slices, with
+    // the split computed from the length, made the fandisk graph 6 %
+    // slower: medians 0.138 → 0.146 s in 10 alternating `--report` runs.)
     if let Ok(v) = <&mut [__m512i; 12]>::try_from(&mut v[..]) {
         split_network::<8, 4, 12>(v)
     } else if let Ok(v) = <&mut [__m512i; 6]>::try_from(&mut v[..]) {
