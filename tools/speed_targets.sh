@@ -2,7 +2,9 @@
 # Measures the speed targets of the core denoiser on this machine and prints
 # each figure beside its target:
 #   1. fandisk, 100 000 points, noise 0.5 % of the diagonal, defaults: the
-#      whole process (read, denoise, write), RUNS runs: min, median, max.
+#      whole process (read, denoise, write), RUNS runs: min, median, max,
+#      and the runs' CPU time (the same instructions every run, so a slower
+#      CPU time is a slower machine).
 #      Target: 0.5 s, and 2x faster than PCL's MLS (0.97 s), i.e. 0.485 s.
 #   2. criterion (`benches/pipeline.rs`): a whole pass at k = 12 on 100 000
 #      and 1 000 000 points beside a bare kiddo k-NN pass over the same
@@ -47,24 +49,36 @@ if len(a) >= 8 and len(b) >= 8:
     print(f"steal: {100 * d[7] / max(sum(d[:8]), 1):.1f} % of this machine's CPU time while measuring")
 PY
 }
-echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $(git rev-parse --short HEAD 2>/dev/null || echo '?'), $(nproc 2>/dev/null || echo '?') cores, load $(cut -d' ' -f1-3 /proc/loadavg 2>/dev/null || echo '?')"
+rev="$(git rev-parse --short HEAD 2>/dev/null || echo '?')"
+if [ "$rev" != '?' ] && ! git diff --quiet HEAD -- src benches Cargo.toml Cargo.lock 2>/dev/null; then
+    rev="$rev+uncommitted changes"
+fi
+echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $rev, $(nproc 2>/dev/null || echo '?') cores, load $(cut -d' ' -f1-3 /proc/loadavg 2>/dev/null || echo '?')"
 "$bin/msdenoise-gen" --mesh tools/data/fandisk.off --points 100000 --noise 0.005 --seed 1 \
     -o "$work/noisy.ply" 2>/dev/null
 python3 - "$bin/msdenoise" "$work" "$runs" <<'PY'
-import statistics, subprocess, sys, time
+import resource, statistics, subprocess, sys, time
 exe, work, runs = sys.argv[1], sys.argv[2], int(sys.argv[3])
 cmd = [exe, "denoise", f"{work}/noisy.ply", "-o", f"{work}/out.ply", "--quiet"]
 subprocess.run(cmd, check=True)  # warm the page cache
-times = []
+def cpu():
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+times, cpus = [], []
 for _ in range(runs):
-    t = time.perf_counter()
+    t, c = time.perf_counter(), cpu()
     subprocess.run(cmd, check=True)
     times.append(time.perf_counter() - t)
+    cpus.append(cpu() - c)
 lo, med, hi = min(times), statistics.median(times), max(times)
 verdict = "met" if hi <= 0.485 else ("met by the median" if med <= 0.485 else "NOT met")
 print(f"fandisk 100 000 points, sigma 0.5 %, whole process, {runs} runs: "
       f"min {lo:.3f} s, median {med:.3f} s, max {hi:.3f} s "
       f"(target <= 0.5 s and <= 0.485 s: {verdict})")
+# Every run executes the same instructions: its CPU time moves with the
+# machine's speed, not the code's.
+print(f"   CPU time (user + system) of a run: median {statistics.median(cpus):.3f} s, "
+      f"{min(cpus):.3f}-{max(cpus):.3f} s")
 PY
 
 [ "$bench" = 1 ] || { steal; exit 0; }
