@@ -1,0 +1,91 @@
+#!/usr/bin/env bash
+# msdenoise against PCL's moving least squares on the issue's fandisk case
+# (100 000 points, noise 0.5 % of the diagonal), both measured on this
+# machine in the same minutes: ROUNDS rounds, each one whole PCL process
+# then one whole msdenoise process (defaults), and the quality of both
+# outputs against the ground-truth mesh (msdenoise-eval).
+#
+# This machine's speed changes from minute to minute; a ratio of runs taken
+# side by side does not. Target: msdenoise at least 2x faster than PCL's MLS
+# at better quality (p2m RMS, normal error and sharp RMS all lower).
+#
+#   tools/compare_pcl.sh [ROUNDS] [--radius R]     (ROUNDS default 5; R default 0.03)
+#
+# PCL's MLS: polynomial order 2, radius R in unit-box lengths (0.03 gave
+# the best p2m RMS of 0.02, 0.025, 0.03 and 0.035 on this case), its own
+# kd-tree, 2 OpenMP threads; tools/pcl/pcl_mls.cpp. Needs g++ and PCL's
+# headers and libraries (Debian/Ubuntu: `apt-get install libpcl-dev`);
+# found through pkg-config (pcl_surface, eigen3).
+set -euo pipefail
+die() { echo "compare_pcl.sh: error: $*" >&2; exit 1; }
+root="$(cd "$(dirname "$0")/.." && pwd)"
+rounds=5
+radius=0.03
+while [[ $# -gt 0 ]]; do
+    case "$1" in
+        --radius) [[ $# -ge 2 ]] || die "--radius needs a value"; radius="$2"; shift 2 ;;
+        -h|--help) sed -n '2,/^set -euo/{/^set -euo/d;s/^# \{0,1\}//;p}' "$0"; exit 0 ;;
+        *[!0-9]*|"") die "unknown argument '$1' (usage: tools/compare_pcl.sh [ROUNDS] [--radius R])" ;;
+        *) rounds="$1"; shift ;;
+    esac
+done
+[[ "$rounds" -ge 1 ]] || die "ROUNDS must be at least 1"
+command -v g++ >/dev/null || die "g++ is required to build tools/pcl/pcl_mls.cpp"
+command -v pkg-config >/dev/null || die "pkg-config is required to find PCL"
+cflags="$(pkg-config --cflags pcl_surface eigen3 2>/dev/null)" \
+    || die "PCL not found by pkg-config (pcl_surface, eigen3): install it, e.g. 'apt-get install libpcl-dev'"
+
+cd "$root"
+cargo build --release --workspace --quiet
+target="$(cargo metadata --format-version 1 --no-deps \
+    | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')"
+bin="$target/release"
+mls="$target/pcl_mls"
+if [[ ! -x "$mls" || tools/pcl/pcl_mls.cpp -nt "$mls" ]]; then
+    echo "building $mls" >&2
+    # shellcheck disable=SC2086 # pkg-config's flags are words
+    g++ -O2 -std=c++17 -fopenmp $cflags tools/pcl/pcl_mls.cpp -o "$mls.tmp" \
+        -lpcl_surface -lpcl_search -lpcl_kdtree -lpcl_common 2>"$target/pcl_mls.log" \
+        || { cat "$target/pcl_mls.log" >&2; die "building tools/pcl/pcl_mls.cpp failed"; }
+    mv "$mls.tmp" "$mls"
+fi
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+
+rev="$(git rev-parse --short HEAD 2>/dev/null || echo '?')"
+if [[ "$rev" != '?' ]] && ! git diff --quiet HEAD -- src Cargo.toml Cargo.lock 2>/dev/null; then
+    rev="$rev+uncommitted changes"
+fi
+echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $rev, $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
+"$bin/msdenoise-gen" --mesh tools/data/fandisk.off --points 100000 --noise 0.005 --seed 1 \
+    -o "$work/noisy.ply" --mesh-out "$work/gt.off" 2>/dev/null
+python3 - "$bin" "$mls" "$work" "$rounds" "$radius" <<'PY'
+import json, statistics, subprocess, sys, time
+bin, mls, work, rounds, radius = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]
+noisy = f"{work}/noisy.ply"
+pcl = [mls, noisy, f"{work}/pcl.ply", radius, "2"]
+ours = [f"{bin}/msdenoise", "denoise", noisy, "-o", f"{work}/ours.ply", "--quiet"]
+def run(cmd):
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t
+run(pcl); run(ours)  # warm the page cache
+tp, to = [], []
+for r in range(rounds):
+    tp.append(run(pcl)); to.append(run(ours))
+    print(f"   round {r + 1}: PCL MLS {tp[-1]:.3f} s, msdenoise {to[-1]:.3f} s, {tp[-1] / to[-1]:.2f}x")
+def quality(out):
+    e = json.loads(subprocess.run([f"{bin}/msdenoise-eval", "--mesh", f"{work}/gt.off", out, "--json"],
+                                  check=True, capture_output=True, text=True).stdout)
+    return e["p2m_rms"], e["normal_err_deg"], e["sharp_rms"]
+qp, qo = quality(f"{work}/pcl.ply"), quality(f"{work}/ours.ply")
+fmt = lambda q: f"p2m RMS {q[0]:.3f}, normal {q[1]:.2f} deg, sharp RMS {q[2]:.3f}"
+mp, mo = statistics.median(tp), statistics.median(to)
+ratios = [p / o for p, o in zip(tp, to)]
+better = all(o < p for o, p in zip(qo, qp))
+print(f"PCL MLS (radius {radius}): median {mp:.3f} s ({min(tp):.3f}-{max(tp):.3f}); {fmt(qp)}")
+print(f"msdenoise (defaults):  median {mo:.3f} s ({min(to):.3f}-{max(to):.3f}); {fmt(qo)}")
+print(f"msdenoise is {mp / mo:.2f}x faster by the medians ({min(ratios):.2f}-{max(ratios):.2f}x round by round), "
+      f"at {'better' if better else 'NOT better'} quality "
+      f"(target >= 2x at better quality: {'met' if min(ratios) >= 2 and better else 'NOT met'})")
+PY
