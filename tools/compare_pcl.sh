@@ -30,6 +30,10 @@ while [[ $# -gt 0 ]]; do
     esac
 done
 [[ "$rounds" -ge 1 ]] || die "ROUNDS must be at least 1"
+if ! [[ "$radius" =~ ^([0-9]+\.?[0-9]*|\.[0-9]+)([eE][-+]?[0-9]+)?$ ]] \
+    || ! python3 -c "import sys; sys.exit(float('$radius') <= 0)"; then
+    die "--radius must be a positive number, got '$radius'"
+fi
 command -v g++ >/dev/null || die "g++ is required to build tools/pcl/pcl_mls.cpp"
 command -v pkg-config >/dev/null || die "pkg-config is required to find PCL"
 cflags="$(pkg-config --cflags pcl_surface eigen3 2>/dev/null)" \
