@@ -64,9 +64,10 @@ pub struct Params {
     pub max_shift_steps: usize,
     /// Mean-shift convergence: stop when the range shift falls below this
     /// (in bandwidth units). The default 0.02 takes 13 % fewer steps than
-    /// 0.01 on fandisk (σ = 0.5 %: 3.94 against 4.54 a point) for the same
-    /// quality to three digits; 0.03 and 0.05 save more but lose up to
-    /// 0.7 % and 1.3 % of normal accuracy at σ = 1 %.
+    /// 0.01 on fandisk (σ = 0.5 %: 3.94 against 4.54 a point) with every
+    /// quality figure at σ = 0.2, 0.5 and 1 % within 0.4 %; 0.03 and 0.05
+    /// save more but lose up to 0.7 % and 1.3 % of normal accuracy at
+    /// σ = 1 %.
     pub shift_epsilon: f64,
     pub clustering: Clustering,
     /// Mode-similarity radius `r`, in units of local spacing (pairwise) or
