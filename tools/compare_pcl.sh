@@ -19,6 +19,8 @@
 set -euo pipefail
 die() { echo "compare_pcl.sh: error: $*" >&2; exit 1; }
 root="$(cd "$(dirname "$0")/.." && pwd)"
+# shellcheck source=tools/common.sh
+. "$root/tools/common.sh"
 rounds=5
 radius=0.03
 while [[ $# -gt 0 ]]; do
@@ -41,8 +43,7 @@ cflags="$(pkg-config --cflags pcl_surface eigen3 2>/dev/null)" \
 
 cd "$root"
 cargo build --release --workspace --quiet
-target="$(cargo metadata --format-version 1 --no-deps \
-    | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')"
+target="$(target_dir "$root")"
 bin="$target/release"
 mls="$target/pcl_mls"
 if [[ ! -x "$mls" || tools/pcl/pcl_mls.cpp -nt "$mls" ]]; then
@@ -56,11 +57,7 @@ fi
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 
-rev="$(git rev-parse --short HEAD 2>/dev/null || echo '?')"
-if [[ "$rev" != '?' ]] && ! git diff --quiet HEAD -- src Cargo.toml Cargo.lock 2>/dev/null; then
-    rev="$rev+uncommitted changes"
-fi
-echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $rev, $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
+echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $(revision "$root" src Cargo.toml Cargo.lock), $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
 "$bin/msdenoise-gen" --mesh tools/data/fandisk.off --points 100000 --noise 0.005 --seed 1 \
     -o "$work/noisy.ply" --mesh-out "$work/gt.off" 2>/dev/null
 python3 - "$bin" "$mls" "$work" "$rounds" "$radius" <<'PY'

@@ -27,6 +27,8 @@ usage() { sed -n '2,/^set -euo/{/^set -euo/d;s/^# \{0,1\}//;p}' "$0"; }
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 root="$(cd "$here/.." && pwd)"
+# shellcheck source=tools/common.sh
+. "$here/common.sh"
 
 noises="${NOISES:-0.002 0.005 0.01}"
 methods="${METHODS:-meanshift trilateral bilateral laplacian}"
@@ -77,9 +79,7 @@ if [[ $build -eq 1 ]]; then
     cargo build --release --workspace --manifest-path "$root/Cargo.toml" >&2 \
         || die "cargo build --release --workspace failed"
 fi
-target="$(cargo metadata --format-version 1 --no-deps --manifest-path "$root/Cargo.toml" \
-    | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')" \
-    || die "cargo metadata failed"
+target="$(target_dir "$root")" || die "cargo metadata failed"
 bin="$target/release"
 denoise="$bin/msdenoise"
 gen="$bin/msdenoise-gen"
@@ -164,10 +164,7 @@ done
 t_end=$(now)
 
 # ---- table -------------------------------------------------------------------
-rev="$(git -C "$root" rev-parse --short HEAD 2>/dev/null || echo unknown)"
-if [[ "$rev" != unknown ]] && ! git -C "$root" diff --quiet HEAD -- src Cargo.toml Cargo.lock 2>/dev/null; then
-    rev="$rev+uncommitted changes in src"
-fi
+rev="$(revision "$root" src Cargo.toml Cargo.lock)"
 python3 - "$results" "$(basename "$mesh" .off)" "$points" "$seed" "$runs" "$rev" \
     "$(nproc 2>/dev/null || echo '?')" "${extra[*]+${extra[*]}}" <<'PY'
 import json, sys

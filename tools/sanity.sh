@@ -6,11 +6,12 @@
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
+# shellcheck source=tools/common.sh
+. "$here/common.sh"
 work="${1:-$(mktemp -d)}"
 mkdir -p "$work"
 cargo build --release -q -p msdenoise-tools --manifest-path "$root/Cargo.toml"
-bin="$(cargo metadata --format-version 1 --no-deps --manifest-path "$root/Cargo.toml" \
-    | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')/release"
+bin="$(target_dir "$root")/release"
 gen="$bin/msdenoise-gen"
 eval="$bin/msdenoise-eval"
 

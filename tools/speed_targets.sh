@@ -19,6 +19,8 @@
 # About a minute once built; the first run also builds the bench profile.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
+# shellcheck source=tools/common.sh
+. "$root/tools/common.sh"
 runs=8
 bench=1
 for a in "$@"; do
@@ -30,8 +32,7 @@ for a in "$@"; do
 done
 cd "$root"
 cargo build --release --workspace --quiet
-target="$(cargo metadata --format-version 1 --no-deps \
-    | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')"
+target="$(target_dir "$root")"
 bin="$target/release"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
@@ -49,11 +50,7 @@ if len(a) >= 8 and len(b) >= 8:
     print(f"steal: {100 * d[7] / max(sum(d[:8]), 1):.1f} % of this machine's CPU time while measuring")
 PY
 }
-rev="$(git rev-parse --short HEAD 2>/dev/null || echo '?')"
-if [ "$rev" != '?' ] && ! git diff --quiet HEAD -- src benches Cargo.toml Cargo.lock 2>/dev/null; then
-    rev="$rev+uncommitted changes"
-fi
-echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $rev, $(nproc 2>/dev/null || echo '?') cores, load $(cut -d' ' -f1-3 /proc/loadavg 2>/dev/null || echo '?')"
+echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $(revision "$root" src benches Cargo.toml Cargo.lock), $(nproc 2>/dev/null || echo '?') cores, load $(cut -d' ' -f1-3 /proc/loadavg 2>/dev/null || echo '?')"
 "$bin/msdenoise-gen" --mesh tools/data/fandisk.off --points 100000 --noise 0.005 --seed 1 \
     -o "$work/noisy.ply" 2>/dev/null
 python3 - "$bin/msdenoise" "$work" "$runs" <<'PY'
