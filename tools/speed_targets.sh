@@ -5,7 +5,8 @@
 #      whole process (read, denoise, write), RUNS runs: min, median, max,
 #      and the runs' CPU time (the same instructions every run, so a slower
 #      CPU time is a slower machine).
-#      Target: 0.5 s, and 2x faster than PCL's MLS (0.97 s), i.e. 0.485 s.
+#      Target: 0.5 s, and 2x faster than PCL's MLS (0.97 s), i.e. 0.485 s
+#      (tools/compare_pcl.sh runs PCL beside it, in the same minutes).
 #   2. criterion (`benches/pipeline.rs`): a whole pass at k = 12 on 100 000
 #      and 1 000 000 points beside a bare kiddo k-NN pass over the same
 #      points, in the same run. Targets: >= 1 M points/s (at both sizes),
