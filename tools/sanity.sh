@@ -2,14 +2,20 @@
 # Regenerates the sanity figures of tools/README.md: noisy fandisk clouds
 # (100 000 points, seed 1) at three noise levels and each analytic shape,
 # evaluated as they are (input figures only; no denoiser involved).
-# Usage: tools/sanity.sh [WORKDIR]   (default: a fresh temporary directory)
+# Usage: tools/sanity.sh [WORKDIR]   (default: a fresh temporary directory,
+# removed at the end; a WORKDIR given is kept)
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
 # shellcheck source=tools/common.sh
 . "$here/common.sh"
-work="${1:-$(mktemp -d)}"
-mkdir -p "$work"
+if [[ $# -ge 1 ]]; then
+    work="$1"
+    mkdir -p "$work"
+else
+    work="$(mktemp -d)"
+    trap 'rm -rf "$work"' EXIT
+fi
 cargo build --release -q -p msdenoise-tools --manifest-path "$root/Cargo.toml"
 bin="$(target_dir "$root")/release"
 gen="$bin/msdenoise-gen"
