@@ -20,3 +20,20 @@ revision() {
     fi
     echo "$rev"
 }
+
+# One line on the measurement's conditions: UTC time, the commit (as
+# `revision`), cores and load. $1: the repository root; the rest: as for
+# `revision`.
+conditions() {
+    local root="$1"
+    shift
+    echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $(revision "$root" "$@"), $(nproc 2>/dev/null || echo '?') cores, load $(cut -d' ' -f1-3 /proc/loadavg 2>/dev/null || echo '?')"
+}
+
+# The speed targets' case: fandisk, 100 000 points, noise 0.5 % of the
+# diagonal, seed 1, written to $3/noisy.ply (and the ground-truth mesh to
+# $3/gt.off). $1: the repository root; $2: the release binaries' directory.
+fandisk_case() {
+    "$2/msdenoise-gen" --mesh "$1/tools/data/fandisk.off" --points 100000 --noise 0.005 --seed 1 \
+        -o "$3/noisy.ply" --mesh-out "$3/gt.off" 2>/dev/null
+}

@@ -32,8 +32,10 @@ while [[ $# -gt 0 ]]; do
     esac
 done
 [[ "$rounds" -ge 1 ]] || die "ROUNDS must be at least 1"
+# A plain decimal number (the pattern), not zero (python, the radius as an
+# argument, not as code).
 if ! [[ "$radius" =~ ^([0-9]+\.?[0-9]*|\.[0-9]+)([eE][-+]?[0-9]+)?$ ]] \
-    || ! python3 -c "import sys; sys.exit(float('$radius') <= 0)"; then
+    || ! python3 -c 'import sys; sys.exit(float(sys.argv[1]) <= 0)' "$radius"; then
     die "--radius must be a positive number, got '$radius'"
 fi
 command -v g++ >/dev/null || die "g++ is required to build tools/pcl/pcl_mls.cpp"
@@ -57,9 +59,8 @@ fi
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 
-echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $(revision "$root" src Cargo.toml Cargo.lock), $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
-"$bin/msdenoise-gen" --mesh tools/data/fandisk.off --points 100000 --noise 0.005 --seed 1 \
-    -o "$work/noisy.ply" --mesh-out "$work/gt.off" 2>/dev/null
+conditions "$root" src Cargo.toml Cargo.lock
+fandisk_case "$root" "$bin" "$work"
 python3 - "$bin" "$mls" "$work" "$rounds" "$radius" <<'PY'
 import json, statistics, subprocess, sys, time
 bin, mls, work, rounds, radius = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]

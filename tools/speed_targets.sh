@@ -51,9 +51,8 @@ if len(a) >= 8 and len(b) >= 8:
     print(f"steal: {100 * d[7] / max(sum(d[:8]), 1):.1f} % of this machine's CPU time while measuring")
 PY
 }
-echo "$(date -u '+%Y-%m-%d %H:%M:%S UTC'), commit $(revision "$root" src benches Cargo.toml Cargo.lock), $(nproc 2>/dev/null || echo '?') cores, load $(cut -d' ' -f1-3 /proc/loadavg 2>/dev/null || echo '?')"
-"$bin/msdenoise-gen" --mesh tools/data/fandisk.off --points 100000 --noise 0.005 --seed 1 \
-    -o "$work/noisy.ply" 2>/dev/null
+conditions "$root" src benches Cargo.toml Cargo.lock
+fandisk_case "$root" "$bin" "$work"
 python3 - "$bin/msdenoise" "$work" "$runs" <<'PY'
 import resource, statistics, subprocess, sys, time
 exe, work, runs = sys.argv[1], sys.argv[2], int(sys.argv[3])

@@ -143,17 +143,16 @@ pub(super) const RANK_SORT_MAX: usize = 32;
 /// process, min 0.527 → 0.490 s and median 0.625 → 0.588 s against the rank
 /// sort; at k = 24 (200 000 points) 0.125 → 0.115 s and 0.158 → 0.132 s.
 pub(super) fn sort_distinct(isa: Isa, keys: &mut [u64], padded: &mut Vec<u64>) {
-    match isa {
-        // On a CPU with AVX-512, every list the network takes.
-        // SAFETY: `bitonic::available` has checked the CPU.
+    match sorter(isa, keys.len()) {
+        // SAFETY: `sorter` picks the network only where
+        // `bitonic::available` has checked the CPU.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 if keys.len() <= NETWORK_MAX && bitonic::available() => unsafe {
-            bitonic::sort(keys)
-        },
-        // SAFETY: `Isa::Avx2` is only ever detected (or listed as
-        // available) on a CPU that has AVX2.
+        Sorter::Network => unsafe { bitonic::sort(keys) },
+        // SAFETY: `sorter` picks the rank sort only for `Isa::Avx2`, which
+        // is only ever detected (or listed as available) on a CPU that has
+        // AVX2.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 if keys.len() <= RANK_SORT_MAX => unsafe { rank_sort_avx2(keys, padded) },
+        Sorter::Rank => unsafe { rank_sort_avx2(keys, padded) },
         _ => keys.sort_unstable(),
     }
 }
@@ -162,7 +161,32 @@ pub(super) fn sort_distinct(isa: Isa, keys: &mut [u64], padded: &mut Vec<u64>) {
 /// (by rank, or by a network on AVX-512): then sorting all of a query's
 /// candidates costs less than selecting the k smallest first.
 pub(super) fn sorts_without_branches(isa: Isa, len: usize) -> bool {
-    isa == Isa::Avx2 && (len <= RANK_SORT_MAX || (len <= NETWORK_MAX && bitonic::available()))
+    sorter(isa, len) != Sorter::Comparison
+}
+
+/// How [`sort_distinct`] sorts a list.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Sorter {
+    /// [`bitonic::sort`], on a CPU with AVX-512: every list it takes.
+    Network,
+    /// [`rank_sort_avx2`], on a CPU with AVX2 but not AVX-512.
+    Rank,
+    /// `sort_unstable`.
+    Comparison,
+}
+
+/// The sort [`sort_distinct`] gives `len` keys on `isa`.
+#[inline(always)]
+fn sorter(isa: Isa, len: usize) -> Sorter {
+    if isa != Isa::Avx2 {
+        Sorter::Comparison
+    } else if len <= NETWORK_MAX && bitonic::available() {
+        Sorter::Network
+    } else if len <= RANK_SORT_MAX {
+        Sorter::Rank
+    } else {
+        Sorter::Comparison
+    }
 }
 
 /// [`sort_distinct`] by counting, for each key, the keys below it (four
