@@ -11,7 +11,7 @@
 //!   memory is the region whose points are all interior.
 //! - [`io`]: PLY, XYZ and LAS/LAZ readers and writers that keep every
 //!   attribute.
-//! - [`progress`]: indicatif progress for the terminal.
+//! - [`progress`]: the progress trait the library reports through.
 //! - [`cleanup`]: temporary paths removed on interruption.
 //! - [`error`]: typed errors.
 

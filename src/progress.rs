@@ -1,55 +1,19 @@
-//! Progress on the terminal with indicatif: one line per step, with its
-//! point count and time. Nothing is drawn when stderr is not a terminal.
+//! Progress of a run, as the library reports it: each step begins with its
+//! size in points, advances as points are done and ends. The library only
+//! calls this trait; drawing it (indicatif bars on a terminal, a Dask
+//! dashboard, a log) belongs to the caller.
 
-use crate::core::Progress;
-use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
-use std::sync::Mutex;
-
-/// A [`Progress`] that draws indicatif bars on stderr.
-pub struct TerminalProgress {
-    multi: MultiProgress,
-    current: Mutex<Option<ProgressBar>>,
+/// Observer of a run's progress. Every method has an empty default, so an
+/// observer implements only what it shows.
+pub trait Progress: Sync {
+    /// A step of `total` points begins.
+    fn begin(&self, _step: &str, _total: u64) {}
+    /// `done` more points of the current step are finished.
+    fn advance(&self, _done: u64) {}
+    /// The step ends.
+    fn end(&self, _step: &str) {}
 }
 
-impl TerminalProgress {
-    /// Bars on stderr, or hidden when `quiet` (indicatif also hides them
-    /// when stderr is not a terminal).
-    pub fn new(quiet: bool) -> TerminalProgress {
-        let target = if quiet {
-            ProgressDrawTarget::hidden()
-        } else {
-            ProgressDrawTarget::stderr()
-        };
-        TerminalProgress {
-            multi: MultiProgress::with_draw_target(target),
-            current: Mutex::new(None),
-        }
-    }
-}
-
-impl Progress for TerminalProgress {
-    fn begin(&self, step: &str, total: u64) {
-        let bar = self.multi.add(ProgressBar::new(total));
-        let style = ProgressStyle::with_template(
-            "{spinner} {prefix:>10} {human_len} points {elapsed_precise} {msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_spinner());
-        bar.set_style(style);
-        bar.set_prefix(step.to_string());
-        // The ticker is a thread of its own: none for bars nobody sees.
-        if !self.multi.is_hidden() {
-            bar.enable_steady_tick(std::time::Duration::from_millis(200));
-        }
-        if let Ok(mut c) = self.current.lock() {
-            *c = Some(bar);
-        }
-    }
-
-    fn end(&self, _step: &str) {
-        if let Ok(mut c) = self.current.lock() {
-            if let Some(bar) = c.take() {
-                bar.finish_with_message("done");
-            }
-        }
-    }
-}
+/// Progress that shows nothing.
+pub struct Silent;
+impl Progress for Silent {}

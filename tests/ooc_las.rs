@@ -88,7 +88,7 @@ fn las_in_las_out_patches_only_xyz_and_bounds() {
         spill_dir: Some(tmp.clone()),
         ..Options::default()
     };
-    let out = ooc::run(&map, &params, &options, &ooc::Quiet).unwrap();
+    let out = ooc::run(&map, &params, &options, &core::Silent).unwrap();
     assert!(out.report.tiles > 10);
     let output = dir.path().join("out.las");
     ooc::las::write_patched(&map, &output, out.positions.as_slice()).unwrap();

@@ -65,6 +65,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
 
+pub use crate::progress::{Progress, Silent};
+
 /// An axis-aligned box.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Aabb {
@@ -463,18 +465,6 @@ pub struct Report {
     pub passes: Vec<PassStats>,
     pub seconds_total: f64,
 }
-
-/// Observer of a run's progress: one call when each step starts and ends.
-pub trait Progress: Sync {
-    /// A step of `total` points begins.
-    fn begin(&self, _step: &str, _total: u64) {}
-    /// The step ends.
-    fn end(&self, _step: &str) {}
-}
-
-/// Progress that shows nothing.
-pub struct Silent;
-impl Progress for Silent {}
 
 /// Resolves the automatic choices (k and iterations from the noise
 /// estimate) for a cloud whose points are all in `index`.

@@ -53,6 +53,7 @@ use crate::core::neighbors::{KnnGraph, NeighborIndex};
 use crate::core::noise::{self, NoiseEstimate};
 use crate::core::range::{self, Bandwidth, BandwidthSum, Range};
 use crate::core::{Aabb, Clustering, Method, Params, Region, Settings};
+use crate::progress::Progress;
 use crate::{Error, Result};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -165,20 +166,6 @@ pub fn rss() -> (u64, u64, u64) {
     };
     (field("RssAnon:"), field("RssFile:"), field("VmHWM:"))
 }
-
-/// Observer of the sweeps: the engine calls it as regions finish.
-pub trait SweepProgress: Sync {
-    /// A sweep named `what` over `points` interior points begins.
-    fn begin(&self, _what: &str, _points: u64) {}
-    /// `points` more interior points are done.
-    fn advance(&self, _points: u64) {}
-    /// The sweep ends.
-    fn end(&self) {}
-}
-
-/// Shows nothing.
-pub struct Quiet;
-impl SweepProgress for Quiet {}
 
 /// The outcome: per-point arrays by original index.
 pub struct Outcome {
@@ -669,7 +656,7 @@ pub fn run(
     source: &dyn PointSource,
     params: &Params,
     options: &Options,
-    progress: &dyn SweepProgress,
+    progress: &dyn Progress,
 ) -> Result<Outcome> {
     params.validate()?;
     let t = Instant::now();
@@ -1657,7 +1644,7 @@ impl Engine<'_> {
         Ok(())
     }
 
-    fn run(mut self, source: &dyn PointSource, progress: &dyn SweepProgress) -> Result<Outcome> {
+    fn run(mut self, source: &dyn PointSource, progress: &dyn Progress) -> Result<Outcome> {
         let n = self.report.points as usize;
         let t = Instant::now();
         let settings = self.resolve()?;
@@ -1859,7 +1846,7 @@ impl Engine<'_> {
                 written.and(built)
             })?;
         }
-        progress.end();
+        progress.end("regions");
         self.bins.forget();
         self.report.reprocessed_points = stats.0;
         self.report.fallback_regions = stats.1;
@@ -1972,7 +1959,7 @@ impl Engine<'_> {
                     pairs.append(0, pair_buf)?;
                 }
             }
-            progress.end();
+            progress.end("pass");
             std::mem::swap(&mut cur, &mut next);
             std::mem::swap(&mut ranges_cur, &mut ranges_next);
             ranges_cur.release(file_backed);

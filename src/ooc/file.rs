@@ -328,7 +328,7 @@ impl Drop for Sampler {
 
 /// Runs the tiled engine from file to file; prints a summary unless quiet
 /// and writes the report JSON when asked.
-pub fn denoise_file(job: &FileJob<'_>) -> Result<()> {
+pub fn denoise_file(job: &FileJob<'_>, progress: &dyn crate::progress::Progress) -> Result<()> {
     let start = Instant::now();
     let sampler = Sampler::start();
     let in_format = Format::from_path(job.input)?;
@@ -344,7 +344,6 @@ pub fn denoise_file(job: &FileJob<'_>) -> Result<()> {
         options.spill_dir = Some(dir);
     }
     let extras_wanted = job.write_segment || job.write_normal || job.write_displacement;
-    let progress = super::progress::Bars::new(job.quiet);
     // Source: mapped LAS or binary PLY; LAZ, ASCII PLY and XYZ streamed
     // once into a cache.
     let map = match in_format {
@@ -379,7 +378,7 @@ pub fn denoise_file(job: &FileJob<'_>) -> Result<()> {
         (_, _, _, Some(c)) => c,
         _ => unreachable!("one source per input format"),
     };
-    let outcome: Outcome = engine::run(source, &job.params, &options, &progress)?;
+    let outcome: Outcome = engine::run(source, &job.params, &options, progress)?;
     if job.write_segment && outcome.labels.is_none() {
         return Err(Error::InvalidParameter {
             name: "write-segment",

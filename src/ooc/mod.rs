@@ -73,13 +73,12 @@ pub mod engine;
 pub mod file;
 pub mod las;
 pub mod plan;
-pub mod progress;
 pub mod scan;
 pub mod source;
 pub mod spill;
 pub mod store;
 
-pub use engine::{run, OocReport, Options, Outcome, Quiet, SweepProgress};
+pub use engine::{run, OocReport, Options, Outcome};
 pub use source::PointSource;
 
 use crate::core::geom::Vec3;
@@ -99,7 +98,12 @@ pub struct Tiled {
 /// Runs the tiled engine on points in memory (tests, and the library's
 /// convenience entry point).
 pub fn denoise_slice(input: &[Vec3], params: &Params, options: &Options) -> Result<Tiled> {
-    let out = run(&source::Slice(input), params, options, &Quiet)?;
+    let out = run(
+        &source::Slice(input),
+        params,
+        options,
+        &crate::progress::Silent,
+    )?;
     Ok(Tiled {
         positions: out.positions.as_slice().to_vec(),
         normals: out.normals.as_slice().to_vec(),

@@ -4,9 +4,10 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use msdenoise::core::{self, Clustering, Kernel, Method, Params};
 use msdenoise::io::{self, ExtraFields};
-use msdenoise::progress::TerminalProgress;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+mod terminal;
 
 #[derive(Parser)]
 #[command(
@@ -207,11 +208,11 @@ fn denoise(args: &DenoiseArgs) -> Result<()> {
             write_normal: args.write_normal,
             write_displacement: args.write_displacement,
         };
-        return Ok(file::denoise_file(&job)?);
+        return Ok(file::denoise_file(&job, &terminal::Bars::new(args.quiet))?);
     }
     let set = io::read(&args.input)?;
     let read_seconds = start.elapsed().as_secs_f64();
-    let progress = TerminalProgress::new(args.quiet);
+    let progress = terminal::Bars::new(args.quiet);
     let result = core::denoise(set.positions(), &params, &progress)?;
 
     let t = Instant::now();
