@@ -41,6 +41,10 @@ pub enum Error {
     #[error("{path}: refusing to overwrite the input file; write the output to a different path")]
     OverwritesInput { path: PathBuf },
 
+    /// Options that cannot be used together.
+    #[error("{0}")]
+    Incompatible(String),
+
     /// A parameter is out of its valid range.
     #[error("invalid parameter {name}: {what}")]
     InvalidParameter { name: &'static str, what: String },

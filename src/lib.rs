@@ -11,6 +11,8 @@
 //!   memory is the region whose points are all interior.
 //! - [`io`]: PLY, XYZ and LAS/LAZ readers and writers that keep every
 //!   attribute.
+//! - [`job`]: the one driver: file in, file out, in memory or in tiles.
+//! - [`ooc`]: the tiled (out-of-core) engine, bit for bit the in-memory result.
 //! - [`progress`]: the progress trait the library reports through.
 //! - [`cleanup`]: temporary paths removed on interruption.
 //! - [`error`]: typed errors.
@@ -23,6 +25,7 @@ pub mod cleanup;
 pub mod core;
 pub mod error;
 pub mod io;
+pub mod job;
 pub mod ooc;
 pub mod progress;
 

@@ -478,7 +478,7 @@ fn report_json_has_settings_k_iterations_passes() {
     assert_ok(&o);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
-    let d = &json["denoise"];
+    let d = &json;
     let s = &d["settings"];
     let k = s["k"].as_u64().expect("settings.k");
     let it = s["iterations"].as_u64().expect("settings.iterations");
@@ -492,7 +492,7 @@ fn report_json_has_settings_k_iterations_passes() {
         s["noise"].is_object(),
         "automatic choice without a noise estimate: {s}"
     );
-    assert!(json["seconds_wall"].as_f64().unwrap() >= 0.0);
+    assert!(json["seconds"]["wall"].as_f64().unwrap() >= 0.0);
 
     // Explicit k and iterations are used as given.
     let output = dir.path().join("given.ply");
@@ -515,7 +515,7 @@ fn report_json_has_settings_k_iterations_passes() {
     assert_ok(&o);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report2).unwrap()).unwrap();
-    let d = &json["denoise"];
+    let d = &json;
     assert_eq!(d["settings"]["k"].as_u64(), Some(20));
     assert_eq!(d["settings"]["iterations"].as_u64(), Some(3));
     assert_eq!(d["settings"]["params"]["method"], "bilateral");

@@ -79,9 +79,9 @@ fn out_of_core_output_equals_in_memory_output() {
     );
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d("report.json")).unwrap()).unwrap();
-    assert_eq!(r["engine"], "out-of-core");
-    assert!(r["ooc"]["tiles"].as_u64().unwrap() > 5);
-    assert!(r["ooc"]["plan"].as_array().unwrap().len() > 5);
+    assert_eq!(r["engine"], "tiled");
+    assert!(r["tiled"]["tiles"].as_u64().unwrap() > 5);
+    assert!(r["tiled"]["plan"].as_array().unwrap().len() > 5);
 
     // The automatic choice keeps small inputs in memory; a budget too small
     // for them takes the tiled engine, with the same result.
@@ -100,7 +100,7 @@ fn out_of_core_output_equals_in_memory_output() {
     ]);
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d("r2.json")).unwrap()).unwrap();
-    assert_eq!(r["engine"], "out-of-core");
+    assert_eq!(r["engine"], "tiled");
     assert_eq!(
         std::fs::read(d("mem.ply")).unwrap(),
         std::fs::read(d("small-budget.ply")).unwrap()
@@ -115,8 +115,8 @@ fn bad_memory_sizes_are_refused() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a size"));
-    assert_eq!(msdenoise::ooc::file::parse_size("512M"), Ok(512 << 20));
-    assert_eq!(msdenoise::ooc::file::parse_size("1G"), Ok(1 << 30));
-    assert_eq!(msdenoise::ooc::file::parse_size("1.5k"), Ok(1536));
-    assert_eq!(msdenoise::ooc::file::parse_size("2GiB"), Ok(2 << 30));
+    assert_eq!(msdenoise::job::parse_size("512M"), Ok(512 << 20));
+    assert_eq!(msdenoise::job::parse_size("1G"), Ok(1 << 30));
+    assert_eq!(msdenoise::job::parse_size("1.5k"), Ok(1536));
+    assert_eq!(msdenoise::job::parse_size("2GiB"), Ok(2 << 30));
 }

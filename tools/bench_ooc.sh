@@ -39,18 +39,18 @@ for n in "${sizes[@]}"; do
     echo "$n points: FAILED under prlimit --data=$limit (budget $memory + ${margin_mb} MiB); see $tv" >&2
     exit 1
   fi
-  secs=$(field "$rep" "r['seconds_wall']")
+  secs=$(field "$rep" "r['seconds']['wall']")
   printf '%-10s %10.1f %12.0f %10.0f %10.0f %10.0f %10.0f %8.1f %s\n' "$n" "$secs" \
-    "$(field "$rep" "r['ooc']['points']/r['seconds_wall']")" \
-    "$(field "$rep" "r['ooc']['peak_rss_anon_bytes']/2**20")" \
-    "$(field "$rep" "r['ooc']['peak_rss_file_bytes']/2**20")" \
+    "$(field "$rep" "r['points']/r['seconds']['wall']")" \
+    "$(field "$rep" "r['memory']['peak_rss_anon_bytes']/2**20")" \
+    "$(field "$rep" "r['memory']['peak_rss_file_bytes']/2**20")" \
     "$(awk '/Maximum resident/ {print $6/1024}' "$tv")" \
-    "$(field "$rep" "r['ooc']['temp_bytes_peak']/2**20")" \
-    "$(field "$rep" "100*r['ooc']['halo_overhead']")" \
-    "tiles=$(field "$rep" "r['ooc']['tiles']") reprocessed=$(field "$rep" "r['ooc']['reprocessed_points']")"
+    "$(field "$rep" "r['memory']['temp_bytes_peak']/2**20")" \
+    "$(field "$rep" "100*r['tiled']['halo_overhead']")" \
+    "tiles=$(field "$rep" "r['tiled']['tiles']") reprocessed=$(field "$rep" "r['tiled']['reprocessed_points']")"
   if [ "${INMEM:-0}" = 1 ] && [ "$n" -le 10000000 ]; then
     /usr/bin/time -v "$bin" denoise "$in" -o "$work/mem-$n.las" -q --memory 64G --report "$work/mem-$n.json" 2>"$work/time-mem-$n.txt"
-    ms=$(field "$work/mem-$n.json" "r['seconds_wall']")
+    ms=$(field "$work/mem-$n.json" "r['seconds']['wall']")
     same=$(cmp -s "$out" "$work/mem-$n.las" && echo identical || echo DIFFERENT)
     printf '%-10s %10.1f %12.0f %10s %10s %10.0f %10s %8s %s\n' "$n" "$ms" "$(python3 -c "print($n/$ms)")" - - \
       "$(awk '/Maximum resident/ {print $6/1024}' "$work/time-mem-$n.txt")" - - "in memory; output $same"

@@ -6,9 +6,9 @@
 #
 #   tools/laz_io.sh [DIR] [POINTS]     (defaults: /tmp/msdenoise-laz-io, 1000000)
 #
-# Definition. msdenoise's LAZ I/O = the report's seconds_read (the one
+# Definition. msdenoise's LAZ I/O = the report's seconds.read (the one
 # validated, sequential decode of the input, its positions and raw records
-# written to the temp directory) + seconds_write (the streamed output pass:
+# written to the temp directory) + seconds.write (the streamed output pass:
 # the cached records read back, X, Y, Z replaced, encoded by the las crate's
 # writer, synced and renamed into place). The denoising in between is not
 # I/O and is not counted. The baseline is the best of RUNS runs of the bare
@@ -43,14 +43,14 @@ BARE_SEQ=$(best --sequential)
 IO=""
 for _ in $(seq "$RUNS"); do
   "$T/msdenoise" denoise "$IN" -o "$DIR/out.laz" --out-of-core -q --tmp-dir "$DIR" --report "$DIR/r.json"
-  IO=$(python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); t=r["seconds_read"]+r["seconds_write"]; b=sys.argv[2]; print(min(t, float(b)) if b else t)' "$DIR/r.json" "$IO")
+  IO=$(python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); t=r["seconds"]["read"]+r["seconds"]["write"]; b=sys.argv[2]; print(min(t, float(b)) if b else t)' "$DIR/r.json" "$IO")
 done
 python3 - "$DIR/r.json" "$IO" "$BARE_SYNC" "$BARE" "$BARE_SEQ" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1]))
 io, bs, b, bq = map(float, sys.argv[2:6])
-print(f"last msdenoise run: read {r['seconds_read']:.2f} s, write {r['seconds_write']:.2f} s "
-      f"(written by: {r['output_written_by']}), wall {r['seconds_wall']:.1f} s")
+print(f"last msdenoise run: read {r['seconds']['read']:.2f} s, write {r['seconds']['write']:.2f} s "
+      f"(written by: {r['output_written_by']}), wall {r['seconds']['wall']:.1f} s")
 print(f"msdenoise LAZ I/O (best read + write): {io:.2f} s")
 print(f"las crate bare decode + encode, parallel, synced:   {bs:.2f} s  -> ratio {io / bs:.2f}")
 print(f"las crate bare decode + encode, parallel, unsynced: {b:.2f} s  -> ratio {io / b:.2f}")

@@ -29,8 +29,8 @@ run() { # NAME [prlimit...]
     --out-of-core --memory "$memory" -q --report "$work/report-$name.json"
   read -r secs hwm <"$work/time-$name.txt"
   printf '%-12s %8.1f s  peak anon %6.0f MiB  peak file %6.0f MiB  max RSS %6.0f MiB\n' "$name" "$secs" \
-    "$(field "$work/report-$name.json" "r['ooc']['peak_rss_anon_bytes']/2**20")" \
-    "$(field "$work/report-$name.json" "r['ooc']['peak_rss_file_bytes']/2**20")" "$((hwm / 1024))"
+    "$(field "$work/report-$name.json" "r['memory']['peak_rss_anon_bytes']/2**20")" \
+    "$(field "$work/report-$name.json" "r['memory']['peak_rss_file_bytes']/2**20")" "$((hwm / 1024))"
 }
 echo "$n points, --memory $memory, prlimit --data=$limit bytes"
 run unlimited

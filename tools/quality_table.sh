@@ -115,7 +115,7 @@ rep = sys.argv[6] if len(sys.argv) > 6 else None
 row = {"kind": kind, "noise": noise, "method": method,
        "seconds": float(secs) if secs else None, "eval": json.load(open(ev))}
 if rep:
-    s = json.load(open(rep))["denoise"]["settings"]
+    s = json.load(open(rep))["settings"]
     row["k"], row["iterations"] = s["k"], s["iterations"]
 print(json.dumps(row))
 PY

@@ -13,7 +13,7 @@
 //!   fallback regions), one *sweep* per pass with the global bandwidth, the
 //!   cross-tile *label merge*, and *finalize*;
 //! - [`las`]: memory-mapped LAS input and the in-place patch of X, Y, Z into
-//!   a copy of the input; [`file`]: the CLI's file-to-file driver;
+//!   a copy of the input (the file-to-file driver is [`crate::job`]);
 //! - [`spill`], [`store`]: temp directory (removed on drop), block lists,
 //!   per-point arrays (anonymous or file-backed maps).
 //!
@@ -56,7 +56,7 @@
 //!   (positions ×2, normals, labels: 80 bytes a point) and the input are
 //!   file-backed maps, released with `madvise(DONTNEED)` after each sweep or
 //!   scan; they are page cache, written back and dropped under pressure.
-//! - **Input and output** ([`file`], [`crate::io::stream`]): LAS and binary
+//! - **Input and output** ([`crate::job`], [`crate::io::stream`]): LAS and binary
 //!   PLY are memory-mapped and their positions read from the records; LAZ,
 //!   ASCII PLY and XYZ are decoded once, their positions (and LAZ's raw
 //!   records) written to files in the temp directory. LAS → LAS patches a
@@ -70,7 +70,6 @@
 //! Temp files live in a [`spill::TempDir`] removed on drop.
 
 pub mod engine;
-pub mod file;
 pub mod las;
 pub mod plan;
 pub mod scan;

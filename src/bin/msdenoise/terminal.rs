@@ -3,6 +3,7 @@
 //! and by indicatif itself when stderr is not a terminal.
 
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use msdenoise::job::Report;
 use msdenoise::progress::Progress;
 use std::sync::Mutex;
 
@@ -65,4 +66,56 @@ impl Progress for Bars {
             }
         }
     }
+}
+
+/// The run's summary on stderr: what was done, where the time went, and
+/// (tiled) the plan and memory.
+pub fn summary(r: &Report) {
+    let s = &r.settings;
+    let noise = s
+        .noise
+        .map(|e| format!(", noise {:.3} × spacing", e.ratio()))
+        .unwrap_or_default();
+    let rate = r.points as f64 / r.seconds.wall.max(1e-9);
+    let Some(t) = &r.tiled else {
+        eprintln!(
+            "msdenoise: {} points, method {:?}, k = {}, {} pass(es){noise}; {:.3} s ({:.0} points/s)",
+            r.points, s.params.method, s.k, s.iterations, r.seconds.wall, rate
+        );
+        return;
+    };
+    let mb = |b: u64| b as f64 / (1 << 20) as f64;
+    eprintln!(
+        "msdenoise: {} points (tiled), method {:?}, k = {}, {} pass(es){noise}; {} tiles, {} regions, \
+         halo overhead {:.1} %, {} points re-processed in {} fallback regions",
+        r.points,
+        s.params.method,
+        s.k,
+        s.iterations,
+        t.tiles,
+        t.regions,
+        100.0 * t.halo_overhead,
+        t.reprocessed_points,
+        t.fallback_regions
+    );
+    let passes: Vec<String> = r.seconds.passes.iter().map(|x| format!("{x:.2}")).collect();
+    eprintln!(
+        "msdenoise: time: read {:.2} s, scan {:.2} s, bin {:.2} s, noise {:.2} s, regions {:.2} s, \
+         passes [{}] s, labels {:.2} s, write {:.2} s; total {:.2} s ({rate:.0} points/s)",
+        r.seconds.read,
+        t.seconds_scan,
+        t.seconds_bin,
+        r.seconds.noise_estimate,
+        r.seconds.neighbors,
+        passes.join(", "),
+        r.seconds.labels,
+        r.seconds.write,
+        r.seconds.wall,
+    );
+    eprintln!(
+        "msdenoise: memory: peak RSS anon {:.0} MiB, file {:.0} MiB; temp disk peak {:.0} MiB",
+        mb(r.memory.peak_rss_anon_bytes),
+        mb(r.memory.peak_rss_file_bytes),
+        mb(r.memory.temp_bytes_peak)
+    );
 }

@@ -1,0 +1,149 @@
+//! The command line: flags parsed once by clap, turned into the library's
+//! [`Job`]. Nothing here computes; checks that need no file are clap's
+//! (types, ranges), the rest are [`Job::validate`]'s.
+
+use clap::{Args, Parser, Subcommand};
+use msdenoise::core::{Clustering, Kernel, Method, Params};
+use msdenoise::job::{self, Job, NewFields, Tiling};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(
+    name = "msdenoise",
+    version,
+    about = "Mean shift denoising of point-sampled surfaces (Hu, Peng, Forrest)"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+// Parsed once per run: the variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
+#[derive(Subcommand)]
+pub enum Command {
+    /// Denoise a point cloud: moves each point along its filtered normal.
+    Denoise(DenoiseArgs),
+    /// Print format, point count, bounds, estimated spacing and noise.
+    Info {
+        /// Input file (.ply, .xyz, .txt, .las, .laz).
+        input: PathBuf,
+    },
+}
+
+#[derive(Args)]
+pub struct DenoiseArgs {
+    /// Input file (.ply, .xyz, .txt, .las, .laz).
+    pub input: PathBuf,
+    /// Output file; its extension chooses the format.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Filter: the paper's method or one of its comparisons.
+    #[arg(long, value_enum, default_value = "meanshift")]
+    pub method: Method,
+    /// Neighbourhood size k [default: chosen from the estimated noise-to-spacing ratio r: π (3.5 r)², 24 to 128].
+    #[arg(long)]
+    pub k: Option<usize>,
+    /// Passes of the four steps [default: from the noise-to-spacing ratio r: round(1 + r), 2 to 4].
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// Mean-shift kernel.
+    #[arg(long, value_enum, default_value = "gaussian")]
+    pub kernel: Kernel,
+    /// Normal range bandwidth h_n (unitless, differences of unit normals) [default: per pass, the paper's automatic rule scaled by √(12/k)].
+    #[arg(long)]
+    pub h_normal: Option<f64>,
+    /// Curvature range bandwidth h_H (unitless surface variation) [default: per pass, the paper's automatic rule].
+    #[arg(long)]
+    pub h_curvature: Option<f64>,
+    /// Mode clustering: pairwise test or the paper's octree cells.
+    #[arg(long, value_enum, default_value = "pairwise")]
+    pub clustering: Clustering,
+    /// Mode-similarity radius r, in units of local point spacing (octree: of the median spacing).
+    #[arg(long, default_value_t = Params::default().mode_radius)]
+    pub mode_radius: f64,
+    /// Spatial kernel width s_d, in units of local point spacing.
+    #[arg(long, default_value_t = Params::default().sigma_spatial)]
+    pub sigma_spatial: f64,
+    /// Normal-offset kernel width s_h, in units of local point spacing (never below the estimated noise σ).
+    #[arg(long, default_value_t = Params::default().sigma_offset)]
+    pub sigma_offset: f64,
+    /// Curvature kernel width s_H, in units of the curvature bandwidth h_H.
+    #[arg(long, default_value_t = Params::default().sigma_curvature)]
+    pub sigma_curvature: f64,
+    /// Mean-shift step limit.
+    #[arg(long, default_value_t = Params::default().max_shift_steps)]
+    pub max_shift_steps: usize,
+    /// Mean-shift convergence threshold, in range-bandwidth units.
+    #[arg(long, default_value_t = Params::default().shift_epsilon)]
+    pub shift_epsilon: f64,
+    /// Worker threads [default: all cores].
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// No progress bars.
+    #[arg(short, long)]
+    pub quiet: bool,
+    /// Write parameters used, counts and per-step times as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<PathBuf>,
+    /// Add a per-point segment id (PLY property / LAS extra bytes "segment").
+    #[arg(long)]
+    pub write_segment: bool,
+    /// Add the filtered normal (nx, ny, nz).
+    #[arg(long)]
+    pub write_normal: bool,
+    /// Add the distance each point moved ("displacement").
+    #[arg(long)]
+    pub write_displacement: bool,
+    /// Memory budget for the program's own memory (e.g. 1G, 512M); inputs
+    /// larger than fits in it are processed out of core, in tiles.
+    #[arg(long, value_name = "SIZE", default_value = "1G", value_parser = job::parse_size)]
+    pub memory: u64,
+    /// Directory for the out-of-core temp files [default: next to the output].
+    #[arg(long, value_name = "DIR")]
+    pub tmp_dir: Option<PathBuf>,
+    /// Interior points per tile, forced (implies --out-of-core).
+    #[arg(long, value_name = "N")]
+    pub tile_points: Option<u64>,
+    /// Always use the out-of-core (tiled) engine; same result, bounded memory.
+    #[arg(long)]
+    pub out_of_core: bool,
+}
+
+impl DenoiseArgs {
+    /// The library's job for these flags.
+    pub fn job(&self) -> Job {
+        Job {
+            input: self.input.clone(),
+            output: self.output.clone(),
+            params: Params {
+                method: self.method,
+                k: self.k,
+                iterations: self.iterations,
+                kernel: self.kernel,
+                h_normal: self.h_normal,
+                h_curvature: self.h_curvature,
+                max_shift_steps: self.max_shift_steps,
+                shift_epsilon: self.shift_epsilon,
+                clustering: self.clustering,
+                mode_radius: self.mode_radius,
+                sigma_spatial: self.sigma_spatial,
+                sigma_offset: self.sigma_offset,
+                sigma_curvature: self.sigma_curvature,
+                ..Params::default()
+            },
+            fields: NewFields {
+                segment: self.write_segment,
+                normal: self.write_normal,
+                displacement: self.write_displacement,
+            },
+            memory: self.memory,
+            tiling: match (self.tile_points, self.out_of_core) {
+                (Some(n), _) => Tiling::TilePoints(n),
+                (None, true) => Tiling::Always,
+                (None, false) => Tiling::Auto,
+            },
+            tmp_dir: self.tmp_dir.clone(),
+        }
+    }
+}

@@ -1,0 +1,243 @@
+//! The one driver: a [`Job`] reads a file, chooses between the in-memory
+//! path and the tiled engine by one memory model, denoises and writes the
+//! output, and returns one [`Report`] whichever path ran.
+//!
+//! Stages, each its own module:
+//! - [`source`]: the input as the tiled engine reads it (memory-mapped LAS
+//!   and binary PLY; LAZ, ASCII PLY and XYZ decoded once into the temp
+//!   directory);
+//! - [`write`]: the output, from either path's results (the LAS patch, the
+//!   streamed writer, or the in-memory writer);
+//! - [`report`]: what was done, the same shape for both paths.
+//!
+//! The library reports progress through [`crate::progress::Progress`] and
+//! prints nothing: the terminal belongs to the caller.
+
+pub mod report;
+pub mod source;
+pub mod write;
+
+pub use report::Report;
+
+use crate::core::geom::Vec3;
+use crate::core::{self, Method, Params};
+use crate::io::{self, Format};
+use crate::ooc::{self, Options};
+use crate::progress::Progress;
+use crate::{Error, Result};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Which engine runs a job.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tiling {
+    /// In memory when the input fits the memory budget, else tiled.
+    Auto,
+    /// Always tiled (same result, bounded memory).
+    Always,
+    /// Tiled, with this many interior points per tile (tests, benchmarks).
+    TilePoints(u64),
+}
+
+/// New per-point fields to add to the output.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct NewFields {
+    /// The segment label (step 3's connected components; mean shift only).
+    pub segment: bool,
+    /// The filtered normal.
+    pub normal: bool,
+    /// The distance each point moved.
+    pub displacement: bool,
+}
+
+impl NewFields {
+    /// Whether any field is asked for.
+    pub fn any(&self) -> bool {
+        self.segment || self.normal || self.displacement
+    }
+}
+
+/// One file to denoise into another.
+#[derive(Clone, Debug)]
+pub struct Job {
+    pub input: PathBuf,
+    /// The output; its extension chooses the format.
+    pub output: PathBuf,
+    pub params: Params,
+    pub fields: NewFields,
+    /// Bytes the program's own (anonymous) memory may use.
+    pub memory: u64,
+    pub tiling: Tiling,
+    /// Where the tiled engine's temp directory goes; `None`: next to the output.
+    pub tmp_dir: Option<PathBuf>,
+}
+
+impl Job {
+    /// A job with the default parameters, budget (1 GiB) and tiling.
+    pub fn new(input: impl Into<PathBuf>, output: impl Into<PathBuf>) -> Job {
+        Job {
+            input: input.into(),
+            output: output.into(),
+            params: Params::default(),
+            fields: NewFields::default(),
+            memory: 1 << 30,
+            tiling: Tiling::Auto,
+            tmp_dir: None,
+        }
+    }
+
+    /// Checks everything that can be checked before the work, so that a
+    /// run never fails at its end on something known at its start.
+    pub fn validate(&self) -> Result<()> {
+        self.params.validate()?;
+        if same_file(&self.input, &self.output) {
+            return Err(Error::OverwritesInput {
+                path: self.output.clone(),
+            });
+        }
+        Format::from_path(&self.input)?;
+        Format::from_path(&self.output)?;
+        if self.fields.segment && self.params.method != Method::MeanShift {
+            return Err(Error::Incompatible(
+                "--write-segment needs --method meanshift (the other methods make no segments)"
+                    .into(),
+            ));
+        }
+        if self.fields.segment && self.params.iterations == Some(0) {
+            return Err(Error::Incompatible(
+                "--write-segment needs at least one pass (--iterations 1 or more): zero iterations make no segments".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The parameters as the engines take them: segment labels are made
+    /// only when they are written.
+    fn engine_params(&self) -> Params {
+        Params {
+            segment_labels: self.fields.segment,
+            ..self.params.clone()
+        }
+    }
+
+    /// Whether this job runs in tiles.
+    pub fn tiled(&self) -> Result<bool> {
+        Ok(match self.tiling {
+            Tiling::Always | Tiling::TilePoints(_) => true,
+            Tiling::Auto => source::needs_tiling(&self.input, self.memory, self.params.k)?,
+        })
+    }
+
+    /// The tiled engine's options for this job.
+    fn options(&self) -> Options {
+        let spill = self.tmp_dir.clone().unwrap_or_else(|| {
+            self.output
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .map(Path::to_path_buf)
+                .unwrap_or_else(|| PathBuf::from("."))
+        });
+        Options {
+            memory: self.memory,
+            tile_points: match self.tiling {
+                Tiling::TilePoints(n) => Some(n),
+                _ => None,
+            },
+            spill_dir: Some(spill),
+        }
+    }
+}
+
+/// What a run computed, by point index, whichever path computed it.
+pub struct Results<'a> {
+    pub positions: &'a [Vec3],
+    pub normals: &'a [Vec3],
+    pub labels: Option<&'a [u64]>,
+}
+
+/// Runs a job: read, denoise (in memory or in tiles), write.
+pub fn run(job: &Job, progress: &dyn Progress) -> Result<Report> {
+    job.validate()?;
+    let start = Instant::now();
+    let sampler = report::RssSampler::start();
+    let mut report = if job.tiled()? {
+        run_tiled(job, progress)?
+    } else {
+        run_in_memory(job, progress)?
+    };
+    report.seconds.wall = start.elapsed().as_secs_f64();
+    report.memory.observe(sampler.finish());
+    Ok(report)
+}
+
+fn run_in_memory(job: &Job, progress: &dyn Progress) -> Result<Report> {
+    let t = Instant::now();
+    let set = io::read(&job.input)?;
+    let seconds_read = t.elapsed().as_secs_f64();
+    let out = core::denoise(set.positions(), &job.engine_params(), progress)?;
+    let t = Instant::now();
+    let results = Results {
+        positions: &out.positions,
+        normals: &out.normals,
+        labels: out.labels.as_deref(),
+    };
+    write::in_memory(job, &set, &results)?;
+    let mut report = Report::in_memory(job, &out.report);
+    report.seconds.read = seconds_read;
+    report.seconds.write = t.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+fn run_tiled(job: &Job, progress: &dyn Progress) -> Result<Report> {
+    let options = job.options();
+    let t = Instant::now();
+    let input = source::FileSource::open(&job.input, options.spill_dir.as_deref())?;
+    let seconds_read = t.elapsed().as_secs_f64();
+    let outcome = ooc::run(input.points(), &job.engine_params(), &options, progress)?;
+    let t = Instant::now();
+    let results = Results {
+        positions: outcome.positions.as_slice(),
+        normals: outcome.normals.as_slice(),
+        labels: outcome.labels.as_ref().map(|l| l.as_slice()),
+    };
+    let cache_bytes = input.cache_bytes();
+    let written_by = write::tiled(job, input, &results)?;
+    let mut report = Report::tiled(job, &outcome, written_by, cache_bytes);
+    report.seconds.read = seconds_read;
+    report.seconds.write = t.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+/// Whether two paths name the same existing file.
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    }
+}
+
+/// Parses a size such as `1G`, `512M`, `64k` or `1000000` (bytes; binary
+/// multiples, optional `iB`/`B`).
+pub fn parse_size(s: &str) -> std::result::Result<u64, String> {
+    let t = s.trim();
+    let lower = t.to_ascii_lowercase();
+    let body = lower
+        .strip_suffix("ib")
+        .or_else(|| lower.strip_suffix('b'))
+        .unwrap_or(&lower);
+    let (num, mult) = match body.chars().last() {
+        Some('k') => (&body[..body.len() - 1], 1u64 << 10),
+        Some('m') => (&body[..body.len() - 1], 1 << 20),
+        Some('g') => (&body[..body.len() - 1], 1 << 30),
+        Some('t') => (&body[..body.len() - 1], 1 << 40),
+        _ => (body, 1),
+    };
+    let v: f64 = num
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a size (examples: 1G, 512M, 100000000)"))?;
+    if !(v.is_finite() && v > 0.0) {
+        return Err(format!("{s:?}: the size must be positive"));
+    }
+    Ok((v * mult as f64) as u64)
+}

@@ -1,0 +1,188 @@
+//! What a run did, in one shape for the in-memory path and the tiled
+//! engine: the parameters used, counts, times per stage, memory.
+
+use super::Job;
+use crate::core::{self, PassStats, Settings};
+use crate::ooc::{OocReport, Outcome};
+use serde::Serialize;
+use std::path::PathBuf;
+
+/// The report of one job (`--report FILE.json` writes it as JSON).
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    pub input: PathBuf,
+    pub output: PathBuf,
+    /// `in-memory` or `tiled`.
+    pub engine: &'static str,
+    /// Which writer wrote the output: `mmap patch` (LAS copied and X, Y, Z
+    /// patched), `streamed` (one pass over the input in point order) or
+    /// `in-memory writer`.
+    pub output_written_by: &'static str,
+    pub threads: usize,
+    pub memory_budget_bytes: u64,
+    pub points: u64,
+    /// Points with a non-finite coordinate, left where they were.
+    pub non_finite: u64,
+    /// The parameters used, once the automatic choices were made.
+    pub settings: Settings,
+    /// Figures of each pass (the tiled engine reports the bandwidth).
+    pub passes: Vec<PassStats>,
+    pub seconds: Seconds,
+    pub memory: Memory,
+    /// The tiled engine's own figures: plan, regions, halo, bins.
+    pub tiled: Option<OocReport>,
+}
+
+/// Seconds per stage.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Seconds {
+    pub read: f64,
+    pub noise_estimate: f64,
+    /// The k-NN graph (in memory) or the regions: graphs, completeness,
+    /// fallback regions and the first pass's ranges (tiled).
+    pub neighbors: f64,
+    /// Each pass of the four steps.
+    pub passes: Vec<f64>,
+    pub labels: f64,
+    pub write: f64,
+    pub wall: f64,
+}
+
+/// Peak memory.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Memory {
+    /// The program's own memory (heap and anonymous maps).
+    pub peak_rss_anon_bytes: u64,
+    /// File pages mapped by the program: the input's and the temp files'
+    /// maps (page cache, which the kernel can drop).
+    pub peak_rss_file_bytes: u64,
+    /// Temp files at their largest (the tiled engine's spill, decoded inputs).
+    pub temp_bytes_peak: u64,
+}
+
+impl Memory {
+    /// Folds in a (peak anonymous, peak file-backed) observation.
+    pub fn observe(&mut self, (anon, file): (u64, u64)) {
+        self.peak_rss_anon_bytes = self.peak_rss_anon_bytes.max(anon);
+        self.peak_rss_file_bytes = self.peak_rss_file_bytes.max(file);
+    }
+}
+
+impl Report {
+    fn new(
+        job: &Job,
+        engine: &'static str,
+        written_by: &'static str,
+        settings: Settings,
+    ) -> Report {
+        Report {
+            input: job.input.clone(),
+            output: job.output.clone(),
+            engine,
+            output_written_by: written_by,
+            threads: rayon::current_num_threads(),
+            memory_budget_bytes: job.memory,
+            points: 0,
+            non_finite: 0,
+            settings,
+            passes: Vec::new(),
+            seconds: Seconds::default(),
+            memory: Memory::default(),
+            tiled: None,
+        }
+    }
+
+    /// The report of the in-memory path.
+    pub(super) fn in_memory(job: &Job, r: &core::Report) -> Report {
+        let mut out = Report::new(job, "in-memory", "in-memory writer", r.settings.clone());
+        out.points = r.points as u64;
+        out.non_finite = r.non_finite as u64;
+        out.passes = r.passes.clone();
+        out.seconds.noise_estimate = r.seconds_noise_estimate;
+        out.seconds.neighbors = r.seconds_neighbors;
+        out.seconds.passes = r
+            .passes
+            .iter()
+            .map(|p| {
+                p.seconds.range + p.seconds.mean_shift + p.seconds.clustering + p.seconds.filter
+            })
+            .collect();
+        out
+    }
+
+    /// The report of the tiled engine.
+    pub(super) fn tiled(
+        job: &Job,
+        o: &Outcome,
+        written_by: &'static str,
+        cache_bytes: u64,
+    ) -> Report {
+        let r = &o.report;
+        let mut out = Report::new(job, "tiled", written_by, o.settings.clone());
+        out.points = r.points;
+        out.non_finite = r.points - r.finite;
+        out.passes = r
+            .bandwidths
+            .iter()
+            .map(|&b| PassStats {
+                bandwidth: Some(b),
+                ..Default::default()
+            })
+            .collect();
+        out.seconds.noise_estimate = r.seconds_noise;
+        out.seconds.neighbors = r.seconds_regions;
+        out.seconds.passes = r.seconds_sweeps.clone();
+        out.seconds.labels = r.seconds_labels;
+        out.memory
+            .observe((r.peak_rss_anon_bytes, r.peak_rss_file_bytes));
+        out.memory.temp_bytes_peak = r.temp_bytes_peak + cache_bytes;
+        out.tiled = Some(r.clone());
+        out
+    }
+}
+
+/// Samples resident memory every 20 ms on a thread while alive: the
+/// engine measures at its stage ends, and the read and write stages here
+/// have peaks of their own.
+pub struct RssSampler {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<(u64, u64)>>,
+}
+
+impl RssSampler {
+    pub fn start() -> RssSampler {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = std::sync::Arc::clone(&stop);
+        let thread = std::thread::Builder::new()
+            .name("rss-sampler".into())
+            .spawn(move || {
+                let (mut anon, mut file) = (0u64, 0u64);
+                loop {
+                    let (a, f, _) = crate::ooc::engine::rss();
+                    anon = anon.max(a);
+                    file = file.max(f);
+                    if flag.load(std::sync::atomic::Ordering::Relaxed) {
+                        return (anon, file);
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(20));
+                }
+            })
+            .ok();
+        RssSampler { stop, thread }
+    }
+
+    /// Peak (anonymous, file-backed) resident bytes seen so far.
+    pub fn finish(mut self) -> (u64, u64) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.thread
+            .take()
+            .and_then(|t| t.join().ok())
+            .unwrap_or((0, 0))
+    }
+}
+
+impl Drop for RssSampler {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+}
