@@ -28,7 +28,7 @@ pub enum FileSource {
     /// Binary PLY, mapped.
     Ply(PlyMap),
     /// LAZ decoded once into the temp directory `dir`.
-    Laz { laz: CachedLaz, dir: TempDir },
+    Laz { laz: Box<CachedLaz>, dir: TempDir },
     /// ASCII PLY or XYZ parsed once into the temp directory `dir`.
     Text { text: CachedText, dir: TempDir },
 }
@@ -42,7 +42,7 @@ impl FileSource {
             Format::Las => FileSource::Las(LasMap::open(path)?),
             Format::Laz => {
                 let dir = cache_dir()?;
-                let laz = CachedLaz::decode(path, dir.path())?;
+                let laz = Box::new(CachedLaz::decode(path, dir.path())?);
                 FileSource::Laz { laz, dir }
             }
             Format::Ply => match PlyMap::open(path)? {
@@ -66,7 +66,7 @@ impl FileSource {
         match self {
             FileSource::Las(m) => m,
             FileSource::Ply(p) => p,
-            FileSource::Laz { laz, .. } => laz,
+            FileSource::Laz { laz, .. } => laz.as_ref(),
             FileSource::Text { text, .. } => text,
         }
     }
