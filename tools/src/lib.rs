@@ -16,6 +16,7 @@
 //! - [`bvh`]: a bounding-volume hierarchy for exact nearest-primitive queries.
 //! - [`eigen`]: a Jacobi eigen solver for symmetric 3×3 matrices, PCA normals.
 //! - [`metrics`]: the figures `msdenoise-eval` reports.
+//! - [`scene`]: a synthetic airborne LiDAR scene with ground truth per point.
 
 pub mod bvh;
 pub mod eigen;
@@ -25,4 +26,5 @@ pub mod metrics;
 pub mod ply;
 pub mod rng;
 pub mod sample;
+pub mod scene;
 pub mod shapes;
