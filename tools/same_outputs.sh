@@ -31,8 +31,11 @@ cd "$work"
 md() { printf '%s  %s\n' "$(md5sum <"$1" | cut -d' ' -f1)" "$2"; }
 den() { "$bin/msdenoise" denoise -q "$@"; }
 
+# The generator writes the mesh's path into a PLY comment, which the
+# outputs keep: a relative path makes them the same in every checkout.
+cp "$root/tools/data/fandisk.off" fandisk.off
 for noise in 0.002 0.005 0.01; do
-    "$bin/msdenoise-gen" --mesh "$root/tools/data/fandisk.off" --points 100000 --noise "$noise" \
+    "$bin/msdenoise-gen" --mesh fandisk.off --points 100000 --noise "$noise" \
         --seed 1 -o "f$noise.ply" 2>/dev/null
     for m in meanshift trilateral bilateral laplacian; do
         extra=()

@@ -31,6 +31,7 @@ pub mod neighbors;
 pub mod noise;
 pub mod params;
 pub mod range;
+pub mod surface;
 
 /// Seeded xorshift64 sequences for the unit tests: reproducible random
 /// input, the same generator in every module's tests.

@@ -44,6 +44,10 @@ pub struct SceneParams {
     /// ASPRS classes as a classifier would give them; `false`: every point
     /// class 1 (unclassified).
     pub classified: bool,
+    /// Share of the blocks that are forest: no building, crowns close
+    /// together (a tile that is mostly canopy).
+    #[serde(default)]
+    pub forest: f64,
 }
 
 impl Default for SceneParams {
@@ -55,6 +59,7 @@ impl Default for SceneParams {
             outlier_every: 1_000,
             seed: 1,
             classified: true,
+            forest: 0.0,
         }
     }
 }
@@ -280,7 +285,8 @@ impl Scene {
 
     fn key(&self, b: (i64, i64), what: u64) -> u64 {
         mix(self.params.seed
-            ^ mix((b.0 as u64).wrapping_mul(0x1_0000_0001) ^ (b.1 as u64) ^ (what << 56)))
+            ^ mix((b.0 as u64).wrapping_mul(0x1_0000_0001) ^ (b.1 as u64))
+            ^ mix(what.wrapping_mul(0x9E37_79B9)))
     }
 
     /// The terrace step's signed distance: the embankment runs along a
@@ -316,8 +322,12 @@ impl Scene {
         (base + lift, normalize([-dzdx, -dzdy, 1.0]), edge)
     }
 
+    fn is_forest(&self, b: (i64, i64)) -> bool {
+        uni(self.key(b, 90)) < self.params.forest
+    }
+
     fn building(&self, b: (i64, i64)) -> Option<Building> {
-        if uni(self.key(b, 1)) > 0.6 {
+        if self.is_forest(b) || uni(self.key(b, 1)) > 0.6 {
             return None;
         }
         let bx = b.0 as f64 * BLOCK;
@@ -360,8 +370,8 @@ impl Scene {
         })
     }
 
-    /// Up to five tree crowns and three shrubs per block, none over the
-    /// building or the terrace.
+    /// Up to five tree crowns and three shrubs per block (22 in a forest
+    /// block), none over the building or the terrace.
     fn crown_at(
         &self,
         b: (i64, i64),
@@ -369,17 +379,25 @@ impl Scene {
         x: f64,
         y: f64,
     ) -> Option<Crown> {
-        for t in 0..8u64 {
-            let shrub = t >= 5;
-            if uni(self.key(b, 10 + t)) > if shrub { 0.6 } else { 0.7 } {
+        // A forest block: crowns close together, and shrubs.
+        let forest = self.is_forest(b);
+        let (trees, shrubs) = if forest { (16u64, 6u64) } else { (5, 3) };
+        for t in 0..trees + shrubs {
+            let shrub = t >= trees;
+            let chance = match (forest, shrub) {
+                (true, _) => 0.9,
+                (false, true) => 0.6,
+                (false, false) => 0.7,
+            };
+            if uni(self.key(b, 100 + t)) > chance {
                 continue;
             }
-            let cx = b.0 as f64 * BLOCK + BLOCK * uni(self.key(b, 20 + t));
-            let cy = b.1 as f64 * BLOCK + BLOCK * uni(self.key(b, 30 + t));
+            let cx = b.0 as f64 * BLOCK + BLOCK * uni(self.key(b, 200 + t));
+            let cy = b.1 as f64 * BLOCK + BLOCK * uni(self.key(b, 300 + t));
             let radius = if shrub {
-                0.8 + 1.4 * uni(self.key(b, 40 + t))
+                0.8 + 1.4 * uni(self.key(b, 400 + t))
             } else {
-                3.0 + 4.0 * uni(self.key(b, 40 + t))
+                3.0 + 4.0 * uni(self.key(b, 400 + t))
             };
             if let Some(bd) = building {
                 let gap = radius + 1.0;
@@ -396,17 +414,17 @@ impl Scene {
                     cy,
                     radius,
                     bottom: 0.3,
-                    top: 0.8 + 1.2 * uni(self.key(b, 50 + t)),
+                    top: 0.8 + 1.2 * uni(self.key(b, 500 + t)),
                     gap: 0.5,
                     class: 3,
                 }
             } else {
-                let top = 8.0 + 12.0 * uni(self.key(b, 50 + t));
+                let top = 8.0 + 12.0 * uni(self.key(b, 500 + t));
                 Crown {
                     cx,
                     cy,
                     radius,
-                    bottom: 2.0 + 0.3 * top * uni(self.key(b, 60 + t)),
+                    bottom: 2.0 + 0.3 * top * uni(self.key(b, 600 + t)),
                     top,
                     gap: 0.35,
                     class: 5,
@@ -433,6 +451,16 @@ impl Scene {
         let x = (xs + 0.4 * (uni(i.wrapping_mul(3) ^ seed) - 0.5)) * self.step;
         let y = (line as f64 + 0.4 * (uni(i.wrapping_mul(5) ^ seed) - 0.5)) * self.step;
         (x, y)
+    }
+
+    /// The height and kind of what point `i`'s pulse would have met without
+    /// noise or outlier (for reports on outliers).
+    pub fn surface_below(&self, i: u64) -> (f64, Kind) {
+        let mut p = self.params.clone();
+        p.outlier_every = 0;
+        p.noise = 0.0;
+        let s = Scene::new(p).sample(i);
+        (s.pos[2], s.kind)
     }
 
     /// Point `i`.

@@ -53,6 +53,10 @@ struct GenArgs {
     /// Every point class 1 (unclassified) instead of the ASPRS classes.
     #[arg(long)]
     unclassified: bool,
+    /// Share of the blocks that are forest (no building, crowns close
+    /// together), 0 to 1.
+    #[arg(long, default_value_t = 0.0)]
+    forest: f64,
     /// Point format: 6 (LAS 1.4, WKT CRS) or 3 (LAS 1.2, GeoTIFF keys).
     #[arg(long, default_value_t = 6)]
     format: u8,
@@ -73,6 +77,10 @@ struct EvalArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
+    /// Also list the outliers that were not flagged (index, position, height
+    /// above the surface below).
+    #[arg(long)]
+    missed: bool,
 }
 
 const VLR_USER: &str = "msdenoise-scene";
@@ -99,6 +107,7 @@ fn generate(a: &GenArgs) -> Result<()> {
         outlier_every: a.outlier_every,
         seed: a.seed,
         classified: !a.unclassified,
+        forest: a.forest,
     };
     let scene = Scene::new(params.clone());
     let mut b = match a.format {
@@ -261,6 +270,8 @@ struct Report {
     outliers_flagged: u64,
     /// Points that are not outliers, given the noise class.
     wrongly_flagged: u64,
+    /// The same by kind: ground, roof, wall, vegetation.
+    wrongly_flagged_by_kind: [u64; 4],
     outliers_flagged_share: f64,
     wrongly_flagged_share: f64,
     /// Surface (ground, roof, wall) points left unmoved.
@@ -323,8 +334,22 @@ fn evaluate(a: &EvalArgs) -> Result<()> {
             if s.kind == Kind::Outlier {
                 rep.outliers += 1;
                 rep.outliers_flagged += flagged as u64;
+                if a.missed && !flagged {
+                    let below = scene.surface_below(i - 1);
+                    eprintln!(
+                        "missed outlier {}: at {:.1} {:.1} {:.1}, {:+.1} m off the surface below ({}), class {}",
+                        i - 1,
+                        s.pos[0],
+                        s.pos[1],
+                        s.pos[2],
+                        s.pos[2] - below.0,
+                        below.1.name(),
+                        class_in
+                    );
+                }
             } else if flagged {
                 rep.wrongly_flagged += 1;
+                rep.wrongly_flagged_by_kind[s.kind as usize] += 1;
             }
             if s.kind == Kind::Vegetation {
                 rep.vegetation.add(d, moved);
@@ -410,13 +435,17 @@ fn evaluate(a: &EvalArgs) -> Result<()> {
     );
     let _ = writeln!(
         out,
-        "outliers: {} of {} flagged as class {} ({:.1} %); other points flagged: {} ({:.3} %)",
+        "outliers: {} of {} flagged as class {} ({:.1} %); other points flagged: {} ({:.3} %; ground {}, roof {}, wall {}, vegetation {})",
         rep.outliers_flagged,
         rep.outliers,
         a.noise_class,
         100.0 * rep.outliers_flagged_share,
         rep.wrongly_flagged,
-        100.0 * rep.wrongly_flagged_share
+        100.0 * rep.wrongly_flagged_share,
+        rep.wrongly_flagged_by_kind[0],
+        rep.wrongly_flagged_by_kind[1],
+        rep.wrongly_flagged_by_kind[2],
+        rep.wrongly_flagged_by_kind[3],
     );
     let _ = writeln!(
         out,
