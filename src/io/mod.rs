@@ -60,9 +60,11 @@ pub mod stream;
 pub mod xyz;
 
 mod column;
+mod interface;
 
 use crate::{Error, Result};
 use column::{Col, ColView, ColumnData};
+use interface::NewFields;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
@@ -383,38 +385,27 @@ impl<'a> ExtraFields<'a> {
     }
 }
 
-/// The new fields of a same-format write, split into those that replace a
-/// field the file has (`overrides`) and those appended (`appended`).
-pub(crate) struct NewFields<'a> {
-    pub overrides: Vec<(String, Col<'a>)>,
-    pub appended: Vec<(String, Col<'a>)>,
-}
-
-impl<'a> NewFields<'a> {
-    fn new(
-        set: &'a PointSet,
-        extras: Vec<(String, Col<'a>)>,
-        is_native: impl Fn(&str) -> bool,
-    ) -> NewFields<'a> {
-        let mut appended: Vec<(String, Col<'a>)> = Vec::new();
-        for (name, v) in &set.added {
-            if !extras.iter().any(|(n, _)| n == name) {
-                appended.push((name.clone(), Col::Borrowed(ColView::F64(v))));
-            }
-        }
-        let mut overrides = Vec::new();
-        for (name, col) in extras {
-            if is_native(&name) {
-                overrides.push((name, col));
-            } else {
-                appended.push((name, col));
-            }
-        }
-        NewFields {
-            overrides,
-            appended,
-        }
-    }
+/// The new fields of a same-format write of `set`: its added scalars
+/// not among `extras` (appended), then `extras`, each replacing the field
+/// of its name if `is_native` says the input has one.
+fn new_fields<'a>(
+    set: &'a PointSet,
+    extras: Vec<(String, Col<'a>)>,
+    is_native: impl Fn(&str) -> bool,
+) -> NewFields<'a> {
+    let mut nf = NewFields::split(extras, is_native);
+    let added = set
+        .added
+        .iter()
+        .filter(|(name, _)| {
+            !nf.appended
+                .iter()
+                .chain(&nf.overrides)
+                .any(|(n, _)| n == name)
+        })
+        .map(|(name, v)| (name.clone(), Col::Borrowed(ColView::F64(v))));
+    nf.appended.splice(0..0, added.collect::<Vec<_>>());
+    nf
 }
 
 /// All attributes of `set` for a cross-format write, `extras` replacing
@@ -487,21 +478,21 @@ pub fn write(
     let file = tmp.file.try_clone().map_err(|e| Error::io(path, e))?;
     let file = match (format, &set.source) {
         (Format::Ply, Source::Ply(d)) => {
-            let nf = NewFields::new(set, extra_cols, |n| d.has_scalar(n));
+            let nf = new_fields(set, extra_cols, |n| d.has_scalar(n));
             ply::write_same(file, path, d, positions, &nf)?
         }
         (Format::Ply, _) => {
             ply::write_cross(file, path, positions, &cross_fields(set, extra_cols))?
         }
         (Format::Xyz, Source::Xyz(d)) => {
-            let nf = NewFields::new(set, extra_cols, |n| d.column_index(n).is_some());
+            let nf = new_fields(set, extra_cols, |n| d.column_index(n).is_some());
             xyz::write_same(file, path, d, positions, &nf)?
         }
         (Format::Xyz, _) => {
             xyz::write_cross(file, path, positions, &cross_fields(set, extra_cols))?
         }
         (Format::Las | Format::Laz, Source::Las(d)) => {
-            let nf = NewFields::new(set, extra_cols, |n| d.has_field(n));
+            let nf = new_fields(set, extra_cols, |n| d.has_field(n));
             las::write_same(file, path, d, positions, &nf, format == Format::Laz)?
         }
         (Format::Las | Format::Laz, _) => las::write_cross(
@@ -574,21 +565,5 @@ impl Drop for TempFile {
         if !self.committed {
             let _ = std::fs::remove_file(&self.path);
         }
-    }
-}
-
-/// Wraps a write error on the output file.
-pub(crate) fn write_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
-    move |e| Error::io(path, e)
-}
-
-/// The error for a value that does not fit the type of the field it goes to.
-pub(crate) fn unfit_value(path: &Path, field: &str, point: usize, value: f64, ty: &str) -> Error {
-    Error::InvalidParameter {
-        name: "extras",
-        what: format!(
-            "{}: field '{field}': value {value} of point {point} cannot be stored exactly as {ty}",
-            path.display()
-        ),
     }
 }

@@ -15,14 +15,13 @@
 //! writes (and sets built in memory) go through [`crate::io::write`].
 
 use super::column::{Col, ColView, ColumnData};
-use super::{las, Format, InputFile, NewFields, TempFile};
+use super::interface::{ChunkFields, NewFields};
+use super::{las, Format, InputFile, TempFile};
 use crate::{Error, Result};
 use std::io::{BufReader, Read};
 use std::path::Path;
 
-/// Receives `(n, positions)`: consecutive batches of positions, in point
-/// order; `n` the number of points when known up front (else 0).
-pub type PositionSink<'a> = dyn FnMut(u64, &[[f64; 3]]) -> Result<()> + 'a;
+pub use super::interface::PositionSink;
 
 /// Points per chunk of a streamed write.
 pub const CHUNK: usize = 1 << 16;
@@ -58,8 +57,8 @@ pub fn streams(from: Format, to: Format) -> bool {
 }
 
 /// The new fields of rows `rows` as columns (for a chunk: its rows only),
-/// in [`crate::io::ExtraFields`]'s order, split like [`NewFields::new`]
-/// does: a field the input has replaces it, the others are appended.
+/// in [`crate::io::ExtraFields`]'s order, split by [`NewFields::split`]: a
+/// field the input has replaces it, the others are appended.
 fn chunk_fields<'a>(
     fields: &StreamFields<'a>,
     rows: std::ops::Range<usize>,
@@ -71,19 +70,7 @@ fn chunk_fields<'a>(
         normal: fields.normal.map(|s| &s[rows.clone()]),
         displacement,
     };
-    let cols = extras.columns(rows.len())?;
-    let mut nf = NewFields {
-        overrides: Vec::new(),
-        appended: Vec::new(),
-    };
-    for (name, col) in cols {
-        if is_native(&name) {
-            nf.overrides.push((name, col));
-        } else {
-            nf.appended.push((name, col));
-        }
-    }
-    Ok(nf)
+    Ok(NewFields::split(extras.columns(rows.len())?, is_native))
 }
 
 /// The new fields' names and types (no values) for headers; an appended
@@ -111,23 +98,6 @@ fn shape_fields<'a>(
         }
     }
     Ok(nf)
-}
-
-/// New fields' shapes and chunks, for the format writers.
-pub(crate) trait ChunkFields<'a> {
-    /// The names and types of the new fields (values: see
-    /// [`shape_fields`]); `is_native` says which the input has.
-    fn shape(&self, is_native: &dyn Fn(&str) -> bool) -> Result<NewFields<'a>>;
-    /// The fields of the points `rows` (columns of just these rows), whose
-    /// input positions are `old`.
-    fn chunk(
-        &self,
-        rows: std::ops::Range<usize>,
-        old: &[[f64; 3]],
-        is_native: &dyn Fn(&str) -> bool,
-    ) -> Result<NewFields<'a>>;
-    /// Points per chunk.
-    fn chunk_points(&self) -> usize;
 }
 
 /// The fields of a streamed write, with the new positions (for
@@ -185,12 +155,7 @@ impl<'a> ChunkFields<'a> for Fields<'a> {
         };
         let mut nf = chunk_fields(&self.fields, rows, None, is_native)?;
         if let Some(d) = disp {
-            let name = "displacement".to_string();
-            if is_native(&name) {
-                nf.overrides.push((name, d));
-            } else {
-                nf.appended.push((name, d));
-            }
+            nf.push("displacement".to_string(), d, is_native);
         }
         Ok(nf)
     }

@@ -15,7 +15,7 @@
 //! number`.
 
 use super::column::{fmt_f64, Col, ColView};
-use super::{write_err, NewFields};
+use super::interface::{write_err, ChunkFields, NewFields};
 use crate::{Error, Result};
 use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, Write};
@@ -595,7 +595,7 @@ pub(crate) fn write_streamed<'a>(
     output: &Path,
     file: File,
     positions: &[[f64; 3]],
-    fields: &dyn super::stream::ChunkFields<'a>,
+    fields: &dyn ChunkFields<'a>,
 ) -> Result<File> {
     let mut out = BufWriter::with_capacity(1 << 20, file);
     let mut at = 0usize;

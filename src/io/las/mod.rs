@@ -44,7 +44,7 @@
 //! to the previous hook (safe with concurrent users, e.g. parallel tests).
 
 use super::column::{get_num, put_num, Col, ColumnData, Num, ScalarType};
-use super::{unfit_value, NewFields};
+use super::interface::{unfit_value, NewFields};
 use crate::{Error, Result};
 use ::las::LazParallelism;
 use ::las::{

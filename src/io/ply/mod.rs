@@ -1,0 +1,75 @@
+//! PLY (Stanford polygon file format) reading and writing, hand-written.
+//!
+//! Supported: `ascii`, `binary_little_endian` and `binary_big_endian`; any
+//! number of elements; scalar types `char`/`int8`, `uchar`/`uint8`,
+//! `short`/`int16`, `ushort`/`uint16`, `int`/`int32`, `uint`/`uint32`,
+//! `float`/`float32`, `double`/`float64`, and the `int64`/`uint64`
+//! extension; list properties anywhere.
+//!
+//! The `vertex` element must have scalar `x`, `y`, `z` of type `float` or
+//! `double`. Every other vertex property is decoded into a typed column
+//! ([`crate::io::PointSet::scalar`] reads scalar ones by name); other
+//! elements are kept as raw bytes (binary) or normalised token lines (ascii)
+//! and written back unchanged. Comments and `obj_info` lines are kept in
+//! order.
+//!
+//! Binary vertex data with only scalar properties is decoded column by
+//! column over fixed strides from the file read into memory in one go.
+//!
+//! One concern a file: [`header`] (the header's parse and [`PlyData`]),
+//! [`ascii`] (the one ASCII body walker and its sinks, and ASCII vertex
+//! formatting), [`binary`] (binary bodies: layout, decode, encode),
+//! [`map`] ([`PlyMap`], a mapped binary file), [`props`] (the vertex
+//! properties of an output), [`write`] (same-format, cross-format and
+//! streamed writers). [`read`] is here: the header, then the body by its
+//! encoding.
+
+mod ascii;
+mod binary;
+mod header;
+mod map;
+mod props;
+mod write;
+
+pub(crate) use ascii::positions as ascii_positions;
+pub(crate) use header::PlyData;
+pub(crate) use map::PlyMap;
+pub(crate) use write::{write_cross, write_same, write_streamed};
+
+use crate::{Error, Result};
+use header::{parse_header, Encoding};
+use std::fs::File;
+use std::path::Path;
+
+/// Reads a PLY file.
+pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, PlyData)> {
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    // Mapped rather than read into a buffer: no copy and no fresh pages for
+    // the whole file (5 of the 12 ms the read of a 7 MB cloud took). What
+    // cannot be mapped (a pipe) is read.
+    // SAFETY: a read-only map of a file we do not write; a concurrent
+    // truncation by another process would be the user's doing.
+    let map = unsafe { memmap2::Mmap::map(&file) };
+    let mut owned = Vec::new();
+    let bytes: &[u8] = match &map {
+        Ok(m) => {
+            let _ = m.advise(memmap2::Advice::Sequential);
+            m
+        }
+        Err(_) => {
+            // From the file already open: a pipe opened again would wait
+            // for a writer that has gone.
+            std::io::Read::read_to_end(&mut &file, &mut owned).map_err(|e| Error::io(path, e))?;
+            &owned
+        }
+    };
+    let (mut data, body) = parse_header(path, bytes)?;
+    let positions = match data.encoding {
+        Encoding::Ascii => {
+            let header_lines = bytes[..body].iter().filter(|&&b| b == b'\n').count();
+            ascii::read_body(path, &bytes[body..], header_lines, &mut data)?
+        }
+        Encoding::BinaryLe | Encoding::BinaryBe => binary::read_body(path, bytes, body, &mut data)?,
+    };
+    Ok((positions, data))
+}
