@@ -53,6 +53,20 @@ pub(super) enum PropKind {
     },
 }
 
+impl PropKind {
+    /// The type as declared: `float`, `list uchar int`, ...
+    pub(super) fn spelling(&self) -> String {
+        match self {
+            PropKind::Scalar(_, name) => name.clone(),
+            PropKind::List {
+                count_name,
+                item_name,
+                ..
+            } => format!("list {count_name} {item_name}"),
+        }
+    }
+}
+
 /// An element declaration plus, for elements other than `vertex`, its body.
 #[derive(Clone, Debug)]
 pub(super) struct Element {

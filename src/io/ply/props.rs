@@ -28,6 +28,21 @@ pub(super) enum OutKind<'a> {
     },
 }
 
+impl OutKind<'_> {
+    /// The type as it is declared in the header: `double`,
+    /// `list uchar int`, ...
+    pub(super) fn spelling(&self) -> String {
+        match self {
+            OutKind::Pos(_, _, name) | OutKind::Scalar(_, name, _) => name.clone(),
+            OutKind::List {
+                count_name,
+                item_name,
+                ..
+            } => format!("list {count_name} {item_name}"),
+        }
+    }
+}
+
 /// The type an appended column is written with: its own, but 64-bit
 /// integers that fit in 32 bits are written as `int`/`uint` (PLY has no
 /// standard 64-bit types).

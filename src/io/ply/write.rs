@@ -6,9 +6,7 @@
 
 use super::ascii::{self, BodySink, LineTokens};
 use super::binary;
-use super::header::{
-    empty_vcols, read_header, Element, Encoding, HeaderItem, PlyData, PropKind, VCol,
-};
+use super::header::{empty_vcols, read_header, Element, Encoding, HeaderItem, PlyData, VCol};
 use super::map::{PlyMap, RELEASE_BYTES};
 use super::props::{appended, appended_type, same_props, OutKind, OutProp};
 use crate::io::column::{Col, ScalarType};
@@ -27,17 +25,7 @@ pub(crate) fn write_same(
     nf: &NewFields<'_>,
 ) -> Result<File> {
     let props = same_props(path, data.vprops(), &data.vcols, nf, None)?;
-    write_ply(
-        file,
-        path,
-        data.encoding,
-        &data.version,
-        &data.header,
-        &data.elements,
-        data.vertex,
-        &props,
-        positions,
-    )
+    write_ply(file, path, data, &props, positions)
 }
 
 /// Writes a PLY from another format's set: binary little endian, double
@@ -58,76 +46,43 @@ pub(crate) fn write_cross(
     for (name, col) in fields {
         props.push(appended(name, col, None));
     }
-    let elements = [Element {
-        name: "vertex".into(),
-        count: positions.len(),
-        props: Vec::new(),
-        body: Vec::new(),
-    }];
-    write_ply(
-        file,
-        path,
-        Encoding::BinaryLe,
-        "1.0",
-        &[HeaderItem::Element(0)],
-        &elements,
-        0,
-        &props,
-        positions,
-    )
+    // A header of just the vertex element, whose properties are `props`.
+    let data = PlyData {
+        encoding: Encoding::BinaryLe,
+        version: "1.0".into(),
+        header: vec![HeaderItem::Element(0)],
+        elements: vec![Element {
+            name: "vertex".into(),
+            count: positions.len(),
+            props: Vec::new(),
+            body: Vec::new(),
+        }],
+        vertex: 0,
+        vcols: Vec::new(),
+    };
+    write_ply(file, path, &data, &props, positions)
 }
 
-/// The header text of a write: `n` vertices with properties `props`.
-fn header_text(
-    encoding: Encoding,
-    version: &str,
-    header: &[HeaderItem],
-    elements: &[Element],
-    vertex: usize,
-    props: &[OutProp<'_>],
-    n: usize,
-) -> String {
-    let mut h = format!("ply\nformat {} {}\n", encoding.name(), version);
-    for item in header {
+/// The header text of a write of `data`'s file: its header, but `n`
+/// vertices with properties `props`.
+fn header_text(data: &PlyData, props: &[OutProp<'_>], n: usize) -> String {
+    let mut h = format!("ply\nformat {} {}\n", data.encoding.name(), data.version);
+    for item in &data.header {
         match item {
             HeaderItem::Comment(c) if c.is_empty() => h.push_str("comment\n"),
             HeaderItem::Comment(c) => h.push_str(&format!("comment {c}\n")),
             HeaderItem::ObjInfo(c) => h.push_str(&format!("obj_info {c}\n")),
-            HeaderItem::Element(i) if *i == vertex => {
+            HeaderItem::Element(i) if *i == data.vertex => {
                 h.push_str(&format!("element vertex {n}\n"));
                 for p in props {
-                    match &p.kind {
-                        OutKind::Pos(_, _, tn) | OutKind::Scalar(_, tn, _) => {
-                            h.push_str(&format!("property {tn} {}\n", p.name))
-                        }
-                        OutKind::List {
-                            count_name,
-                            item_name,
-                            ..
-                        } => h.push_str(&format!(
-                            "property list {count_name} {item_name} {}\n",
-                            p.name
-                        )),
-                    }
+                    h.push_str(&format!("property {} {}\n", p.kind.spelling(), p.name));
                 }
             }
             HeaderItem::Element(i) => {
-                let el = &elements[*i];
+                let el = &data.elements[*i];
                 h.push_str(&format!("element {} {}\n", el.name, el.count));
                 for p in &el.props {
-                    match &p.kind {
-                        PropKind::Scalar(_, tn) => {
-                            h.push_str(&format!("property {tn} {}\n", p.name))
-                        }
-                        PropKind::List {
-                            count_name,
-                            item_name,
-                            ..
-                        } => h.push_str(&format!(
-                            "property list {count_name} {item_name} {}\n",
-                            p.name
-                        )),
-                    }
+                    h.push_str(&format!("property {} {}\n", p.kind.spelling(), p.name));
                 }
             }
         }
@@ -159,35 +114,25 @@ fn write_vertices(
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// Writes the file of `data` (its header, its other elements' bodies) with
+/// vertices `positions` and properties `props`.
 fn write_ply(
     file: File,
     path: &Path,
-    encoding: Encoding,
-    version: &str,
-    header: &[HeaderItem],
-    elements: &[Element],
-    vertex: usize,
+    data: &PlyData,
     props: &[OutProp<'_>],
     positions: &[[f64; 3]],
 ) -> Result<File> {
     let mut out = BufWriter::with_capacity(1 << 20, file);
-    let h = header_text(
-        encoding,
-        version,
-        header,
-        elements,
-        vertex,
-        props,
-        positions.len(),
-    );
+    let h = header_text(data, props, positions.len());
     out.write_all(h.as_bytes()).map_err(write_err(path))?;
-    for item in header {
+    for item in &data.header {
         if let HeaderItem::Element(i) = item {
-            if *i == vertex {
-                write_vertices(&mut out, path, encoding, props, positions, 0)?;
+            if *i == data.vertex {
+                write_vertices(&mut out, path, data.encoding, props, positions, 0)?;
             } else {
-                out.write_all(&elements[*i].body).map_err(write_err(path))?;
+                out.write_all(&data.elements[*i].body)
+                    .map_err(write_err(path))?;
             }
         }
     }
@@ -293,15 +238,7 @@ fn streamed_header<'a>(
         .collect();
     let cols0 = empty_vcols(data, 0);
     let props = same_props(output, data.vprops(), &cols0, &shape, Some(&types))?;
-    let h = header_text(
-        data.encoding,
-        &data.version,
-        &data.header,
-        &data.elements,
-        data.vertex,
-        &props,
-        n,
-    );
+    let h = header_text(data, &props, n);
     out.write_all(h.as_bytes()).map_err(write_err(output))?;
     Ok(types)
 }
