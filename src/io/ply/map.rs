@@ -11,10 +11,10 @@ use std::path::Path;
 
 /// A binary PLY file, memory-mapped: positions are decoded straight from
 /// the vertex records (fixed-stride records by offset, without decoding
-/// the other properties), chunk by chunk, with the same arithmetic as
-/// [`super::read`]. Pages behind the cursor are released (`madvise(DONTNEED)`):
-/// they belong to the page cache, and a scan of a large file should not
-/// leave all of it mapped into the process.
+/// the other properties), chunk by chunk, by the code [`super::read`]
+/// decodes with. Pages behind the cursor are released
+/// (`madvise(DONTNEED)`): they belong to the page cache, and a scan of a
+/// large file should not leave all of it mapped into the process.
 pub(crate) struct PlyMap {
     path: std::path::PathBuf,
     pub(super) map: memmap2::Mmap,

@@ -14,7 +14,8 @@
 //! order.
 //!
 //! Binary vertex data with only scalar properties is decoded column by
-//! column over fixed strides from the file read into memory in one go.
+//! column over fixed strides, in parallel, from the file mapped into
+//! memory (read, when it cannot be mapped).
 //!
 //! One concern a file: [`header`] (the header's parse and [`PlyData`]),
 //! [`ascii`] (the one ASCII body walker and its sinks, and ASCII vertex
