@@ -1,7 +1,7 @@
 //! What the front of `io` (`mod.rs`: [`crate::io::read`] and
 //! [`crate::io::write`]; `stream.rs`: the streamed passes) hands to the
 //! format modules (`ply`, `xyz`, `las`) and takes back: the new fields of a
-//! write, the chunked fields of a streamed one, the sink of a positions
+//! write, the chunked fields of a streamed one, the sinks of a positions
 //! stream, and the two errors every writer gives. A leaf: the format
 //! modules import it and nothing of the front, so no import goes in a
 //! circle.
@@ -13,6 +13,11 @@ use std::path::Path;
 /// Receives `(n, positions)`: consecutive batches of positions, in point
 /// order; `n` the number of points when known up front (else 0).
 pub type PositionSink<'a> = dyn FnMut(u64, &[[f64; 3]]) -> Result<()> + 'a;
+
+/// Receives `(start, positions)`: consecutive chunks of positions, in
+/// point order, `start` the index of the chunk's first point (the mapped
+/// inputs, [`crate::io::las::LasMap`] and the PLY map).
+pub type IndexedPositionSink<'a> = dyn FnMut(u64, &[[f64; 3]]) -> Result<()> + 'a;
 
 /// The new fields of a same-format write, split into those that replace a
 /// field the file has (`overrides`) and those appended (`appended`).

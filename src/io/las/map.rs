@@ -14,6 +14,7 @@
 
 use super::coords::{positions_of, to_raw};
 use super::header::open_raw;
+use crate::io::interface::IndexedPositionSink;
 use crate::{Error, Result};
 use ::las::{Transform, Vector};
 use memmap2::{Advice, Mmap, MmapMut, UncheckedAdvice};
@@ -131,7 +132,7 @@ impl LasMap {
     pub fn for_each_position_chunk(
         &self,
         chunk: usize,
-        f: &mut dyn FnMut(u64, &[[f64; 3]]) -> Result<()>,
+        f: &mut IndexedPositionSink<'_>,
     ) -> Result<()> {
         let mut buf = Vec::with_capacity(chunk);
         let mut released = self.offset;

@@ -4,7 +4,7 @@
 
 use super::binary::{body_layout, decode_vertices};
 use super::header::{parse_header, Encoding, PlyData, VCol};
-use crate::io::interface::PositionSink;
+use crate::io::interface::IndexedPositionSink;
 use crate::{Error, Result};
 use std::fs::File;
 use std::path::Path;
@@ -90,7 +90,7 @@ impl PlyMap {
     pub(crate) fn for_each_position_chunk(
         &self,
         chunk: usize,
-        f: &mut PositionSink<'_>,
+        f: &mut IndexedPositionSink<'_>,
     ) -> Result<()> {
         let n = self.len();
         let (mut at, end) = self.ranges[self.data.vertex];
