@@ -107,13 +107,15 @@ pub fn point_count_guess(path: &Path) -> Result<u64> {
     })
 }
 
-/// Whether the in-memory path would exceed `memory` on this input. Its
-/// peak is about `200 + 12 k` bytes per point (measured: 460 MB for 1 M
-/// LAS points at k = 24), k = 32 when automatic.
+/// Whether the in-memory path would exceed `memory` on this input, by the
+/// memory model ([`crate::ooc::engine::budget`]; `k` `None`: the largest
+/// automatic k).
 pub fn needs_tiling(path: &Path, memory: u64, k: Option<usize>) -> Result<bool> {
-    let n = point_count_guess(path)?;
-    let per_point = 200 + 12 * k.unwrap_or(32) as u64;
-    Ok(n.saturating_mul(per_point) > memory)
+    Ok(!crate::ooc::engine::budget::fits_in_memory(
+        point_count_guess(path)?,
+        memory,
+        k,
+    ))
 }
 
 /// A binary PLY file, memory-mapped, as a [`PointSource`]: positions

@@ -1,0 +1,75 @@
+//! Finalize: the positions back in global coordinates and the non-finite
+//! input points as they were (label `u64::MAX`), as the in-memory path
+//! leaves them; and the whole result for a source without a finite point,
+//! the core's early return.
+
+use super::super::scan::finite;
+use super::super::source::PointSource;
+use super::super::spill::TempDir;
+use super::super::store::Store;
+use super::arrays::Results;
+use super::{OocReport, Outcome};
+use crate::core::geom::{self, Vec3};
+use crate::core::{Method, Params, Settings};
+use crate::Result;
+
+/// One pass over the source: each finite point's output moved from local
+/// to global coordinates (`origin` added), each non-finite one copied.
+pub(super) fn finalize(source: &dyn PointSource, origin: Vec3, out: &mut Results) -> Result<()> {
+    let pos = out.positions.as_mut_slice();
+    let mut ls = out.labels.as_mut().map(|l| l.as_mut_slice());
+    source.for_each_chunk(&mut |start, chunk| {
+        let s = start as usize;
+        for (j, p) in chunk.iter().enumerate() {
+            if finite(p) {
+                pos[s + j] = geom::add(pos[s + j], origin);
+            } else {
+                pos[s + j] = *p;
+                if let Some(l) = ls.as_mut() {
+                    l[s + j] = u64::MAX;
+                }
+            }
+        }
+        Ok(())
+    })
+}
+
+/// The result for a source without a finite point: the core's early return.
+pub(super) fn all_non_finite(
+    source: &dyn PointSource,
+    params: &Params,
+    temp: Option<TempDir>,
+) -> Result<Outcome> {
+    let n = source.len() as usize;
+    let mut positions = Store::<Vec3>::anon(n)?;
+    {
+        let out = positions.as_mut_slice();
+        source.for_each_chunk(&mut |start, chunk| {
+            out[start as usize..start as usize + chunk.len()].copy_from_slice(chunk);
+            Ok(())
+        })?;
+    }
+    let labels = if params.method == Method::MeanShift {
+        let mut l = Store::<u64>::anon(n)?;
+        l.as_mut_slice().fill(u64::MAX);
+        Some(l)
+    } else {
+        None
+    };
+    Ok(Outcome {
+        settings: Settings::explicit(
+            params.clone(),
+            params.k.unwrap_or(12),
+            params.iterations.unwrap_or(1),
+            1.0,
+        ),
+        report: OocReport {
+            points: n as u64,
+            ..Default::default()
+        },
+        positions,
+        normals: Store::anon(n)?,
+        labels,
+        temp,
+    })
+}

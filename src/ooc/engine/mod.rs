@@ -1,0 +1,302 @@
+//! The tiled engine: bin → noise estimate → regions → per-pass sweeps →
+//! label merge → finalize. It gives bit for bit what
+//! [`crate::core::denoise`] gives on the whole cloud.
+//!
+//! # Why the results are exact
+//!
+//! Every point is the interior point of exactly one *region*: a tile, or a
+//! fallback region holding the points a tile could not finish. A region
+//! holds its interior, every point of the cloud inside its *loaded box*
+//! (halo), and its k-NN graph, built once on the input positions. A point's
+//! neighbourhood is complete when its k-NN ball lies in the loaded box; each
+//! step of a pass needs one more hop of completeness ([`HOPS`] per sweep).
+//! Interior points that do not have them go to a fallback region whose box
+//! is wider by at least their own k-NN radius, so one isolated outlier makes
+//! one small extra region instead of a wide halo for everyone.
+//!
+//! # Why one sweep per pass
+//!
+//! The range bandwidth of a pass is a global mean (exact integer sums), and
+//! it is needed before step 2 of that pass can start anywhere. So each pass
+//! is a sweep over all regions, and between sweeps the state is *spilled*,
+//! not recomputed: each region's graph is stored once (compressed), and the
+//! current position of every point lives in a per-point array (a file-backed
+//! map out of core). A sweep reads a region's graph, takes the current
+//! positions of all its points from the array — exact for every point,
+//! since each was written by its own region in the previous sweep — runs
+//! the filter with the pass's bandwidth, writes its interior's new
+//! positions to the next array, and sums the next pass's bandwidth terms.
+//! Because all loaded positions are exact at the start of a sweep, the halo
+//! needs the reach of one pass (plus the terms), not of all passes, and
+//! the k-NN search is done once, as in memory.
+//!
+//! # Segment labels
+//!
+//! Within a region a label is the smallest global id of a component in that
+//! region's view. Every edge of the whole-cloud mode-similarity graph is seen
+//! in the region where its first point is interior; two regions' components
+//! that share a point are the same segment. So: each interior point stores
+//! its region's label; each halo point gives a pair (its label here, its
+//! owner's label), merged in a union-find over labels that keeps the
+//! smallest as root ([`labels`]). The root of a point's label is then the
+//! smallest id of its whole-cloud component.
+//!
+//! # Stages, one file each
+//!
+//! [`run`] scans and bins; [`Engine::run`] orders the rest. The [`Engine`]
+//! holds what the stages share: the scan, both plans, the bins, the temp
+//! directory and the report.
+//! - [`budget`]: the memory model (bytes a point, tile size, the shares of
+//!   the budget), also behind the CLI's choice of path;
+//! - [`bin`]: binning and reading bins back (with a cache of decoded bins);
+//! - [`noise`]: the noise estimate over bins, and the automatic settings;
+//! - [`tiles`]: the processing tiles for the k found, spacing guesses;
+//! - [`halo`]: shapes points are loaded from, containment, loading from bins;
+//! - [`regions`]: a tile's region (completeness decided here), sweep 0;
+//! - [`fallback`]: regions for the points a tile could not finish;
+//! - [`state`]: a region as stored between sweeps, and its codec;
+//! - [`arrays`]: the per-point arrays (positions, ranges, normals, labels);
+//! - [`sweep`]: one sweep per pass;
+//! - [`labels`]: the cross-tile label merge (a union-find over labels);
+//! - [`finalize`]: global coordinates, non-finite points as they were;
+//! - [`report`]: the report, resident-memory samples;
+//! - [`prefetch`]: load the next item while consuming this one.
+
+mod arrays;
+mod bin;
+pub mod budget;
+mod fallback;
+mod finalize;
+mod halo;
+mod labels;
+mod noise;
+mod prefetch;
+mod regions;
+pub mod report;
+mod state;
+mod sweep;
+mod tiles;
+
+pub use report::{rss, OocReport, RssSampler};
+
+use super::plan::Plan;
+use super::scan::Scan;
+use super::source::PointSource;
+use super::spill::TempDir;
+use super::store::Store;
+use crate::core::geom::{self, Vec3};
+use crate::core::{Params, Settings};
+use crate::progress::Progress;
+use crate::Result;
+use arrays::PointArrays;
+use bin::Bins;
+use labels::LabelPairs;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// Graph hops of completeness one sweep needs, counted the way the core
+/// counts them. A sweep's ranges come from the points' own regions, exact
+/// for every loaded point, so completeness starts at the trusted rows: mode
+/// and influence region for the filter (2), then range and bandwidth terms
+/// of the next pass (2). An upper bound for every method; a shortfall is
+/// an error, never a silent difference (see `sweep::check_terms`).
+pub const HOPS: usize = 4;
+
+/// Settings of the tiled engine.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// Bytes the program's own (anonymous) memory may use.
+    pub memory: u64,
+    /// Interior points per tile, forced (tests); `None`: from the budget.
+    pub tile_points: Option<u64>,
+    /// Spill to a temp directory made inside this one; `None`: keep bins,
+    /// region states and per-point arrays in memory.
+    pub spill_dir: Option<PathBuf>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            memory: 1 << 30,
+            tile_points: None,
+            spill_dir: None,
+        }
+    }
+}
+
+/// The outcome: per-point arrays by original index.
+pub struct Outcome {
+    pub settings: Settings,
+    pub report: OocReport,
+    /// New positions (non-finite inputs as they were).
+    pub positions: Store<Vec3>,
+    /// Output normals (zero for non-finite inputs).
+    pub normals: Store<Vec3>,
+    /// Segment labels (`u64::MAX` for non-finite inputs), for the mean-shift
+    /// method with at least one pass.
+    pub labels: Option<Store<u64>>,
+    /// The temp directory, alive as long as the file-backed arrays are.
+    pub temp: Option<TempDir>,
+}
+
+/// Whether `MSDENOISE_DEBUG_OOC` asks for diagnostics on stderr.
+fn debug() -> bool {
+    std::env::var_os("MSDENOISE_DEBUG_OOC").is_some()
+}
+
+/// Running state of one tiled run.
+struct Engine<'a> {
+    params: &'a Params,
+    options: &'a Options,
+    scan: Scan,
+    /// The tiles the bins were cut for.
+    bin_plan: Plan,
+    /// The processing tiles (the bins' plan until k is known).
+    plan: Plan,
+    bins: Bins,
+    temp: Option<TempDir>,
+    report: OocReport,
+    /// Spacing estimate per tile from the grid, times the calibration.
+    tile_spacing: Vec<f64>,
+    bin_spacing: Vec<f64>,
+}
+
+/// Runs the tiled engine on `source`.
+pub fn run(
+    source: &dyn PointSource,
+    params: &Params,
+    options: &Options,
+    progress: &dyn Progress,
+) -> Result<Outcome> {
+    params.validate()?;
+    let t = Instant::now();
+    let temp = match &options.spill_dir {
+        Some(d) => Some(TempDir::new(d)?),
+        None => None,
+    };
+    let Some(scan) = Scan::run(source)? else {
+        return finalize::all_non_finite(source, params, temp);
+    };
+    let report = OocReport {
+        points: source.len(),
+        finite: scan.finite,
+        grid_dims: scan.grid.dims,
+        grid_cell: scan.grid.cell,
+        seconds_scan: t.elapsed().as_secs_f64(),
+        ..Default::default()
+    };
+    let mut e = Engine::bin(source, params, options, scan, temp, report)?;
+    e.sample_memory();
+    // Peak resident memory between the stage ends, too.
+    let sampler = RssSampler::start(Duration::from_millis(100));
+    let result = e.run(source, progress);
+    let peaks = sampler.finish();
+    result.map(|mut out| {
+        out.report.add_rss_peaks(peaks);
+        out
+    })
+}
+
+impl<'a> Engine<'a> {
+    /// The bin stage: the bin plan, cut before k is known (it may come from
+    /// the noise estimate over the bins) for the largest automatic k, and
+    /// every finite point to its bin. The processing tiles are cut again
+    /// once k is known ([`Engine::plan_tiles`]), each reading the bins it
+    /// overlaps.
+    fn bin(
+        source: &dyn PointSource,
+        params: &'a Params,
+        options: &'a Options,
+        scan: Scan,
+        temp: Option<TempDir>,
+        mut report: OocReport,
+    ) -> Result<Engine<'a>> {
+        let target = options
+            .tile_points
+            .unwrap_or_else(|| budget::tile_points(options.memory, params.k));
+        let plan = Plan::new(&scan.grid, target);
+        let t = Instant::now();
+        let bins = Bins::write(source, &scan, &plan, temp.as_ref(), options.memory)?;
+        report.seconds_bin = t.elapsed().as_secs_f64();
+        (report.bin_bytes_raw, report.bin_bytes_stored) = bins.bytes();
+        let bin_spacing = tiles::spacing_guesses(&scan, &plan);
+        Ok(Engine {
+            params,
+            options,
+            scan,
+            bin_plan: plan.clone(),
+            plan,
+            bins,
+            temp,
+            report,
+            tile_spacing: bin_spacing.clone(),
+            bin_spacing,
+        })
+    }
+
+    /// The stages after binning, in order.
+    fn run(mut self, source: &dyn PointSource, progress: &dyn Progress) -> Result<Outcome> {
+        let t = Instant::now();
+        let settings = self.resolve()?;
+        self.report.seconds_noise = t.elapsed().as_secs_f64();
+        self.sample_memory();
+        self.plan_tiles(&settings);
+
+        let n = self.report.points as usize;
+        let mut arrays = PointArrays::new(self.temp.as_ref(), n, &settings)?;
+        let t = Instant::now();
+        let regions = self.build_regions(&settings, &mut arrays, progress)?;
+        self.report_regions(&regions, t);
+
+        let pairs = LabelPairs::new(self.temp.as_ref().map(|t| t.path()))?;
+        self.sweeps(&settings, &regions, &mut arrays, &pairs, progress)?;
+        drop(regions);
+        let mut results = arrays.into_results();
+
+        let t = Instant::now();
+        if let Some(labels) = results.labels.as_mut() {
+            pairs.merge_into(labels.as_mut_slice())?;
+        }
+        self.report.seconds_labels = t.elapsed().as_secs_f64();
+
+        let t = Instant::now();
+        finalize::finalize(source, self.scan.origin, &mut results)?;
+        self.report.seconds_finalize = t.elapsed().as_secs_f64();
+        self.sample_memory();
+        Ok(Outcome {
+            settings,
+            report: self.report,
+            positions: results.positions,
+            normals: results.normals,
+            labels: results.labels,
+            temp: self.temp,
+        })
+    }
+
+    /// The regions stage's figures, for the report (`t`: its start).
+    fn report_regions(&mut self, regions: &regions::Regions, t: Instant) {
+        let s = regions.stats;
+        self.report.reprocessed_points = s.reprocessed_points;
+        self.report.fallback_regions = s.fallback_regions;
+        self.report.loaded_points = s.loaded_points;
+        self.report.regions = regions.states.keys();
+        self.report.halo_overhead = s.loaded_points as f64 / self.scan.finite.max(1) as f64 - 1.0;
+        self.report.seconds_regions = t.elapsed().as_secs_f64();
+        self.sample_memory();
+    }
+
+    /// The stage-end memory sample.
+    fn sample_memory(&mut self) {
+        self.report.sample_memory(self.temp.as_ref());
+    }
+
+    /// The neighbourhood size a cloud of this many finite points allows.
+    fn k_eff(&self, k: usize) -> usize {
+        k.min(self.scan.finite.saturating_sub(1) as usize)
+    }
+
+    /// The diagonal of the cloud's bounds.
+    fn diagonal(&self) -> f64 {
+        geom::norm(self.scan.local_max).max(f64::MIN_POSITIVE)
+    }
+}

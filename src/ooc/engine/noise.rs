@@ -1,0 +1,213 @@
+//! The noise estimate over tiles, and the automatic settings from it:
+//! [`crate::core::resolve`] for a cloud that is not in memory.
+//!
+//! The in-memory estimate ([`noise::estimate`]) takes every sample point's
+//! k0-neighbourhood in the whole cloud. Here each bin loads its points with
+//! a halo and gives the terms of its samples whose k0-ball lies in what it
+//! loaded; a sample that fails (an outlier far from its bin's surface) is
+//! retaken alone, in a ball around it that grows until the ball holds its
+//! neighbourhood. So every sample's terms are those of the whole cloud, and
+//! the median, which does not depend on their order, is the same.
+
+use super::halo::{Points, Shape, Skip};
+use super::prefetch::prefetch;
+use super::regions::Failed;
+use super::Engine;
+use crate::core::geom::Vec3;
+use crate::core::neighbors::NeighborIndex;
+use crate::core::noise::{self, NoiseEstimate};
+use crate::core::{Clustering, Settings};
+use crate::Result;
+use std::collections::{HashMap, HashSet};
+
+/// One bin's share of a noise sweep: its samples, the points loaded for
+/// them and the shape they were loaded from (`None`: no sample in the bin).
+struct BinSamples {
+    samples: Vec<(u64, Vec3)>,
+    loaded: Points,
+    shape: Option<Shape>,
+}
+
+/// The noise terms `(σ_i, s_i)` of the samples seen so far.
+#[derive(Default)]
+struct Terms {
+    sigma: Vec<f64>,
+    spacing: Vec<f64>,
+}
+
+impl Terms {
+    fn push(&mut self, (s, d): (f64, f64)) {
+        self.sigma.push(s);
+        self.spacing.push(d);
+    }
+}
+
+impl Engine<'_> {
+    /// [`crate::core::resolve`] over tiles: the noise estimate where an
+    /// automatic choice needs it, then the settings.
+    pub(super) fn resolve(&mut self) -> Result<Settings> {
+        let p = self.params;
+        let needs_estimate =
+            p.k.is_none() || p.iterations.is_none() || p.clustering == Clustering::Octree;
+        let noise = if needs_estimate && self.scan.finite > 1 {
+            Some(self.noise_estimate()?)
+        } else {
+            None
+        };
+        let (k_auto, it_auto) = noise
+            .as_ref()
+            .map_or((12, 1), noise::choose_k_and_iterations);
+        let spacing = noise.as_ref().map_or(1.0, |e| e.spacing);
+        let mut s = Settings::explicit(
+            p.clone(),
+            p.k.unwrap_or(k_auto),
+            p.iterations.unwrap_or(it_auto),
+            spacing,
+        );
+        s.noise = noise;
+        Ok(s)
+    }
+
+    /// The noise estimate of [`noise::estimate`], over tiles: each sample
+    /// point's terms from a region where its k0-neighbourhood is complete;
+    /// one sweep over the bins per neighbourhood size tried.
+    fn noise_estimate(&mut self) -> Result<NoiseEstimate> {
+        let stride = noise::sample_stride(self.report.points);
+        let n_finite = self.scan.finite as usize;
+        let mut k = noise::START_K;
+        loop {
+            self.report.noise_sweeps += 1;
+            let kk = self.k_eff(k);
+            let mut terms = self.noise_sweep(kk, stride)?;
+            let samples = terms.sigma.len();
+            let e = NoiseEstimate {
+                sigma: noise::median(&mut terms.sigma),
+                spacing: noise::median(&mut terms.spacing),
+                k: kk,
+                samples,
+            };
+            match noise::next_k(&e) {
+                Some(bigger) if bigger < n_finite => k = bigger,
+                _ => return Ok(e),
+            }
+        }
+    }
+
+    /// The terms of every sample at neighbourhood size `kk`: each bin's
+    /// samples from the bin and its halo, the ones that fail there alone.
+    fn noise_sweep(&self, kk: usize, stride: u64) -> Result<Terms> {
+        let mut terms = Terms::default();
+        prefetch(
+            self.bin_plan.tiles.len(),
+            |t| self.bin_samples(t, kk, stride),
+            |_, bin| {
+                let failed = self.bin_terms(bin, kk, &mut terms);
+                // Each failed sample alone, in a ball around it: an
+                // outlier's ball crosses little of the surface.
+                for f in failed {
+                    terms.push(self.isolated_sample_terms(&f, kk)?);
+                }
+                Ok(())
+            },
+        )?;
+        Ok(terms)
+    }
+
+    /// Bin `t`'s samples and its points with a halo of twice the estimated
+    /// k-NN radius.
+    fn bin_samples(&self, t: usize, kk: usize, stride: u64) -> Result<BinSamples> {
+        let d = self.bins.read(t)?;
+        let mut loaded = Points {
+            ids: d.0.clone(),
+            pos: d.1.clone(),
+        };
+        let samples: Vec<(u64, Vec3)> = loaded
+            .ids
+            .iter()
+            .zip(&loaded.pos)
+            .filter(|(&id, _)| id % stride == 0)
+            .map(|(&id, &p)| (id, p))
+            .collect();
+        if samples.is_empty() {
+            return Ok(BinSamples {
+                samples,
+                loaded: Points::default(),
+                shape: None,
+            });
+        }
+        let w = 2.0 * self.radius_for(self.bin_spacing[t], kk);
+        let shape = Shape::Box(self.expand(&self.bins.bounds[t].expect("points"), w));
+        let skip = Skip {
+            bin: Some(t),
+            ..Skip::default()
+        };
+        self.load_shape(&shape, skip, &mut loaded)?;
+        Ok(BinSamples {
+            samples,
+            loaded,
+            shape: Some(shape),
+        })
+    }
+
+    /// Adds the terms of the bin's samples whose neighbourhood is complete
+    /// in what it loaded; returns the others, with their k-NN radius there
+    /// (0 if unknown).
+    fn bin_terms(&self, bin: BinSamples, kk: usize, terms: &mut Terms) -> Vec<Failed> {
+        let BinSamples {
+            samples,
+            loaded: Points { ids: li, pos: lp },
+            shape,
+        } = bin;
+        let Some(shape) = shape else {
+            return Vec::new();
+        };
+        // Local index of each sample in the loaded points.
+        let at: HashMap<u64, u32> = samples.iter().map(|x| x.0).zip(0u32..).collect();
+        let mut rows = vec![0u32; samples.len()];
+        for (j, id) in li.iter().enumerate() {
+            if let Some(&r) = at.get(id) {
+                rows[r as usize] = j as u32;
+            }
+        }
+        let index = NeighborIndex::new(&lp, &li);
+        let graph = index.graph_of(&rows, kk);
+        let mut failed = Vec::new();
+        for (row, &i) in rows.iter().enumerate() {
+            if graph.k == kk && shape.contains_ball(lp[i as usize], graph.radius2[row]) {
+                terms.push(noise::sample_terms(&lp, &graph, row, i as usize));
+            } else {
+                let radius = if graph.k == kk {
+                    graph.radius2[row].sqrt()
+                } else {
+                    0.0
+                };
+                let (id, pos) = samples[row];
+                failed.push(Failed { id, pos, radius });
+            }
+        }
+        failed
+    }
+
+    /// The terms of one sample from a ball around it, doubled until it
+    /// holds the sample's neighbourhood.
+    fn isolated_sample_terms(&self, f: &Failed, kk: usize) -> Result<(f64, f64)> {
+        let mut radius =
+            (f.radius * (1.0 + 1e-6)).max(2.0 * self.radius_for(self.bin_spacing[0], kk));
+        let skip: HashSet<u64> = [f.id].into_iter().collect();
+        loop {
+            let shape = Shape::Ball(f.pos, radius);
+            let mut loaded = Points::default();
+            loaded.push(f.id, f.pos);
+            let only_others = Skip {
+                ids: Some(&skip),
+                ..Skip::default()
+            };
+            self.load_shape(&shape, only_others, &mut loaded)?;
+            let graph = NeighborIndex::new(&loaded.pos, &loaded.ids).graph_of(&[0], kk);
+            if graph.k == kk && shape.contains_ball(loaded.pos[0], graph.radius2[0]) {
+                return Ok(noise::sample_terms(&loaded.pos, &graph, 0, 0));
+            }
+            radius = (2.0 * radius).max(self.diagonal() * 1e-9);
+        }
+    }
+}

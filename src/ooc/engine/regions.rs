@@ -1,0 +1,432 @@
+//! Regions: each processing tile read from the bins with a halo, its region
+//! built once (the points within [`HOPS`] hops of the interior and their
+//! k-NN graph, each row judged trusted or not), what it cannot finish
+//! handed to fallback regions ([`super::fallback`]); every region stored
+//! ([`RegionState`]) and, as it is stored, sweep 0: the ranges and the
+//! bandwidth terms of the first pass.
+//!
+//! Completeness is decided here, not by the core's box test: a row is
+//! trusted when its k-NN ball lies in the set the points were loaded from.
+//! Untrusted rows get an infinite radius and the region an unbounded box,
+//! so the core's own hop propagation marks exactly them and what depends
+//! on them incomplete.
+
+use super::super::spill::Blocks;
+use super::arrays::PointArrays;
+use super::halo::{Points, Shape, Skip, RADIUS_SLACK};
+use super::prefetch::prefetch;
+use super::state::RegionState;
+use super::sweep::pass_terms;
+use super::{debug, Engine, HOPS};
+use crate::core::geom::Vec3;
+use crate::core::neighbors::{KnnGraph, NeighborIndex};
+use crate::core::range::{self, BandwidthSum};
+use crate::core::{Aabb, Settings};
+use crate::progress::Progress;
+use crate::{Error, Result};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// An interior point a region could not finish: its id, position and its
+/// k-NN radius there (an upper bound of the true one; 0 if unknown).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Failed {
+    pub id: u64,
+    pub pos: Vec3,
+    pub radius: f64,
+}
+
+/// A region built from loaded points ([`Engine::region_from`]).
+pub(super) struct Built {
+    /// The state, interior first, passing interior points only; `None` if
+    /// no interior point passed.
+    pub state: Option<RegionState>,
+    /// The interior points that failed.
+    pub failed: Vec<Failed>,
+    /// The box of the k-NN balls the failed points' incomplete rows lack;
+    /// `None` where a radius is not known.
+    pub lacking: Option<Aabb>,
+}
+
+/// Counts for the report.
+#[derive(Clone, Copy, Default)]
+pub(super) struct RegionStats {
+    /// Interior points whose tile could not finish them.
+    pub reprocessed_points: u64,
+    pub fallback_regions: usize,
+    /// Points held over all regions (interior and halo).
+    pub loaded_points: u64,
+}
+
+impl RegionStats {
+    fn add(&mut self, o: RegionStats) {
+        self.reprocessed_points += o.reprocessed_points;
+        self.fallback_regions += o.fallback_regions;
+        self.loaded_points += o.loaded_points;
+    }
+}
+
+/// The regions built from one tile, in the order they are handed on (the
+/// tile's own, then its fallback regions), with their counts.
+#[derive(Default)]
+pub(super) struct TileRegions {
+    pub states: Vec<RegionState>,
+    pub stats: RegionStats,
+}
+
+impl TileRegions {
+    pub fn keep(&mut self, st: RegionState) {
+        self.stats.loaded_points += st.ids.len() as u64;
+        self.states.push(st);
+    }
+}
+
+/// What the regions stage leaves: every region stored, the first pass's
+/// bandwidth terms, the counts.
+pub(super) struct Regions {
+    pub states: Blocks,
+    pub terms: BandwidthSum,
+    pub stats: RegionStats,
+}
+
+/// `ok[i]` and `ok[j]` for every neighbour `j`: one hop of completeness
+/// (the core's rule).
+fn hop(ok: &[bool], graph: &KnnGraph) -> Vec<bool> {
+    (0..ok.len())
+        .into_par_iter()
+        .map(|i| ok[i] && graph.of(i).iter().all(|&j| ok[j as usize]))
+        .collect()
+}
+
+/// Sorts the interior (`..n_int`) of loaded points by Morton code: k-NN
+/// queries in spatial order run about three times faster than in scan-line
+/// order, and every later step reads neighbours that are near in memory.
+/// (The halo is queried in the order the breadth-first search meets it,
+/// which follows the interior's.) Results do not depend on the order
+/// (neighbourhoods are ordered by global index on ties, labels are smallest
+/// ids, bandwidth sums are exact).
+fn morton_sort(pts: &mut Points, n_int: usize) {
+    let Some(bounds) = Aabb::of(pts.pos[..n_int].iter().copied()) else {
+        return;
+    };
+    let mut keyed: Vec<(u64, u32)> = pts.pos[..n_int]
+        .par_iter()
+        .enumerate()
+        .map(|(i, &p)| (crate::core::morton_code(p, &bounds), i as u32))
+        .collect();
+    keyed.par_sort_unstable();
+    let sorted_ids: Vec<u64> = keyed.iter().map(|&(_, i)| pts.ids[i as usize]).collect();
+    let sorted_pos: Vec<Vec3> = keyed.iter().map(|&(_, i)| pts.pos[i as usize]).collect();
+    pts.ids[..n_int].copy_from_slice(&sorted_ids);
+    pts.pos[..n_int].copy_from_slice(&sorted_pos);
+}
+
+/// The error when the state writer stopped (its own error is reported).
+fn writer_gone() -> Error {
+    Error::InvalidParameter {
+        name: "out-of-core",
+        what: "internal: the region state writer stopped".into(),
+    }
+}
+
+impl Engine<'_> {
+    /// The regions stage: every tile's regions built, stored, and run
+    /// through sweep 0 (input positions, ranges, the first pass's terms;
+    /// the normals when there is no pass).
+    pub(super) fn build_regions(
+        &self,
+        settings: &Settings,
+        arrays: &mut PointArrays,
+        progress: &dyn Progress,
+    ) -> Result<Regions> {
+        let dir = self.temp.as_ref().map(|t| t.path());
+        // Region states are written once and read every sweep, on the
+        // critical path: zstd's fast negative level.
+        let mut states = Blocks::new(dir, "regions", 0)?.with_level(-3);
+        progress.begin("regions", self.scan.finite);
+        let mut stats = RegionStats::default();
+        let mut terms = BandwidthSum::default();
+        {
+            let cur = arrays.cur.as_mut_slice();
+            let ranges = arrays.ranges_cur.as_mut_slice();
+            let normals = arrays.normals.as_mut_slice();
+            let states = &mut states;
+            let (stats, terms) = (&mut stats, &mut terms);
+            // States are encoded, compressed and written by their own
+            // thread, beside the next region's k-NN work; a bounded channel
+            // of one keeps at most two copies in memory.
+            std::thread::scope(|s| -> Result<()> {
+                let (tx, rx) = crossbeam::channel::bounded::<RegionState>(1);
+                let writer = s.spawn(move || -> Result<()> {
+                    for st in rx {
+                        let key = states.add_key();
+                        states.append(key, st.encode())?;
+                    }
+                    Ok(())
+                });
+                // The loader thread reads a tile and builds its regions (the
+                // k-NN work, fallbacks included) while this one finishes the
+                // previous tile's: their serial parts overlap each other's
+                // parallel ones.
+                let built = prefetch(
+                    self.plan.tiles.len(),
+                    |t| self.tile_regions(t, settings.k),
+                    |_, tile| {
+                        stats.add(tile.stats);
+                        for mut st in tile.states {
+                            let pos0 = std::mem::take(&mut st.pos0);
+                            for i in 0..st.n_interior {
+                                cur[st.ids[i] as usize] = pos0[i];
+                            }
+                            progress.advance(st.n_interior as u64);
+                            if settings.iterations == 0 {
+                                let r = range::estimate(&pos0, &st.graph);
+                                for i in 0..st.n_interior {
+                                    normals[st.ids[i] as usize] = r[i].n;
+                                }
+                                tx.send(st).map_err(|_| writer_gone())?;
+                                continue;
+                            }
+                            tx.send(st.stored_copy()).map_err(|_| writer_gone())?;
+                            let mut r = st.into_region(pos0);
+                            *terms = terms.merge(pass_terms(&mut r, ranges)?);
+                        }
+                        Ok(())
+                    },
+                );
+                drop(tx);
+                // The writer's own error (a full disk) explains a closed channel.
+                let written = writer.join().unwrap_or_else(|_| Err(writer_gone()));
+                written.and(built)
+            })?;
+        }
+        progress.end("regions");
+        self.bins.forget();
+        Ok(Regions {
+            states,
+            terms,
+            stats,
+        })
+    }
+
+    /// The regions of processing tile `t` at neighbourhood size `k`: its
+    /// interior with a halo, from the bins; the tile's region, then
+    /// fallback regions for what it could not finish.
+    fn tile_regions(&self, t: usize, k: usize) -> Result<TileRegions> {
+        let t0 = Instant::now();
+        let mut pts = self.read_tile(t)?;
+        let n_int = pts.len();
+        let mut out = TileRegions::default();
+        let Some(bounds) = Aabb::of(pts.pos.iter().copied()) else {
+            return Ok(out);
+        };
+        let k_eff = self.k_eff(k);
+        // Twice and a half the estimated reach: the estimate assumes an
+        // even surface density, and walls and vegetation have larger k-NN
+        // radii. Measured on the synthetic scenes at 1 M points: at 1.25x,
+        // 16 % halo and 675 points in 41 fallback regions; at 2.5x, 10 %
+        // and 3 points in 5 (the kept halo is bounded by the hops, not by
+        // the box, from there on).
+        let w = (HOPS + 1) as f64 * 2.5 * self.radius_estimate(t, k_eff);
+        let shape = Shape::Box(self.expand(&bounds, w));
+        let skip = Skip {
+            tile: Some(t),
+            ..Skip::default()
+        };
+        self.load_shape(&shape, skip, &mut pts)?;
+        morton_sort(&mut pts, n_int);
+        let t_load = t0.elapsed().as_secs_f64();
+        let tile = self.region_from(&pts, n_int, &shape, k_eff, f64::INFINITY);
+        if let Some(st) = tile.state {
+            out.keep(st);
+        }
+        if !tile.failed.is_empty() {
+            out.stats.reprocessed_points += tile.failed.len() as u64;
+            self.fallback_regions(t, &pts, &shape, tile.failed, k_eff, &mut out)?;
+        }
+        if debug() {
+            eprintln!(
+                "tile {t}: build {:.3}s (load {t_load:.3}s)",
+                t0.elapsed().as_secs_f64()
+            );
+        }
+        Ok(out)
+    }
+
+    /// A region over the loaded points `pts` (the first `n_int` are the
+    /// interior) that are complete within `shape`: the k-NN rows of the
+    /// points within [`HOPS`] hops of the interior, found breadth first;
+    /// points one hop further are kept as inputs with rows marked
+    /// incomplete, the rest of the loaded points are dropped. The failed
+    /// interior points come with their k-NN radius here (an upper bound of
+    /// their true one); what they lack grows by at most `cap` a row.
+    pub(super) fn region_from(
+        &self,
+        pts: &Points,
+        n_int: usize,
+        shape: &Shape,
+        k_eff: usize,
+        cap: f64,
+    ) -> Built {
+        let (li, lp) = (&pts.ids, &pts.pos);
+        let tq = Instant::now();
+        let index = NeighborIndex::new(lp, li);
+        let t_tree = tq.elapsed().as_secs_f64();
+        let n = lp.len();
+        // Position of each loaded point in the region (u32::MAX: not in it).
+        let mut slot = vec![u32::MAX; n];
+        let mut members: Vec<u32> = (0..n_int as u32).collect();
+        for (i, s) in slot.iter_mut().enumerate().take(n_int) {
+            *s = i as u32;
+        }
+        let mut rows: Vec<u32> = Vec::new(); // neighbour rows, by member
+        let mut radius2: Vec<f64> = Vec::new();
+        let mut exact: Vec<bool> = Vec::new();
+        let mut k_got = k_eff;
+        let mut level_start = 0usize;
+        for _level in 0..=HOPS {
+            let queries: Vec<u32> = members[level_start..].to_vec();
+            level_start = members.len();
+            if queries.is_empty() {
+                break;
+            }
+            let g = index.graph_of(&queries, k_eff);
+            k_got = g.k;
+            for (row, &q) in queries.iter().enumerate() {
+                let r2 = g.radius2[row];
+                let ok = g.k == k_eff && shape.contains_ball(lp[q as usize], r2);
+                exact.push(ok);
+                radius2.push(r2);
+                for &j in g.of(row) {
+                    if slot[j as usize] == u32::MAX {
+                        slot[j as usize] = members.len() as u32;
+                        members.push(j);
+                    }
+                    rows.push(j);
+                }
+            }
+        }
+        drop(index);
+        let t_q = tq.elapsed().as_secs_f64();
+        let k = k_got;
+        let queried = exact.len();
+        // The outer ring: inputs only.
+        for m in queried..members.len() {
+            exact.push(false);
+            radius2.push(f64::INFINITY);
+            rows.extend(std::iter::repeat_n(members[m], k));
+        }
+        let mut need = exact.clone();
+        let hop_graph = KnnGraph {
+            k,
+            neighbors: rows.iter().map(|&j| slot[j as usize]).collect(),
+            radius2: Vec::new(),
+        };
+        for _ in 0..HOPS {
+            need = hop(&need, &hop_graph);
+        }
+        // What the failing points lack: the k-NN balls of the incomplete
+        // rows within HOPS hops of them (radii here bound the true ones).
+        let mut lacking: Option<Aabb> = None;
+        let mut unknown = false;
+        {
+            let mut level = vec![u8::MAX; members.len()];
+            let mut frontier: Vec<usize> = (0..n_int).filter(|&i| !need[i]).collect();
+            for &i in &frontier {
+                level[i] = 0;
+            }
+            for l in 0..=HOPS {
+                let mut next = Vec::new();
+                for &m in &frontier {
+                    if !exact[m] {
+                        if k != k_eff || !radius2[m].is_finite() {
+                            unknown = true;
+                        } else {
+                            // The radius here is only an upper bound, loose
+                            // for rows that saw few points: grow by at most
+                            // `cap` per round.
+                            let r = radius2[m].sqrt().min(cap) * (1.0 + 4.0 * RADIUS_SLACK) + 1e-9;
+                            let p = lp[members[m] as usize];
+                            let b = Aabb {
+                                min: p.map(|v| v - r),
+                                max: p.map(|v| v + r),
+                            };
+                            lacking = Some(match lacking {
+                                None => b,
+                                Some(a) => super::halo::bbox_union(&a, &b),
+                            });
+                        }
+                    }
+                    if l < HOPS {
+                        for &j in hop_graph.of(m) {
+                            if level[j as usize] == u8::MAX {
+                                level[j as usize] = (l + 1) as u8;
+                                next.push(j as usize);
+                            }
+                        }
+                    }
+                }
+                frontier = next;
+            }
+        }
+        let lacking = if unknown { None } else { lacking };
+        let failed: Vec<Failed> = (0..n_int)
+            .filter(|&i| !need[i])
+            .map(|i| Failed {
+                id: li[i],
+                pos: lp[i],
+                radius: if k == k_eff && radius2[i].is_finite() {
+                    radius2[i].sqrt()
+                } else {
+                    0.0
+                },
+            })
+            .collect();
+        let passed = n_int - failed.len();
+        if debug() && n_int > 10000 {
+            eprintln!(
+                "region_from n={n} tree {t_tree:.3} queries {t_q:.3} total {:.3}",
+                tq.elapsed().as_secs_f64()
+            );
+        }
+        if passed == 0 {
+            return Built {
+                state: None,
+                failed,
+                lacking,
+            };
+        }
+        // Rows the region may not trust get an infinite radius: the core
+        // then marks them incomplete (its loaded box is unbounded here).
+        let radius2: Vec<f64> = radius2
+            .iter()
+            .zip(&exact)
+            .map(|(&r, &ok)| if ok { r } else { f64::INFINITY })
+            .collect();
+        let graph = KnnGraph {
+            k,
+            neighbors: hop_graph.neighbors,
+            radius2,
+        };
+        let ids: Vec<u64> = members.iter().map(|&m| li[m as usize]).collect();
+        let pos: Vec<Vec3> = members.iter().map(|&m| lp[m as usize]).collect();
+        let state = if failed.is_empty() {
+            RegionState {
+                ids,
+                pos0: pos,
+                n_interior: n_int,
+                graph,
+            }
+        } else {
+            let mut order: Vec<u32> = (0..n_int as u32).filter(|&i| need[i as usize]).collect();
+            order.extend((0..n_int as u32).filter(|&i| !need[i as usize]));
+            order.extend(n_int as u32..members.len() as u32);
+            RegionState::permuted(ids, pos, graph, &order, passed)
+        };
+        Built {
+            state: Some(state),
+            failed,
+            lacking,
+        }
+    }
+}

@@ -1,0 +1,273 @@
+//! A region as stored between sweeps ([`RegionState`]) and its codec.
+//!
+//! Each region's k-NN graph is built once, on the input positions, and
+//! stored compressed; every sweep decodes it and takes the current
+//! positions from the per-point arrays ([`super::arrays`]). The layout is
+//! chosen for zstd's fastest levels: byte planes of small numbers
+//! (neighbours as zigzag deltas in a spatially sorted order) are long runs
+//! of zeros.
+
+use super::super::spill::codec;
+use crate::core::geom::Vec3;
+use crate::core::neighbors::KnnGraph;
+use crate::core::{Aabb, Region};
+use crate::{Error, Result};
+use rayon::prelude::*;
+
+/// The loaded box of stored regions: every row's completeness is decided
+/// when the region is built and written into its radius (infinite = not
+/// complete), so the core's box test only has to pass finite radii.
+const UNBOUNDED: Aabb = Aabb {
+    min: [-f64::MAX; 3],
+    max: [f64::MAX; 3],
+};
+
+/// One region as stored between sweeps.
+///
+/// Stored: the global ids, the interior count and the graph, whose rows the
+/// engine has already judged (a trusted row has a finite radius, an
+/// untrusted one an infinite radius, and the region's loaded box is
+/// [`UNBOUNDED`]), so one flag per row is all the radii say. Not stored: the
+/// input positions, which a sweep replaces by the current ones anyway.
+pub(super) struct RegionState {
+    pub ids: Vec<u64>,
+    /// Input positions (local), while the region is being built; empty
+    /// when decoded.
+    pub pos0: Vec<Vec3>,
+    pub n_interior: usize,
+    pub graph: KnnGraph,
+}
+
+/// Appends `v` as `W` byte planes (all first bytes, then all second bytes,
+/// ...): the high bytes of small numbers are runs of zeros that zstd's
+/// fastest levels compress to almost nothing.
+fn put_planes<const W: usize>(out: &mut Vec<u8>, v: impl ExactSizeIterator<Item = [u8; W]>) {
+    let n = v.len();
+    let at = out.len();
+    out.resize(at + n * W, 0);
+    let (_, planes) = out.split_at_mut(at);
+    for (i, bytes) in v.enumerate() {
+        for (b, &x) in bytes.iter().enumerate() {
+            planes[b * n + i] = x;
+        }
+    }
+}
+
+/// The `n` values of `W` byte planes at the front of `buf`.
+fn get_planes<const W: usize>(buf: &[u8], n: usize) -> impl Iterator<Item = [u8; W]> + '_ {
+    (0..n).map(move |i| std::array::from_fn(|b| buf[b * n + i]))
+}
+
+/// Neighbour `j` of row `i` as a zigzag delta: rows are in spatial order,
+/// so neighbours are near in index and the deltas small.
+#[inline]
+fn zigzag(i: usize, j: u32) -> u32 {
+    let d = j as i64 - i as i64;
+    ((d << 1) ^ (d >> 63)) as u32
+}
+
+#[inline]
+fn unzigzag(i: usize, z: u32) -> u32 {
+    let d = (z >> 1) as i64 ^ -((z & 1) as i64);
+    (i as i64 + d) as u32
+}
+
+impl RegionState {
+    /// A region state from loaded points and their graph, in the local
+    /// order `order` (new → old); the first `n_interior` of the new order
+    /// are interior.
+    pub fn permuted(
+        ids: Vec<u64>,
+        pos: Vec<Vec3>,
+        graph: KnnGraph,
+        order: &[u32],
+        n_interior: usize,
+    ) -> RegionState {
+        let n = order.len();
+        let mut inv = vec![0u32; n];
+        for (new, &old) in order.iter().enumerate() {
+            inv[old as usize] = new as u32;
+        }
+        let k = graph.k;
+        let mut neighbors = vec![0u32; n * k];
+        if k > 0 {
+            neighbors
+                .par_chunks_mut(k)
+                .zip(order.par_iter())
+                .for_each(|(row, &old)| {
+                    for (x, &j) in row.iter_mut().zip(graph.of(old as usize)) {
+                        *x = inv[j as usize];
+                    }
+                });
+        }
+        let radius2 = order.iter().map(|&o| graph.radius2[o as usize]).collect();
+        RegionState {
+            ids: order.iter().map(|&o| ids[o as usize]).collect(),
+            pos0: order.iter().map(|&o| pos[o as usize]).collect(),
+            n_interior,
+            graph: KnnGraph {
+                k,
+                neighbors,
+                radius2,
+            },
+        }
+    }
+
+    /// What is stored of the state: all but the input positions.
+    pub fn stored_copy(&self) -> RegionState {
+        RegionState {
+            ids: self.ids.clone(),
+            pos0: Vec::new(),
+            n_interior: self.n_interior,
+            graph: self.graph.clone(),
+        }
+    }
+
+    pub fn encode(&self) -> Vec<u8> {
+        let n = self.ids.len();
+        let k = self.graph.k;
+        let mut b = Vec::with_capacity(24 + n * (9 + 4 * k));
+        codec::put_u64(&mut b, n as u64);
+        codec::put_u64(&mut b, self.n_interior as u64);
+        codec::put_u64(&mut b, k as u64);
+        put_planes(&mut b, self.ids.iter().map(|id| id.to_le_bytes()));
+        b.extend(self.graph.radius2.iter().map(|r| r.is_finite() as u8));
+        put_planes(
+            &mut b,
+            self.graph
+                .neighbors
+                .iter()
+                .enumerate()
+                .map(|(x, &j)| zigzag(x / k.max(1), j).to_le_bytes()),
+        );
+        b
+    }
+
+    pub fn decode(buf: &[u8]) -> Result<RegionState> {
+        let bad = || Error::InvalidParameter {
+            name: "tmp-dir",
+            what: "a region state file in the temp directory is corrupt".into(),
+        };
+        if buf.len() < 24 {
+            return Err(bad());
+        }
+        let mut r = codec::Reader::new(buf);
+        let n = r.u64() as usize;
+        let n_interior = r.u64() as usize;
+        let k = r.u64() as usize;
+        let need = n
+            .checked_mul(9 + 4 * k)
+            .and_then(|x| x.checked_add(24))
+            .ok_or_else(bad)?;
+        if buf.len() != need || n_interior > n {
+            return Err(bad());
+        }
+        let body = &buf[24..];
+        let ids: Vec<u64> = get_planes(body, n).map(u64::from_le_bytes).collect();
+        let body = &body[8 * n..];
+        let radius2: Vec<f64> = body[..n]
+            .iter()
+            .map(|&f| if f != 0 { 0.0 } else { f64::INFINITY })
+            .collect();
+        let body = &body[n..];
+        let neighbors: Vec<u32> = get_planes(body, n * k)
+            .enumerate()
+            .map(|(x, z)| unzigzag(x / k.max(1), u32::from_le_bytes(z)))
+            .collect();
+        if neighbors.iter().any(|&j| j as usize >= n) {
+            return Err(bad());
+        }
+        Ok(RegionState {
+            ids,
+            pos0: Vec::new(),
+            n_interior,
+            graph: KnnGraph {
+                k,
+                neighbors,
+                radius2,
+            },
+        })
+    }
+
+    /// The core's region over the state at the given positions (local
+    /// order), consuming the state.
+    pub fn into_region(self, positions: Vec<Vec3>) -> Region {
+        Region::with_graph(
+            positions,
+            self.ids,
+            self.n_interior,
+            Some(UNBOUNDED),
+            self.graph,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> RegionState {
+        // Three points, k = 2; the last row untrusted (infinite radius).
+        RegionState {
+            ids: vec![7, 1 << 40, 3],
+            pos0: vec![[0.0; 3]; 3],
+            n_interior: 2,
+            graph: KnnGraph {
+                k: 2,
+                neighbors: vec![1, 2, 0, 2, 1, 0],
+                radius2: vec![0.5, 2.0, f64::INFINITY],
+            },
+        }
+    }
+
+    #[test]
+    fn a_state_decodes_to_what_was_encoded_but_positions_and_radii() {
+        let st = sample();
+        let back = RegionState::decode(&st.encode()).unwrap();
+        assert_eq!(back.ids, st.ids);
+        assert_eq!(back.n_interior, st.n_interior);
+        assert_eq!(back.graph.k, st.graph.k);
+        assert_eq!(back.graph.neighbors, st.graph.neighbors);
+        // Radii keep only whether the row is trusted.
+        assert_eq!(back.graph.radius2, vec![0.0, 0.0, f64::INFINITY]);
+        assert!(back.pos0.is_empty());
+    }
+
+    #[test]
+    fn corrupt_states_are_errors() {
+        let bytes = sample().encode();
+        assert!(RegionState::decode(&bytes[..bytes.len() - 1]).is_err());
+        assert!(RegionState::decode(&bytes[..10]).is_err());
+        // A neighbour index past the region.
+        let mut bad = bytes.clone();
+        let last = bad.len() - 1;
+        bad[last] = 0xff;
+        assert!(RegionState::decode(&bad).is_err());
+    }
+
+    #[test]
+    fn permuting_keeps_every_edge() {
+        let st = sample();
+        let order = [2u32, 0, 1];
+        let p = RegionState::permuted(
+            st.ids.clone(),
+            vec![[0.0; 3], [1.0; 3], [2.0; 3]],
+            st.graph.clone(),
+            &order,
+            1,
+        );
+        assert_eq!(p.ids, vec![3, 7, 1 << 40]);
+        assert_eq!(p.pos0, vec![[2.0; 3], [0.0; 3], [1.0; 3]]);
+        for (new, &old) in order.iter().enumerate() {
+            let ids_now: Vec<u64> = p.graph.of(new).iter().map(|&j| p.ids[j as usize]).collect();
+            let ids_then: Vec<u64> = st
+                .graph
+                .of(old as usize)
+                .iter()
+                .map(|&j| st.ids[j as usize])
+                .collect();
+            assert_eq!(ids_now, ids_then);
+            assert_eq!(p.graph.radius2[new], st.graph.radius2[old as usize]);
+        }
+    }
+}

@@ -1,0 +1,210 @@
+//! The sweeps: one per pass, over every stored region.
+//!
+//! The range bandwidth of a pass is a global mean (exact integer sums), and
+//! it is needed before step 2 of that pass can start anywhere; so a pass
+//! cannot run tile by tile to the end, and each pass is a sweep. A sweep
+//! decodes a region's graph, takes the current positions and ranges of all
+//! its points from the per-point arrays (exact for every point: each was
+//! written by its own region in the previous sweep), runs the filter with
+//! the pass's bandwidth and writes its interior's new positions; then, but
+//! in the last pass, the next pass's ranges and bandwidth terms, and in the
+//! last pass the normals, labels and the label pairs of its halo.
+
+use super::arrays::{pack_range, unpack_range, PointArrays};
+use super::labels::{LabelPairs, PairWriter};
+use super::prefetch::prefetch;
+use super::regions::Regions;
+use super::state::RegionState;
+use super::Engine;
+use crate::core::geom::Vec3;
+use crate::core::range::{Bandwidth, BandwidthSum};
+use crate::core::{Region, Settings};
+use crate::progress::Progress;
+use crate::{Error, Result};
+use std::time::Instant;
+
+/// Every interior point of a region must give its bandwidth terms: a
+/// missing one would change the global bandwidth silently.
+fn check_terms(terms: &BandwidthSum, r: &Region) -> Result<()> {
+    if terms.count() == r.n_interior as u64 {
+        return Ok(());
+    }
+    Err(Error::InvalidParameter {
+        name: "out-of-core",
+        what: format!(
+            "internal: {} of {} interior points lack bandwidth terms (halo rule out of date)",
+            r.n_interior as u64 - terms.count().min(r.n_interior as u64),
+            r.n_interior
+        ),
+    })
+}
+
+/// Step 1 of the next pass on a region whose positions are this pass's
+/// output: the interior's ranges to `ranges` (by global id) and its
+/// bandwidth terms, checked complete. Bandwidth sums are exact integers,
+/// so the caller may merge them in any order.
+pub(super) fn pass_terms(r: &mut Region, ranges: &mut [[f64; 4]]) -> Result<BandwidthSum> {
+    r.estimate_range();
+    let terms = r.bandwidth_terms();
+    check_terms(&terms, r)?;
+    let rs = r.ranges();
+    for i in 0..r.n_interior {
+        ranges[r.ids[i] as usize] = pack_range(&rs[i]);
+    }
+    Ok(terms)
+}
+
+/// The per-point arrays as one sweep sees them: read the current, write the
+/// next.
+struct SweepArrays<'s> {
+    cur: &'s [Vec3],
+    ranges: &'s [[f64; 4]],
+    next: &'s mut [Vec3],
+    ranges_next: &'s mut [[f64; 4]],
+    normals: &'s mut [Vec3],
+    labels: Option<&'s mut [u64]>,
+}
+
+/// One sweep: the pass's settings, bandwidth, and whether it is the last.
+struct Sweep<'a> {
+    settings: &'a Settings,
+    bandwidth: Bandwidth,
+    last: bool,
+}
+
+impl Sweep<'_> {
+    /// Runs the pass over every stored region of `states`; the next pass's
+    /// bandwidth terms (none in the last pass).
+    fn run(
+        &self,
+        states: &super::super::spill::Blocks,
+        arrays: &mut PointArrays,
+        pairs: &mut PairWriter<'_>,
+        progress: &dyn Progress,
+    ) -> Result<BandwidthSum> {
+        let mut a = SweepArrays {
+            cur: arrays.cur.as_slice(),
+            ranges: arrays.ranges_cur.as_slice(),
+            next: arrays.next.as_mut_slice(),
+            ranges_next: arrays.ranges_next.as_mut_slice(),
+            normals: arrays.normals.as_mut_slice(),
+            labels: arrays.labels.as_mut().map(|l| l.as_mut_slice()),
+        };
+        let mut next_terms = BandwidthSum::default();
+        prefetch(
+            states.keys(),
+            |i| {
+                let blocks = states.read(i)?;
+                let block = blocks.first().ok_or_else(|| Error::InvalidParameter {
+                    name: "tmp-dir",
+                    what: "a region state is missing from the temp directory".into(),
+                })?;
+                RegionState::decode(block)
+            },
+            |_, st| {
+                let n_interior = st.n_interior as u64;
+                if let Some(terms) = self.region(st, &mut a, pairs)? {
+                    next_terms = next_terms.merge(terms);
+                }
+                progress.advance(n_interior);
+                Ok(())
+            },
+        )?;
+        Ok(next_terms)
+    }
+
+    /// The pass on one region; its next pass's terms, but in the last pass.
+    fn region(
+        &self,
+        mut st: RegionState,
+        a: &mut SweepArrays<'_>,
+        pairs: &mut PairWriter<'_>,
+    ) -> Result<Option<BandwidthSum>> {
+        if !self.last {
+            // Every result this sweep keeps (interior positions, ranges and
+            // bandwidth terms) reads only rows the region was built to trust
+            // (HOPS hops around the interior); the other rows only feed halo
+            // results, which are dropped. Trusting them all lets the core
+            // skip its completeness hops. The last sweep keeps them: halo
+            // labels must come from complete rows only.
+            st.graph.radius2.iter_mut().for_each(|r| *r = 0.0);
+        }
+        let positions = st.ids.iter().map(|&id| a.cur[id as usize]).collect();
+        let n_interior = st.n_interior;
+        let ranges = st
+            .ids
+            .iter()
+            .map(|&id| unpack_range(&a.ranges[id as usize]))
+            .collect();
+        let mut r = st.into_region(positions);
+        r.set_ranges(ranges);
+        r.filter_pass(self.settings, self.bandwidth, self.last);
+        let complete = r.complete();
+        if let Some(i) = (0..n_interior).find(|&i| !complete[i]) {
+            return Err(Error::InvalidParameter {
+                name: "out-of-core",
+                what: format!(
+                    "internal: point {} incomplete in its region (halo rule out of date)",
+                    r.ids[i]
+                ),
+            });
+        }
+        for i in 0..n_interior {
+            a.next[r.ids[i] as usize] = r.positions[i];
+        }
+        if !self.last {
+            return pass_terms(&mut r, a.ranges_next).map(Some);
+        }
+        for i in 0..n_interior {
+            a.normals[r.ids[i] as usize] = r.normals[i];
+        }
+        if let (Some(ls), Some(rl)) = (a.labels.as_mut(), r.labels.as_ref()) {
+            for i in 0..n_interior {
+                ls[r.ids[i] as usize] = rl[i];
+            }
+            for i in n_interior..r.ids.len() {
+                pairs.add(r.ids[i], rl[i]);
+            }
+            pairs.end_region()?;
+        }
+        Ok(None)
+    }
+}
+
+impl Engine<'_> {
+    /// Sweeps 1..=P: pass p-1 with its bandwidth, from the terms of the
+    /// sweep before, then the next pass's terms. On return the current
+    /// positions are the output, and `pairs` holds the label pairs.
+    pub(super) fn sweeps(
+        &mut self,
+        settings: &Settings,
+        regions: &Regions,
+        arrays: &mut PointArrays,
+        pairs: &LabelPairs,
+        progress: &dyn Progress,
+    ) -> Result<()> {
+        let iterations = settings.iterations;
+        let mut terms = regions.terms;
+        for pass in 0..iterations {
+            let t = Instant::now();
+            let sweep = Sweep {
+                settings,
+                bandwidth: settings.bandwidth(terms.bandwidth(settings.k)),
+                last: pass + 1 == iterations,
+            };
+            self.report.bandwidths.push(sweep.bandwidth);
+            progress.begin(
+                &format!("pass {}/{}", pass + 1, iterations),
+                self.scan.finite,
+            );
+            let mut writer = pairs.writer();
+            terms = sweep.run(&regions.states, arrays, &mut writer, progress)?;
+            writer.finish()?;
+            progress.end("pass");
+            arrays.advance();
+            self.report.seconds_sweeps.push(t.elapsed().as_secs_f64());
+            self.sample_memory();
+        }
+        Ok(())
+    }
+}
