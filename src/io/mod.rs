@@ -68,6 +68,30 @@ use interface::NewFields;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
+/// The number of points in a file without reading its points: the LAS/LAZ
+/// header's count, the PLY header's vertex count, and for XYZ an estimate
+/// from the length of its first lines (the file is not parsed).
+pub fn point_count_estimate(path: &Path) -> Result<u64> {
+    match Format::from_path(path)? {
+        Format::Las | Format::Laz => las::point_count(path),
+        Format::Ply => ply::vertex_count(path),
+        Format::Xyz => {
+            use std::io::Read;
+            let len = std::fs::metadata(path)
+                .map_err(|e| Error::io(path, e))?
+                .len();
+            let mut head = Vec::with_capacity(1 << 20);
+            File::open(path)
+                .map_err(|e| Error::io(path, e))?
+                .take(1 << 20)
+                .read_to_end(&mut head)
+                .map_err(|e| Error::io(path, e))?;
+            let lines = head.iter().filter(|&&b| b == b'\n').count().max(1) as u64;
+            Ok(len * lines / head.len().max(1) as u64)
+        }
+    }
+}
+
 /// A point-cloud file format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {

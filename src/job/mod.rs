@@ -159,7 +159,9 @@ pub struct Results<'a> {
 pub fn run(job: &Job, progress: &dyn Progress) -> Result<Report> {
     job.validate()?;
     let start = Instant::now();
-    let sampler = report::RssSampler::start();
+    // The engine samples its own stages; the read and write stages here
+    // have peaks of their own.
+    let sampler = ooc::engine::RssSampler::start(std::time::Duration::from_millis(20));
     let mut report = if job.tiled()? {
         run_tiled(job, progress)?
     } else {

@@ -80,39 +80,12 @@ impl FileSource {
     }
 }
 
-/// A rough count of the points in a file, without reading it: the LAS
-/// header's count, else the file size over the smallest record (12 bytes
-/// for binary PLY float xyz, 6 for text "0 0 0\n").
-pub fn point_count_guess(path: &Path) -> Result<u64> {
-    let len = std::fs::metadata(path)
-        .map_err(|e| Error::io(path, e))?
-        .len();
-    Ok(match Format::from_path(path)? {
-        Format::Las | Format::Laz => {
-            let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-            let raw =
-                ::las::raw::Header::read_from(std::io::BufReader::new(f)).map_err(|source| {
-                    Error::Las {
-                        path: path.to_path_buf(),
-                        source,
-                    }
-                })?;
-            match raw.large_file {
-                Some(l) if l.number_of_point_records > 0 => l.number_of_point_records,
-                _ => u64::from(raw.number_of_point_records),
-            }
-        }
-        Format::Ply => len / 12,
-        Format::Xyz => len / 6,
-    })
-}
-
 /// Whether the in-memory path would exceed `memory` on this input, by the
 /// memory model ([`crate::ooc::engine::budget`]; `k` `None`: the largest
 /// automatic k).
 pub fn needs_tiling(path: &Path, memory: u64, k: Option<usize>) -> Result<bool> {
     Ok(!crate::ooc::engine::budget::fits_in_memory(
-        point_count_guess(path)?,
+        crate::io::point_count_estimate(path)?,
         memory,
         k,
     ))

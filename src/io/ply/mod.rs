@@ -74,3 +74,9 @@ pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, PlyData)> {
     };
     Ok((positions, data))
 }
+
+/// The vertex count the header declares (the body is not read).
+pub(crate) fn vertex_count(path: &Path) -> Result<u64> {
+    let (data, _, _) = header::read_header(path)?;
+    Ok(data.elements[data.vertex].count as u64)
+}

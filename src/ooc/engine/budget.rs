@@ -6,8 +6,7 @@
 //! tile planner ([`tile_points`]).
 //!
 //! The in-memory path is the whole cloud as one region; a tile is a region
-//! of its interior and halo. Both hold [`bytes_per_point`] for every point
-//! they hold, so one per-point cost serves both.
+//! of its interior and halo.
 //!
 //! The neighbourhood size is often not known when memory has to be
 //! planned: the automatic k comes from the noise estimate, which runs over
@@ -24,11 +23,9 @@
 //! - the rest, about a seventh: the label union-find and what the
 //!   figures below round away.
 //!
-//! The model is conservative, not measured to the byte: on the in-memory
-//! path it gives 816 MB for 1 M points at k = 24, where 460 MB were
-//! measured (1 M LAS points). Measuring and tightening it
-//! is left to a later change; what matters here is that one model is used
-//! everywhere and that it errs on the safe side.
+//! The in-memory path's cost is measured ([`in_memory_bytes_per_point`]);
+//! a tiled region's ([`bytes_per_point`]) is conservative, not measured to
+//! the byte: a region in flight holds its graph several times.
 
 use super::bin::RECORD;
 use crate::core::noise;
@@ -63,10 +60,21 @@ pub fn bytes_per_point(k: usize) -> u64 {
     FIXED_BYTES + BYTES_PER_NEIGHBOUR * k as u64
 }
 
+/// Bytes per point of the in-memory path at neighbourhood size `k`,
+/// measured: the whole cloud as one region, with the set read from the
+/// file (1 M fandisk points in a PLY of nine `double` properties, two
+/// passes: peak anonymous RSS 471, 649 and 970 MB at k = 24, 64 and 128,
+/// i.e. about 360 + 4.8 k bytes), rounded up. One region in memory holds
+/// the graph once; a region of the tiled engine holds it several times
+/// while in flight ([`BYTES_PER_NEIGHBOUR`]).
+pub fn in_memory_bytes_per_point(k: usize) -> u64 {
+    400 + 6 * k as u64
+}
+
 /// Whether `points` points fit in `memory` bytes as one region, i.e. on the
 /// in-memory path; `k` `None`: not known yet (automatic).
 pub fn fits_in_memory(points: u64, memory: u64, k: Option<usize>) -> bool {
-    points.saturating_mul(bytes_per_point(planned_k(k))) <= memory
+    points.saturating_mul(in_memory_bytes_per_point(planned_k(k))) <= memory
 }
 
 /// Interior points per tile for a budget of `memory` bytes; `k` `None`: not
@@ -102,7 +110,7 @@ mod tests {
         assert!(tile_points(1 << 30, None) < tile_points(1 << 30, Some(k - 1)));
         // A cloud that fits at the smallest automatic k need not fit at an
         // unknown one.
-        let n = (1 << 30) / bytes_per_point(noise::MIN_AUTO_K);
+        let n = (1 << 30) / in_memory_bytes_per_point(noise::MIN_AUTO_K);
         assert!(fits_in_memory(n, 1 << 30, Some(noise::MIN_AUTO_K)));
         assert!(!fits_in_memory(n, 1 << 30, None));
     }
