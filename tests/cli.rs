@@ -3,7 +3,7 @@
 //! `--report`, the `--write-*` fields, `info`, and the errors (each one
 //! checked to leave no partial output and no temporary file behind).
 
-mod common;
+use crate::common;
 
 use msdenoise::io::{self, ExtraFields, PointSet};
 use std::path::{Path, PathBuf};

@@ -2,7 +2,7 @@
 //! giving the whole-cloud result, motion along the filtered normal only.
 #![allow(clippy::needless_range_loop)] // point-index loops compare several arrays
 
-mod common;
+use crate::common;
 
 use msdenoise::core::geom::{self, Vec3};
 use msdenoise::core::range::Bandwidth;

@@ -1,7 +1,7 @@
 //! Quality checks on shapes with a known surface: each would fail if its
 //! step were broken.
 
-mod common;
+use crate::common;
 
 use msdenoise::core::cluster::InfluenceRegions;
 use msdenoise::core::filter::Trilateral;

@@ -3,7 +3,7 @@
 //! mounts a 256 KiB tmpfs, which takes root (CI runs as root); elsewhere it
 //! says so and skips.
 
-mod common;
+use crate::common;
 
 use msdenoise::io;
 use std::path::{Path, PathBuf};

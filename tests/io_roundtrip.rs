@@ -1,6 +1,6 @@
 //! Round trips through `msdenoise::io`: PLY (ascii / binary LE / BE), XYZ,
 //! LAS point formats 0–10, LAZ, extra fields, cross-format writes, errors.
-mod common;
+use crate::common;
 
 use las::point::{Classification, Format as PointFormat, ScanDirection};
 use las::raw::point::Waveform;

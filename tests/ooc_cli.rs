@@ -2,7 +2,7 @@
 //! same output file as the in-memory path, byte for byte; temp files go away;
 //! the report carries the plan.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;

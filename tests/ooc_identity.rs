@@ -1,7 +1,8 @@
 //! The tiled engine against the in-memory path: bit-identical positions,
-//! normals and segment labels for every point (DESIGN §3, invariant 1).
+//! normals and segment labels for every point, the exactness the tiles and
+//! their halos are built for (docs/out-of-core.md).
 
-mod common;
+use crate::common;
 
 use msdenoise::core::{self, Params, Silent};
 use msdenoise::ooc::{self, Options};

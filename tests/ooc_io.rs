@@ -4,7 +4,7 @@
 //! path writes, with and without new fields; bad input is still an error
 //! naming the file, with nothing left behind.
 
-mod common;
+use crate::common;
 
 use las::point::{Classification, Format as PointFormat};
 use las::{Builder, Point, Writer};

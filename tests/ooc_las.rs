@@ -1,9 +1,9 @@
 //! LAS in, LAS out through the tiled engine: positions read from the map
 //! equal the `las` crate's; the output is the input byte for byte except
 //! X, Y, Z and the header bounds; X, Y, Z are those of the in-memory path
-//! (DESIGN §3, invariant 2).
+//! (the tiled engine's exactness, docs/out-of-core.md).
 
-mod common;
+use crate::common;
 
 use las::point::{Classification, Format as PointFormat};
 use las::{Builder, Point, Writer};

@@ -1,7 +1,7 @@
 //! LAZ through the out-of-core engine: the same points as in memory, and a
 //! damaged file is an error there too.
 
-mod common;
+use crate::common;
 
 use msdenoise::io::{self, ExtraFields, PointSet};
 use std::process::Command;

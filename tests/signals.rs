@@ -1,6 +1,6 @@
 //! Ctrl-C and SIGTERM: exit code 130, no partial output, no temp files.
 
-mod common;
+use crate::common;
 
 use msdenoise::io;
 use std::process::Command;

@@ -18,7 +18,7 @@
 # crash, timeout and out-of-memory inputs go to tools/fuzz/artifacts/TARGET.
 # Turn each into a regression test: copy it to
 # tests/fixtures/regressions/TARGET-NAME.EXT (EXT: ply, xyz, las, laz or bin
-# for core) and `cargo test --test prop_io --test prop_core` replays it.
+# for core) and `cargo test --test integration fuzz_regressions` replays it.
 #
 # cargo-fuzz needs the nightly-only -Z flags; on a stable toolchain they are
 # enabled with RUSTC_BOOTSTRAP=1, which this script sets.

@@ -1,0 +1,20 @@
+//! The integration tests, in one binary: each file of `tests/` is a module
+//! of it (`cli::…`, `ooc_io::…`), so the library and the test dependencies
+//! are linked once, not once per file. Run one module with
+//! `cargo test --test integration cli::`.
+
+mod common;
+
+mod cli;
+mod core_invariants;
+mod core_quality;
+mod disk_full;
+mod io_roundtrip;
+mod ooc_cli;
+mod ooc_identity;
+mod ooc_io;
+mod ooc_las;
+mod ooc_laz;
+mod prop_core;
+mod prop_io;
+mod signals;
