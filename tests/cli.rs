@@ -810,23 +810,61 @@ fn truncated_binary_ply_is_an_error() {
     }
 }
 
+/// Runs `msdenoise` as [`msdenoise`] does, but as root without the
+/// capability to override file permissions (`CAP_DAC_OVERRIDE`), so that a
+/// read-only directory is read-only to it too. The child drops it from its
+/// bounding set before exec, which leaves root's exec without it; a process
+/// that is not root has no such capability to drop.
+#[cfg(target_os = "linux")]
+fn msdenoise_bound_by_permissions(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
+    use std::os::unix::process::CommandExt;
+    /// `CAP_DAC_OVERRIDE` of `<linux/capability.h>` (the libc crate has no
+    /// capability numbers).
+    const CAP_DAC_OVERRIDE: libc::c_ulong = 1;
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    let root = unsafe { libc::geteuid() } == 0;
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_msdenoise"));
+    for a in args {
+        cmd.arg(a);
+    }
+    cmd.env("RAYON_NUM_THREADS", "2");
+    if root {
+        // SAFETY: between fork and exec the closure only makes one system
+        // call (no allocation, no lock), which is what `pre_exec` allows.
+        // If it fails (no CAP_SETPCAP), the spawn fails and the test with it.
+        unsafe {
+            cmd.pre_exec(|| {
+                if libc::prctl(libc::PR_CAPBSET_DROP, CAP_DAC_OVERRIDE, 0, 0, 0) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+    }
+    cmd.output()
+        .expect("could not run msdenoise without CAP_DAC_OVERRIDE")
+}
+
 #[test]
 fn unwritable_output_is_an_error_without_leftovers() {
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("in.ply");
     write_points(&input, &sphere(500, 14));
+    let original = std::fs::read(&input).unwrap();
 
     // The output directory does not exist.
     let output = dir.path().join("missing").join("out.ply");
     let err = assert_fails(&msdenoise(&[&"denoise", &input, &"-o", &output, &"-q"]));
     assert!(err.contains("out.ply"), "{err}");
     assert_dir_holds(dir.path(), &["in.ply"]);
+    assert_eq!(std::fs::read(&input).unwrap(), original);
 
-    // The output's "directory" is a file.
+    // The output's "directory" is a file (ENOTDIR, for root too).
     let output = dir.path().join("in.ply").join("out.ply");
     let err = assert_fails(&msdenoise(&[&"denoise", &input, &"-o", &output, &"-q"]));
     assert!(err.contains("out.ply"), "{err}");
     assert_dir_holds(dir.path(), &["in.ply"]);
+    assert_eq!(std::fs::read(&input).unwrap(), original);
 
     // The output path is a directory: the temporary file is written, then
     // the rename fails; it must be removed.
@@ -836,25 +874,33 @@ fn unwritable_output_is_an_error_without_leftovers() {
     assert!(err.contains("out.ply"), "{err}");
     assert_dir_holds(dir.path(), &["in.ply", "out.ply"]);
     assert_dir_holds(&out_dir, &[]);
+    assert_eq!(std::fs::read(&input).unwrap(), original);
     std::fs::remove_dir(&out_dir).unwrap();
 
-    // A read-only directory (meaningless for root, who can write anyway).
-    #[cfg(unix)]
+    // A read-only directory, for the out-of-core path's spill too (root,
+    // who CI runs as, writes there anyway: it runs without that right).
+    #[cfg(target_os = "linux")]
     {
         use std::os::unix::fs::PermissionsExt;
         let ro = dir.path().join("ro");
         std::fs::create_dir(&ro).unwrap();
         std::fs::set_permissions(&ro, std::fs::Permissions::from_mode(0o555)).unwrap();
-        let probe = ro.join("probe");
-        let root = std::fs::write(&probe, b"").is_ok();
-        let _ = std::fs::remove_file(&probe);
-        if !root {
-            let output = ro.join("out.ply");
-            let err = assert_fails(&msdenoise(&[&"denoise", &input, &"-o", &output, &"-q"]));
-            assert!(err.contains("out.ply"), "{err}");
+        let output = ro.join("out.ply");
+        for extra in [&[][..], &["--out-of-core"][..]] {
+            let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> =
+                vec![&"denoise", &input, &"-o", &output, &"-q"];
+            for e in extra {
+                args.push(e);
+            }
+            let err = assert_fails(&msdenoise_bound_by_permissions(&args));
+            assert!(err.contains("Permission denied"), "{extra:?}: {err}");
+            assert!(err.contains(&*ro.to_string_lossy()), "{extra:?}: {err}");
             assert_dir_holds(&ro, &[]);
+            assert_dir_holds(dir.path(), &["in.ply", "ro"]);
+            assert_eq!(std::fs::read(&input).unwrap(), original);
         }
         std::fs::set_permissions(&ro, std::fs::Permissions::from_mode(0o755)).unwrap();
+        std::fs::remove_dir(&ro).unwrap();
     }
 
     // An unwritable report: the error names it (the point file itself is
@@ -950,8 +996,8 @@ fn info_into_a_closed_pipe_does_not_panic() {
 }
 
 /// `--write-segment` with zero passes: the method is meanshift, so the
-/// message must not say "needs --method meanshift" (either write the
-/// segments of no pass or say that zero iterations make none).
+/// message must not say "needs --method meanshift"; it says that zero
+/// iterations make no segments.
 #[test]
 fn write_segment_with_zero_iterations() {
     let dir = tempfile::tempdir().unwrap();
@@ -968,17 +1014,12 @@ fn write_segment_with_zero_iterations() {
         &"0",
         &"--write-segment",
     ]);
-    if o.status.success() {
-        let set = io::read(&output).unwrap();
-        assert_eq!(set.scalar("segment").map(|s| s.len()), Some(500));
-    } else {
-        let err = assert_fails(&o);
-        assert!(
-            !err.contains("needs --method meanshift") && err.contains("iterations"),
-            "misleading message: {err}"
-        );
-        assert_dir_holds(dir.path(), &["in.ply"]);
-    }
+    let err = assert_fails(&o);
+    assert!(
+        !err.contains("needs --method meanshift") && err.contains("iterations"),
+        "misleading message: {err}"
+    );
+    assert_dir_holds(dir.path(), &["in.ply"]);
 }
 
 /// A LAZ output whose GPS times have both signs: the laz crate's GPS-time
