@@ -357,25 +357,37 @@ fn invalid_parameters_are_errors() {
 
 // ---------------------------------------------------------------- fuzz regressions
 
+/// Core crash inputs kept under `tests/fixtures/regressions/` when this
+/// test was written: fewer fixtures there means some went missing.
+const CORE_FIXTURES_KNOWN: usize = 3;
+
 /// Every `core-*.bin` under `tests/fixtures/regressions/` (crash inputs of
 /// the core fuzz target, decoded as `tools/fuzz/src/decode.rs` says) runs
-/// without panic and with the properties the fuzz target checks.
+/// without panic and with the properties the fuzz target checks. Each one
+/// must decode to a case (a fixture that decodes to nothing replays
+/// nothing), and there must be at least the known number of them.
 #[test]
 fn core_fuzz_regressions() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/regressions");
+    let mut fixtures: Vec<std::path::PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            let name = p.file_name().unwrap().to_string_lossy();
+            name.starts_with("core-") && name.ends_with(".bin")
+        })
+        .collect();
+    fixtures.sort();
     let mut failures = Vec::new();
-    let mut seen = 0;
-    for entry in std::fs::read_dir(&dir).into_iter().flatten() {
-        let path = entry.unwrap().path();
+    let mut replayed = 0;
+    for path in &fixtures {
         let name = path.file_name().unwrap().to_string_lossy().into_owned();
-        if !(name.starts_with("core-") && name.ends_with(".bin")) {
-            continue;
-        }
-        seen += 1;
-        let bytes = std::fs::read(&path).unwrap();
+        let bytes = std::fs::read(path).unwrap();
         let Some(case) = decode::decode(&bytes) else {
+            failures.push(format!("{name}: decodes to no case, replays nothing"));
             continue;
         };
+        replayed += 1;
         let outcome = std::panic::catch_unwind(|| decode::check(&case));
         match outcome {
             Ok(Ok(())) => {}
@@ -391,7 +403,14 @@ fn core_fuzz_regressions() {
     }
     assert!(
         failures.is_empty(),
-        "{seen} inputs, failures:\n{}",
+        "{} inputs, failures:\n{}",
+        fixtures.len(),
         failures.join("\n")
+    );
+    assert_eq!(replayed, fixtures.len(), "replayed of the fixtures");
+    assert!(
+        replayed >= CORE_FIXTURES_KNOWN,
+        "{replayed} core fixtures in {}, {CORE_FIXTURES_KNOWN} known: some are missing",
+        dir.display()
     );
 }

@@ -583,15 +583,26 @@ fn ply_ascii_float_positions_round_trip() {
 
 // ---------------------------------------------------------------- fuzz regressions
 
-fn regression_files(prefixes: &[&str]) -> Vec<PathBuf> {
+/// Reader crash inputs kept under `tests/fixtures/regressions/` when these
+/// tests were written (without and with `-oom-`): fewer fixtures there
+/// means some went missing.
+const READER_FIXTURES_KNOWN: usize = 13;
+const READER_OOM_FIXTURES_KNOWN: usize = 1;
+
+/// The reader fixtures, sorted: named `ply-*`, `xyz-*` or `las-*`, with
+/// `-oom-` in the name or without as `oom` says.
+fn reader_fixtures(oom: bool) -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/regressions");
     let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .into_iter()
-        .flatten()
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
         .map(|e| e.unwrap().path())
         .filter(|p| {
             let n = p.file_name().unwrap().to_string_lossy().into_owned();
-            prefixes.iter().any(|pre| n.starts_with(pre)) && !n.ends_with(".md")
+            ["ply-", "xyz-", "las-"]
+                .iter()
+                .any(|pre| n.starts_with(pre))
+                && !n.ends_with(".md")
+                && n.contains("-oom-") == oom
         })
         .collect();
     v.sort();
@@ -599,10 +610,11 @@ fn regression_files(prefixes: &[&str]) -> Vec<PathBuf> {
 }
 
 /// Runs `msdenoise info` on each file, in its own process (an allocation
-/// failure aborts the process), and lists those that do not end in an
-/// error naming the file (exit code 1).
-fn replay_readers(files: &[PathBuf]) -> Vec<String> {
+/// failure aborts the process), and asserts that each ends in an error
+/// naming the file (exit code 1), and that at least `known` were replayed.
+fn replay_readers(files: &[PathBuf], known: usize) {
     let mut failures = Vec::new();
+    let mut replayed = 0;
     for path in files {
         let name = path.file_name().unwrap().to_string_lossy().into_owned();
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_msdenoise"))
@@ -612,6 +624,7 @@ fn replay_readers(files: &[PathBuf]) -> Vec<String> {
             .env("RUST_BACKTRACE", "0")
             .output()
             .unwrap();
+        replayed += 1;
         let err = String::from_utf8_lossy(&o.stderr);
         // The first message line, and for a panic the line after it too.
         let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
@@ -625,7 +638,18 @@ fn replay_readers(files: &[PathBuf]) -> Vec<String> {
             failures.push(format!("{name}: the error does not name the file: {first}"));
         }
     }
-    failures
+    assert!(
+        failures.is_empty(),
+        "{} of {} inputs fail:\n{}",
+        failures.len(),
+        files.len(),
+        failures.join("\n")
+    );
+    assert!(
+        replayed >= known,
+        "{replayed} fixtures replayed, {known} known: some are missing from \
+         tests/fixtures/regressions"
+    );
 }
 
 /// Every reader crash input under `tests/fixtures/regressions/` (named
@@ -635,18 +659,7 @@ fn replay_readers(files: &[PathBuf]) -> Vec<String> {
 /// `reader_fuzz_regressions_heavy`.
 #[test]
 fn reader_fuzz_regressions() {
-    let files: Vec<PathBuf> = regression_files(&["ply-", "xyz-", "las-"])
-        .into_iter()
-        .filter(|p| !p.to_string_lossy().contains("-oom-"))
-        .collect();
-    let failures = replay_readers(&files);
-    assert!(
-        failures.is_empty(),
-        "{} of {} inputs fail:\n{}",
-        failures.len(),
-        files.len(),
-        failures.join("\n")
-    );
+    replay_readers(&reader_fixtures(false), READER_FIXTURES_KNOWN);
 }
 
 /// The `-oom-` reader inputs: each must be an error, rejected from the
@@ -654,10 +667,5 @@ fn reader_fuzz_regressions() {
 /// seconds; now it is an early error).
 #[test]
 fn reader_fuzz_regressions_heavy() {
-    let files: Vec<PathBuf> = regression_files(&["ply-", "xyz-", "las-"])
-        .into_iter()
-        .filter(|p| p.to_string_lossy().contains("-oom-"))
-        .collect();
-    let failures = replay_readers(&files);
-    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    replay_readers(&reader_fixtures(true), READER_OOM_FIXTURES_KNOWN);
 }
