@@ -6,11 +6,16 @@
 # `prlimit --data=` set to the budget plus a margin (every out-of-core run,
 # so the timed runs are the ones that show the budget holds), and
 # (optionally) the in-memory path on the same input for the throughput ratio.
+# Writes the ratios and the memory figures into its section of
+# docs/benchmarks.md (BENCH_DOCS=0: not).
 #
 # Usage: tools/bench_ooc.sh [WORKDIR] [SIZES...]   (default: /tmp/msdenoise-bench 1000000 10000000 100000000)
 # Env:   MEMORY=1G (budget)  MARGIN_MB=256 (prlimit margin)  INMEM=1 (also run in memory up to 10 M)
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
+# shellcheck source=tools/common.sh
+. "$here/tools/common.sh"
+cmdline="$(command_line "$0" MEMORY MARGIN_MB INMEM -- "$@")"
 work="${1:-/tmp/msdenoise-bench}"; shift || true
 sizes=("${@:-1000000 10000000 100000000}")
 read -r -a sizes <<<"${sizes[*]}"
@@ -29,6 +34,8 @@ bytes() { # 1G / 512M / 1024K / N -> bytes
 field() { python3 -c "import json,sys; r=json.load(open(sys.argv[1])); print(eval(sys.argv[2]))" "$@"; }
 
 limit=$(( $(bytes "$memory") + margin_mb * 1024 * 1024 ))
+rows="$work/section-rows.md"
+: >"$rows"
 printf '%-10s %10s %12s %10s %10s %10s %10s %8s %s\n' points seconds points/s anonMiB fileMiB hwmMiB tempMiB halo% notes
 for n in "${sizes[@]}"; do
   in="$work/scene-$n.las"
@@ -48,6 +55,7 @@ for n in "${sizes[@]}"; do
     "$(field "$rep" "r['memory']['temp_bytes_peak']/2**20")" \
     "$(field "$rep" "100*r['tiled']['halo_overhead']")" \
     "tiles=$(field "$rep" "r['tiled']['tiles']") reprocessed=$(field "$rep" "r['tiled']['reprocessed_points']")"
+  ratio="—"; same="—"
   if [ "${INMEM:-0}" = 1 ] && [ "$n" -le 10000000 ]; then
     /usr/bin/time -v "$bin" denoise "$in" -o "$work/mem-$n.las" -q --memory 64G --report "$work/mem-$n.json" 2>"$work/time-mem-$n.txt"
     ms=$(field "$work/mem-$n.json" "r['seconds']['wall']")
@@ -55,8 +63,33 @@ for n in "${sizes[@]}"; do
     printf '%-10s %10.1f %12.0f %10s %10s %10.0f %10s %8s %s\n' "$n" "$ms" "$(python3 -c "print($n/$ms)")" - - \
       "$(awk '/Maximum resident/ {print $6/1024}' "$work/time-mem-$n.txt")" - - "in memory; output $same"
     rm -f "$work/mem-$n.las"
+    # Throughput out of core over throughput in memory = the inverse ratio of the wall times.
+    ratio="$(python3 -c "print(f'{$ms / $secs:.2f}×')")"
   fi
+  echo "| $(python3 -c "print(f'{$n:,}'.replace(',', ' '))") | $(field "$rep" "r['tiled']['tiles']") | $ratio | $same |" \
+    "$(field "$rep" "f\"{r['memory']['peak_rss_anon_bytes']/2**20:.0f} MiB\"") |" \
+    "$(field "$rep" "f\"{r['memory']['peak_rss_file_bytes']/2**20:.0f} MiB\"") |" \
+    "$(field "$rep" "f\"{r['memory']['temp_bytes_peak']/2**20:.0f} MiB\"") |" \
+    "$(field "$rep" "f\"{100*r['tiled']['halo_overhead']:.1f} %\"") | $(field "$rep" "r['tiled']['reprocessed_points']") |" >>"$rows"
+  settings="k = $(field "$rep" "r['settings']['k']"), $(field "$rep" "r['settings']['iterations']") passes"
   rm -f "$out"
 done
 
 echo "every out-of-core run above ran under prlimit --data=$limit (budget $memory + ${margin_mb} MiB)"
+
+{
+  echo "Synthetic airborne scenes (\`msdenoise-lidar\`, LAS 1.4 point format 6), automatic settings ($settings" \
+    "at the largest size), \`msdenoise denoise --out-of-core --memory $memory\` under" \
+    "\`prlimit --data=\` the budget plus $margin_mb MiB, so each run shows that the budget holds."
+  echo "The in-memory path, run on the same input with \`INMEM=1\` (up to 10 M points), gives the"
+  echo "throughput ratio and the output to compare byte for byte. Anonymous RSS is the program's own"
+  echo "memory; file-backed RSS is page cache (the mapped input and the per-point arrays), which the"
+  echo "kernel reclaims under pressure."
+  echo
+  echo "| points | tiles | throughput, out of core ÷ in memory | output against in memory | peak anonymous RSS | peak file-backed RSS | temp disk | halo overhead | re-processed points |"
+  echo "| ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |"
+  cat "$rows"
+} >"$work/section.md"
+bench_section "$here" bench_ooc.sh "Out of core: airborne LiDAR scenes" "$cmdline" "$work/section.md" \
+  "$(revision "$here" src tools/src Cargo.toml Cargo.lock)"
+rm -f "$rows" "$work/section.md"

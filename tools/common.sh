@@ -8,13 +8,16 @@ target_dir() {
         | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])'
 }
 
-# HEAD's short hash, with "+uncommitted changes" when any of the given
-# paths differ from it; "unknown" outside a git checkout.
+# The commit of the measured code: the short hash of the last commit that
+# changed any of the given paths (so a later commit that only touches docs
+# or scripts does not change it), with "+uncommitted changes" when any of
+# them differ from HEAD; "unknown" outside a git checkout.
 # $1: the repository root; the rest: paths that make a measurement's code.
 revision() {
     local root="$1" rev
     shift
-    rev="$(git -C "$root" rev-parse --short HEAD 2>/dev/null)" || { echo unknown; return; }
+    rev="$(git -C "$root" log -1 --format=%h HEAD -- "$@" 2>/dev/null)" || { echo unknown; return; }
+    [[ -n "$rev" ]] || { echo unknown; return; }
     if ! git -C "$root" diff --quiet HEAD -- "$@" 2>/dev/null; then
         rev="$rev+uncommitted changes"
     fi
@@ -36,4 +39,75 @@ conditions() {
 fandisk_case() {
     "$2/msdenoise-gen" --mesh "$1/tools/data/fandisk.off" --points 100000 --noise 0.005 --seed 1 \
         -o "$3/noisy.ply" --mesh-out "$3/gt.off" 2>/dev/null
+}
+
+# This machine in a few words: the CPU model and the core count.
+machine() {
+    local model
+    model="$(sed -n 's/^model name[[:space:]]*: //p' /proc/cpuinfo 2>/dev/null | head -1)"
+    echo "${model:-unknown CPU}, $(nproc 2>/dev/null || echo '?') cores"
+}
+
+# $1 as one shell word: bare when it is made of safe characters, else in
+# single quotes.
+shell_word() {
+    if [[ "$1" =~ ^[A-Za-z0-9_./:=+,@%-]+$ ]]; then
+        echo "$1"
+    else
+        echo "'${1//\'/\'\\\'\'}'"
+    fi
+}
+
+# The command line a script was run with, as a user would type it again:
+# the environment variables it honours that are set, then the script
+# (relative to the repository) and its arguments.
+# $1: the script's path; then the variables' names; then `--` and the
+# arguments.
+command_line() {
+    local script="$1" words=() v
+    shift
+    while [[ $# -gt 0 && "$1" != -- ]]; do
+        [[ -n "${!1+set}" ]] && words+=("$1=$(shell_word "${!1}")")
+        shift
+    done
+    [[ $# -gt 0 ]] && shift
+    words+=("tools/$(basename "$script")")
+    for v in "$@"; do words+=("$(shell_word "$v")"); done
+    echo "${words[*]}"
+}
+
+# Writes a measured section of docs/benchmarks.md: the Markdown in the file
+# $5, under the heading $3 and a line naming the command ($4), the commit
+# ($6), the machine, the load and the date, between the markers
+# `<!-- NAME -->` and `<!-- /NAME -->` (NAME = $2, the script's file name).
+# What was between the markers is replaced; a page without them gets the
+# section at its end. The page is written under a temporary name and
+# renamed, so an interrupted run leaves the old page. BENCH_DOCS=0 skips
+# the page (a quick or partial run). $1: the repository root.
+bench_section() {
+    [[ "${BENCH_DOCS:-1}" == 0 ]] && return 0
+    local root="$1" name="$2" title="$3" cmd="$4" body="$5" rev="$6"
+    local page="$root/docs/benchmarks.md"
+    mkdir -p "$root/docs"
+    python3 - "$page" "$name" "$title" "$cmd" "$body" "$rev" "$(machine)" \
+        "$(cut -d' ' -f1 /proc/loadavg 2>/dev/null || echo '?')" "$(date -u +%Y-%m-%d)" <<'PY'
+import os, re, sys
+page, name, title, cmd, body, rev, machine, load, day = sys.argv[1:10]
+start, end = f"<!-- {name} -->", f"<!-- /{name} -->"
+with open(body) as f:
+    text = f.read().strip()
+section = (f"{start}\n## {title}\n\n"
+           f"`{cmd}` · commit {rev} · {machine}, load {load} · {day}\n\n{text}\n{end}")
+old = open(page).read() if os.path.exists(page) else "# Benchmarks\n"
+pattern = re.compile(re.escape(start) + r".*?" + re.escape(end), re.S)
+if pattern.search(old):
+    new = pattern.sub(lambda _: section, old, count=1)
+else:
+    new = old.rstrip("\n") + "\n\n" + section + "\n"
+tmp = f"{page}.tmp-{os.getpid()}"
+with open(tmp, "w") as f:
+    f.write(new)
+os.replace(tmp, page)
+PY
+    echo "wrote the $name section of docs/benchmarks.md" >&2
 }

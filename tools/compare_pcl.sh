@@ -8,6 +8,8 @@
 # This machine's speed changes from minute to minute; a ratio of runs taken
 # side by side does not. Target: msdenoise at least 2x faster than PCL's MLS
 # at better quality (p2m RMS, normal error and sharp RMS all lower).
+# Prints every round; writes the ratios and the quality into its section of
+# docs/benchmarks.md (BENCH_DOCS=0: not).
 #
 #   tools/compare_pcl.sh [ROUNDS] [--radius R]     (ROUNDS default 5; R default 0.03)
 #
@@ -21,6 +23,7 @@ die() { echo "compare_pcl.sh: error: $*" >&2; exit 1; }
 root="$(cd "$(dirname "$0")/.." && pwd)"
 # shellcheck source=tools/common.sh
 . "$root/tools/common.sh"
+cmdline="$(command_line "$0" -- "$@")"
 rounds=5
 radius=0.03
 while [[ $# -gt 0 ]]; do
@@ -59,11 +62,13 @@ fi
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 
-conditions "$root" src Cargo.toml Cargo.lock
+# What the figures measure: a commit that changes none of it keeps the label.
+code=(src tools/src tools/pcl Cargo.toml Cargo.lock)
+conditions "$root" "${code[@]}"
 fandisk_case "$root" "$bin" "$work"
-python3 - "$bin" "$mls" "$work" "$rounds" "$radius" <<'PY'
+python3 - "$bin" "$mls" "$work" "$rounds" "$radius" "$work/section.md" <<'PY'
 import json, statistics, subprocess, sys, time
-bin, mls, work, rounds, radius = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]
+bin, mls, work, rounds, radius, section = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5], sys.argv[6]
 noisy = f"{work}/noisy.ply"
 pcl = [mls, noisy, f"{work}/pcl.ply", radius, "2"]
 ours = [f"{bin}/msdenoise", "denoise", noisy, "-o", f"{work}/ours.ply", "--quiet"]
@@ -85,9 +90,26 @@ fmt = lambda q: f"p2m RMS {q[0]:.3f}, normal {q[1]:.2f} deg, sharp RMS {q[2]:.3f
 mp, mo = statistics.median(tp), statistics.median(to)
 ratios = [p / o for p, o in zip(tp, to)]
 better = all(o < p for o, p in zip(qo, qp))
+verdict = "met" if min(ratios) >= 2 and better else "NOT met"
 print(f"PCL MLS (radius {radius}): median {mp:.3f} s ({min(tp):.3f}-{max(tp):.3f}); {fmt(qp)}")
 print(f"msdenoise (defaults):  median {mo:.3f} s ({min(to):.3f}-{max(to):.3f}); {fmt(qo)}")
 print(f"msdenoise is {mp / mo:.2f}x faster by the medians ({min(ratios):.2f}-{max(ratios):.2f}x round by round), "
       f"at {'better' if better else 'NOT better'} quality "
-      f"(target >= 2x at better quality: {'met' if min(ratios) >= 2 and better else 'NOT met'})")
+      f"(target >= 2x at better quality: {verdict})")
+with open(section, "w") as f:
+    f.write(f"""fandisk, 100 000 points, noise σ = 0.5 % of the diagonal, seed 1. PCL's moving least squares
+(`tools/pcl/pcl_mls.cpp`: polynomial order 2, radius {radius} of the unit box, its own kd-tree, 2 threads) and
+`msdenoise denoise` at its defaults, one whole process of each in turn, {rounds} rounds; quality from
+`msdenoise-eval` (lengths in 1e-3 of the unit box).
+
+| | p2m RMS | normal error (°) | sharp RMS | time, as a multiple of msdenoise's |
+| --- | ---: | ---: | ---: | ---: |
+| PCL MLS | {qp[0]:.3f} | {qp[1]:.2f} | {qp[2]:.3f} | {mp / mo:.2f}× ({min(ratios):.2f}–{max(ratios):.2f}× round by round) |
+| msdenoise | {qo[0]:.3f} | {qo[1]:.2f} | {qo[2]:.3f} | 1× |
+
+Target, msdenoise at least 2× faster in every round at better quality (all three figures
+lower): {verdict}.
+""")
 PY
+bench_section "$root" compare_pcl.sh "Against PCL's moving least squares" "$cmdline" "$work/section.md" \
+    "$(revision "$root" "${code[@]}")"

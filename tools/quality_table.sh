@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Regenerates the quality table of the README: noisy fandisk clouds
-# (msdenoise-gen), denoised by each `msdenoise denoise --method`, measured
-# against the ground-truth mesh (msdenoise-eval). Prints a Markdown table on
-# stdout; progress goes to stderr.
+# The quality table: noisy fandisk clouds (msdenoise-gen), denoised by each
+# `msdenoise denoise --method`, measured against the ground-truth mesh
+# (msdenoise-eval). Prints a Markdown table on stdout and writes it into its
+# section of docs/benchmarks.md (BENCH_DOCS=0: stdout only); progress goes to
+# stderr. Times are ratios to meanshift's, the methods' runs alternating.
 #
 # Usage: tools/quality_table.sh [OPTIONS] [-- DENOISE_OPTIONS...]
 #
@@ -29,6 +30,7 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 root="$(cd "$here/.." && pwd)"
 # shellcheck source=tools/common.sh
 . "$here/common.sh"
+cmdline="$(command_line "$0" NOISES METHODS RUNS POINTS SEED MESH -- "$@")"
 
 noises="${NOISES:-0.002 0.005 0.01}"
 methods="${METHODS:-meanshift trilateral bilateral laplacian}"
@@ -124,6 +126,7 @@ PY
 now() { echo "${EPOCHREALTIME/,/.}"; }
 
 t_start=$(now)
+declare -A best
 for nz in "${noise_list[@]}"; do
     noisy="$work/noisy_$nz.ply"
     gt="$work/gt_$nz.off"
@@ -135,11 +138,14 @@ for nz in "${noise_list[@]}"; do
         || die "msdenoise-eval failed on the noisy input at noise $nz"
     record input "$nz" input "" "$work/eval_input_$nz.json"
 
-    for m in "${method_list[@]}"; do
-        out="$work/out_${nz}_$m.ply"
-        rep="$work/report_${nz}_$m.json"
-        best=""
-        for ((r = 1; r <= runs; r++)); do
+    # Rounds of one run of every method, so that the methods' times are
+    # taken in the same minutes and their ratios mean something on a
+    # machine whose speed drifts.
+    best=()
+    for ((r = 1; r <= runs; r++)); do
+        for m in "${method_list[@]}"; do
+            out="$work/out_${nz}_$m.ply"
+            rep="$work/report_${nz}_$m.json"
             o="$out"; rp="$rep"
             [[ $r -gt 1 ]] && { o="$work/rerun.ply"; rp="$work/rerun.json"; }
             cmd=("$denoise" denoise "$noisy" -o "$o" --method "$m" --quiet --report "$rp" ${extra[@]+"${extra[@]}"})
@@ -148,27 +154,30 @@ for nz in "${noise_list[@]}"; do
                 || { cat "$work/denoise.log" >&2; die "msdenoise denoise failed (noise $nz, method $m): ${cmd[*]}"; }
             t1=$(now)
             t=$(python3 -c "print(f'{$t1 - $t0:.3f}')")
-            best=$(python3 -c "print(min(float(x) for x in '$best $t'.split()))")
+            best[$m]=$(python3 -c "print(min(float(x) for x in '${best[$m]:-} $t'.split()))")
             if [[ $r -gt 1 ]] && ! cmp -s "$out" "$o"; then
                 echo "   warning: run $r of $m at noise $nz wrote a different cloud than run 1 (non-deterministic?)" >&2
             fi
             echo "   $m run $r/$runs: ${t} s" >&2
         done
-        rm -f "$work/rerun.ply" "$work/rerun.json"
+    done
+    rm -f "$work/rerun.ply" "$work/rerun.json"
+    for m in "${method_list[@]}"; do
+        out="$work/out_${nz}_$m.ply"
         "$evalb" --mesh "$gt" "$out" --json >"$work/eval_${nz}_$m.json" \
             || die "msdenoise-eval failed on $out"
-        record denoised "$nz" "$m" "$best" "$work/eval_${nz}_$m.json" "$rep"
+        record denoised "$nz" "$m" "${best[$m]}" "$work/eval_${nz}_$m.json" "$work/report_${nz}_$m.json"
         [[ -n "$keep" ]] || rm -f "$out"  # 100k-point clouds add up
     done
 done
 t_end=$(now)
 
 # ---- table -------------------------------------------------------------------
-rev="$(revision "$root" src Cargo.toml Cargo.lock)"
-python3 - "$results" "$(basename "$mesh" .off)" "$points" "$seed" "$runs" "$rev" \
-    "$(nproc 2>/dev/null || echo '?')" "${extra[*]+${extra[*]}}" <<'PY'
+rev="$(revision "$root" src tools/src tools/data Cargo.toml Cargo.lock)"
+python3 - "$results" "$(basename "$mesh" .off)" "$points" "$seed" "$runs" \
+    "${extra[*]+${extra[*]}}" >"$work/table.md" <<'PY'
 import json, sys
-path, model, points, seed, runs, rev, cores, extra = sys.argv[1:9]
+path, model, points, seed, runs, extra = sys.argv[1:7]
 rows = [json.loads(l) for l in open(path)]
 
 def f(x, nd):
@@ -178,12 +187,22 @@ def pct(noise):
     s = f"{float(noise) * 100:.4f}".rstrip("0").rstrip(".")
     return s
 
+# Times as ratios to one method's at the same noise (meanshift's, or the
+# first method's when meanshift was not run): runs of the methods alternate,
+# so the ratio holds when the machine's speed drifts, the seconds do not.
+base = {}
+for r in rows:
+    if r["kind"] == "denoised" and (r["noise"] not in base or r["method"] == "meanshift"):
+        base[r["noise"]] = (r["method"], r["seconds"])
+unit = "meanshift" if all(m == "meanshift" for m, _ in base.values()) else "the first method"
+
 opts = f"`{extra}`" if extra else "defaults"
 print(f"{model}, {int(points):_} points, seed {seed}; `msdenoise denoise` options: {opts}; ".replace("_", " ")
-      + f"commit {rev}; {cores} cores; time = whole process, best of {runs} runs; "
-      "lengths in 1e-3 of the unit box.")
+      + f"noise σ in % of the bounding-box diagonal; lengths in 1e-3 of the unit box; "
+      + f"time = whole process (read, denoise, write), best of {runs} alternating runs, "
+      + f"as a multiple of {unit}'s at the same noise.")
 print()
-print("| noise σ (%) | method | p2m RMS | normal error (°) | sharp RMS | drift L2 | drift L∞ | k | iterations | time (s) |")
+print("| noise σ (%) | method | p2m RMS | normal error (°) | sharp RMS | drift L2 | drift L∞ | k | iterations | time |")
 print("| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
 for r in rows:
     e = r["eval"]
@@ -194,7 +213,10 @@ for r in rows:
     else:
         cells = [pct(r["noise"]), r["method"], f(e["p2m_rms"], 3), f(e["normal_err_deg"], 2),
                  f(e.get("sharp_rms"), 3), f(e["drift_l2"], 3), f(e["drift_linf"], 3),
-                 str(r["k"]), str(r["iterations"]), f(r["seconds"], 2)]
+                 str(r["k"]), str(r["iterations"]), f"{r['seconds'] / base[r['noise']][1]:.2f}×"]
     print("| " + " | ".join(cells) + " |")
 PY
+cat "$work/table.md"
+bench_section "$root" quality_table.sh "Quality: $(basename "$mesh" .off) against its mesh" \
+    "$cmdline" "$work/table.md" "$rev"
 python3 -c "print(f'total: {$t_end - $t_start:.1f} s (after the build)')" >&2

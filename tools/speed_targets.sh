@@ -13,7 +13,8 @@
 #      and a whole pass in at most 2x the bare pass's time.
 # This machine's speed varies from minute to minute: the ratio to the bare
 # pass is the stable figure, the absolute ones hold for the minute they
-# were taken in (the script prints the time).
+# were taken in (the script prints the time). The ratios go into the
+# script's section of docs/benchmarks.md (BENCH_DOCS=0: not).
 #
 #   tools/speed_targets.sh [RUNS] [--no-bench]      (RUNS default 8)
 #
@@ -22,6 +23,7 @@ set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 # shellcheck source=tools/common.sh
 . "$root/tools/common.sh"
+cmdline="$(command_line "$0" -- "$@")"
 runs=8
 bench=1
 for a in "$@"; do
@@ -51,11 +53,14 @@ if len(a) >= 8 and len(b) >= 8:
     print(f"steal: {100 * d[7] / max(sum(d[:8]), 1):.1f} % of this machine's CPU time while measuring")
 PY
 }
-conditions "$root" src benches Cargo.toml Cargo.lock
+# What the figures measure: a commit that changes none of it keeps the label.
+code=(src benches Cargo.toml Cargo.lock)
+conditions "$root" "${code[@]}"
 fandisk_case "$root" "$bin" "$work"
-python3 - "$bin/msdenoise" "$work" "$runs" <<'PY'
+section="$work/section.md"
+python3 - "$bin/msdenoise" "$work" "$runs" "$section" <<'PY'
 import resource, statistics, subprocess, sys, time
-exe, work, runs = sys.argv[1], sys.argv[2], int(sys.argv[3])
+exe, work, runs, section = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
 cmd = [exe, "denoise", f"{work}/noisy.ply", "-o", f"{work}/out.ply", "--quiet"]
 subprocess.run(cmd, check=True)  # warm the page cache
 def cpu():
@@ -76,9 +81,21 @@ print(f"fandisk 100 000 points, sigma 0.5 %, whole process, {runs} runs: "
 # machine's speed, not the code's.
 print(f"   CPU time (user + system) of a run: median {statistics.median(cpus):.3f} s, "
       f"{min(cpus):.3f}-{max(cpus):.3f} s")
+with open(section, "w") as f:
+    f.write(f"fandisk, 100 000 points, noise σ = 0.5 %, defaults, the whole process {runs} times: "
+            f"CPU time {statistics.median(c / t for c, t in zip(cpus, times)):.2f}× the wall time "
+            f"(median; cores kept busy), the slowest run {hi / lo:.2f}× the fastest. The absolute "
+            "targets (fandisk in at most 0.5 s, a whole pass at 1 M points/s or more) are printed "
+            "by the script for the minutes it runs in; they hold only for those minutes.\n")
 PY
 
-[ "$bench" = 1 ] || { steal; exit 0; }
+finish() {
+    echo >>"$section"
+    steal | tee -a "$section"
+    bench_section "$root" speed_targets.sh "Speed targets: a whole pass against a bare k-NN pass" \
+        "$cmdline" "$section" "$(revision "$root" "${code[@]}")"
+}
+[ "$bench" = 1 ] || { finish; exit 0; }
 # The whole pass and the bare pass at k = 12 only (the other steps' benches
 # are skipped; their set-up still runs).
 touch "$work/bench.start"
@@ -87,9 +104,9 @@ if ! cargo bench --bench pipeline -- 'steps/[0-9]+/(whole_pass|knn_bare_kiddo)/1
     cat "$work/bench.log" >&2
     exit 1
 fi
-python3 - "$target/criterion" "$work/bench.start" <<'PY'
+python3 - "$target/criterion" "$work/bench.start" "$section" <<'PY'
 import json, os, sys
-base, start = sys.argv[1], os.path.getmtime(sys.argv[2])
+base, start, section = sys.argv[1], os.path.getmtime(sys.argv[2]), sys.argv[3]
 def seconds(n, name):
     path = f"{base}/steps_{n}/{name}/12/new/estimates.json"
     if os.path.getmtime(path) < start:
@@ -98,14 +115,22 @@ def seconds(n, name):
         e = json.load(f)["mean"]
     ci = e["confidence_interval"]
     return e["point_estimate"] / 1e9, ci["lower_bound"] / 1e9, ci["upper_bound"] / 1e9
+rows = []
 for n in (100_000, 1_000_000):
     w, wl, wu = seconds(n, "whole_pass")
     b, _, _ = seconds(n, "knn_bare_kiddo")
+    rows.append(f"| {n:_} | {w / b:.2f}× | {'met' if w <= 2 * b else 'NOT met'} |".replace("_", " "))
     rate = n / w / 1e6
     line = (f"{n:>9} points, k = 12: whole pass {rate:.2f} M/s ({n / wu / 1e6:.2f}-{n / wl / 1e6:.2f}), "
             f"bare k-NN pass {n / b / 1e6:.2f} M/s, whole / bare {w / b:.2f}x (target <= 2x: "
             f"{'met' if w <= 2 * b else 'NOT met'}); target >= 1 M/s: "
             f"{'met' if rate >= 1.0 else 'NOT met'}")
     print(line)
+with open(section, "a") as f:
+    f.write("\nCriterion (`benches/pipeline.rs`, a noisy sphere in Morton order, 2 threads): a whole "
+            "pass at k = 12 (the k-NN graph, steps 1–4, the segment labels) against a bare kiddo "
+            "k-NN pass (tree build and one query per point) over the same points, in the same run.\n\n"
+            "| points | whole pass ÷ bare k-NN pass | target ≤ 2× |\n| ---: | ---: | --- |\n"
+            + "\n".join(rows) + "\n\n")
 PY
-steal
+finish
