@@ -59,7 +59,7 @@ conditions "$root" "${code[@]}"
 fandisk_case "$root" "$bin" "$work"
 section="$work/section.md"
 python3 - "$bin/msdenoise" "$work" "$runs" "$section" <<'PY'
-import resource, statistics, subprocess, sys, time
+import os, resource, statistics, subprocess, sys, time
 exe, work, runs, section = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
 cmd = [exe, "denoise", f"{work}/noisy.ply", "-o", f"{work}/out.ply", "--quiet"]
 subprocess.run(cmd, check=True)  # warm the page cache
@@ -83,8 +83,9 @@ print(f"   CPU time (user + system) of a run: median {statistics.median(cpus):.3
       f"{min(cpus):.3f}-{max(cpus):.3f} s")
 with open(section, "w") as f:
     f.write(f"fandisk, 100 000 points, noise σ = 0.5 %, defaults, the whole process {runs} times: "
-            f"CPU time {statistics.median(c / t for c, t in zip(cpus, times)):.2f}× the wall time "
-            f"(median; cores kept busy), the slowest run {hi / lo:.2f}× the fastest. The absolute "
+            f"it had {statistics.median(c / t for c, t in zip(cpus, times)):.2f} cores on average "
+            f"(CPU time ÷ wall time, median; at most {os.cpu_count()}), and the slowest run took "
+            f"{hi / lo:.2f}× the fastest. The absolute "
             "targets (fandisk in at most 0.5 s, a whole pass at 1 M points/s or more) are printed "
             "by the script for the minutes it runs in; they hold only for those minutes.\n")
 PY
@@ -131,6 +132,6 @@ with open(section, "a") as f:
             "pass at k = 12 (the k-NN graph, steps 1–4, the segment labels) against a bare kiddo "
             "k-NN pass (tree build and one query per point) over the same points, in the same run.\n\n"
             "| points | whole pass ÷ bare k-NN pass | target ≤ 2× |\n| ---: | ---: | --- |\n"
-            + "\n".join(rows) + "\n\n")
+            + "\n".join(rows) + "\n")
 PY
 finish
