@@ -99,7 +99,7 @@ print(f"msdenoise is {mp / mo:.2f}x faster by the medians ({min(ratios):.2f}-{ma
 with open(section, "w") as f:
     f.write(f"""fandisk, 100 000 points, noise σ = 0.5 % of the diagonal, seed 1. PCL's moving least squares
 (`tools/pcl/pcl_mls.cpp`: polynomial order 2, radius {radius} of the unit box, its own kd-tree, 2 threads) and
-`msdenoise denoise` at its defaults, one whole process of each in turn, {rounds} rounds; quality from
+`msdenoise denoise` at its defaults, one whole process of each in turn, {rounds} round{'s' * (rounds != 1)}; quality from
 `msdenoise-eval` (lengths in 1e-3 of the unit box).
 
 | | p2m RMS | normal error (°) | sharp RMS | time, as a multiple of msdenoise's |

@@ -67,7 +67,7 @@ with open(section, "w") as f:
 spends reading (one validated decode of the input, its positions and records cached in the temp
 directory) and writing (the streamed re-encode of the output, synced and renamed); the denoising
 in between is not counted. The baseline is the `las` crate alone decoding the same file and
-encoding its points again (`msdenoise-lazbench`). Best of {runs} rounds, each round one run of
+encoding its points again (`msdenoise-lazbench`). Best of {runs} round{'s' * (runs != '1')}, each one run of
 each in turn.
 
 | baseline: the `las` crate's decode + encode | msdenoise's LAZ I/O ÷ baseline |
