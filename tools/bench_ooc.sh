@@ -66,11 +66,16 @@ for n in "${sizes[@]}"; do
     # Throughput out of core over throughput in memory = the inverse ratio of the wall times.
     ratio="$(python3 -c "print(f'{$ms / $secs:.2f}×')")"
   fi
-  echo "| $(python3 -c "print(f'{$n:,}'.replace(',', ' '))") | $(field "$rep" "r['tiled']['tiles']") | $ratio | $same |" \
-    "$(field "$rep" "f\"{r['memory']['peak_rss_anon_bytes']/2**20:.0f} MiB\"") |" \
-    "$(field "$rep" "f\"{r['memory']['peak_rss_file_bytes']/2**20:.0f} MiB\"") |" \
-    "$(field "$rep" "f\"{r['memory']['temp_bytes_peak']/2**20:.0f} MiB\"") |" \
-    "$(field "$rep" "f\"{100*r['tiled']['halo_overhead']:.1f} %\"") | $(field "$rep" "r['tiled']['reprocessed_points']") |" >>"$rows"
+  python3 - "$rep" "$ratio" "$same" >>"$rows" <<'PY'
+import json, sys
+r, ratio, same = json.load(open(sys.argv[1])), sys.argv[2], sys.argv[3]
+m, t = r["memory"], r["tiled"]
+mib = lambda b: f"{b / 2**20:.0f} MiB"
+count = f"{r['points']:,}".replace(",", " ")
+print(f"| {count} | {t['tiles']} | {ratio} | {same} | {mib(m['peak_rss_anon_bytes'])} | "
+      f"{mib(m['peak_rss_file_bytes'])} | {mib(m['temp_bytes_peak'])} | {100 * t['halo_overhead']:.1f} % | "
+      f"{t['reprocessed_points']} |")
+PY
   settings="k = $(field "$rep" "r['settings']['k']"), $(field "$rep" "r['settings']['iterations']") passes"
   rm -f "$out"
 done
