@@ -358,6 +358,7 @@ fn ply_extra_fields_and_set_scalar() {
         segment: Some(&segment),
         normal: Some(&normal),
         displacement: Some(&disp),
+        ..Default::default()
     };
     let out = dir.path().join("out.ply");
     io::write(&out, &set, set.positions(), &extras).unwrap();
@@ -892,6 +893,7 @@ fn las_extra_bytes_read_kept_and_added() {
         segment: Some(&segment),
         normal: Some(&normal),
         displacement: Some(&disp),
+        ..Default::default()
     };
     for ext in ["las", "laz"] {
         let out = dir.path().join(format!("out.{ext}"));

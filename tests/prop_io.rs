@@ -397,7 +397,7 @@ proptest! {
         let seg: Vec<u64> = rows.iter().map(|r| r.2).collect();
         let normals: Vec<Vec3> = rows.iter().map(|r| r.3.map(f64::from)).collect();
         let disp: Vec<f64> = rows.iter().map(|r| r.1 * 0.5).collect();
-        let extras = ExtraFields { segment: Some(&seg), normal: Some(&normals), displacement: Some(&disp) };
+        let extras = ExtraFields { segment: Some(&seg), normal: Some(&normals), displacement: Some(&disp), ..Default::default() };
         for name in ["a.xyz", "b.txt"] {
             let path = dir.path().join(name);
             io::write(&path, &set, &positions, &extras).unwrap();

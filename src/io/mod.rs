@@ -92,6 +92,16 @@ pub fn point_count_estimate(path: &Path) -> Result<u64> {
     }
 }
 
+/// What LiDAR selection rules read of a point: its ASPRS class, its return
+/// number and the number of returns of its pulse, and the withheld flag.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PointClass {
+    pub class: u8,
+    pub return_number: u8,
+    pub number_of_returns: u8,
+    pub withheld: bool,
+}
+
 /// A point-cloud file format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
@@ -374,6 +384,10 @@ pub struct ExtraFields<'a> {
     pub normal: Option<&'a [[f64; 3]]>,
     /// Written as `displacement` (`double`).
     pub displacement: Option<&'a [f64]>,
+    /// Written as `classification`: the file's own field where it has one
+    /// (LAS always; a PLY `classification` property), else a new `uchar`
+    /// property / column. For noise flags.
+    pub classification: Option<&'a [u8]>,
 }
 
 impl<'a> ExtraFields<'a> {
@@ -400,6 +414,11 @@ impl<'a> ExtraFields<'a> {
                 let v: Vec<f32> = nrm.iter().map(|p| p[a] as f32).collect();
                 cols.push((name.to_string(), Col::Owned(ColumnData::F32(v))));
             }
+        }
+        // Before displacement: a streamed write computes that one last.
+        if let Some(c) = self.classification {
+            check("extras.classification", c.len())?;
+            cols.push(("classification".to_string(), Col::Borrowed(ColView::U8(c))));
         }
         if let Some(d) = self.displacement {
             check("extras.displacement", d.len())?;

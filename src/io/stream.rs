@@ -35,6 +35,8 @@ pub struct StreamFields<'a> {
     pub normal: Option<&'a [[f64; 3]]>,
     /// Write `displacement`: the distance from the input position to the new one.
     pub displacement: bool,
+    /// Written as `classification` (as [`crate::io::ExtraFields::classification`]).
+    pub classification: Option<&'a [u8]>,
 }
 
 /// Where a streamed LAS/LAZ write takes the input's point records from.
@@ -69,6 +71,7 @@ fn chunk_fields<'a>(
         segment: fields.segment.map(|s| &s[rows.clone()]),
         normal: fields.normal.map(|s| &s[rows.clone()]),
         displacement,
+        classification: fields.classification.map(|s| &s[rows.clone()]),
     };
     Ok(NewFields::split(extras.columns(rows.len())?, is_native))
 }
@@ -85,6 +88,7 @@ fn shape_fields<'a>(
             segment: fields.segment.map(|_| &[][..]),
             normal: fields.normal.map(|_| &[][..]),
             displacement: fields.displacement,
+            classification: fields.classification.map(|_| &[][..]),
         },
         0..0,
         disp,
@@ -143,6 +147,12 @@ impl<'a> ChunkFields<'a> for Fields<'a> {
         if let Some(s) = self.fields.normal.filter(|s| s.len() < rows.end) {
             return Err(Error::InvalidParameter {
                 name: "extras.normal",
+                what: format!("{} values, point {} asked", s.len(), rows.end),
+            });
+        }
+        if let Some(s) = self.fields.classification.filter(|s| s.len() < rows.end) {
+            return Err(Error::InvalidParameter {
+                name: "extras.classification",
                 what: format!("{} values, point {} asked", s.len(), rows.end),
             });
         }
@@ -209,6 +219,9 @@ fn check_lengths(n: u64, positions: usize, fields: &StreamFields<'_>) -> Result<
     }
     if let Some(s) = fields.normal.filter(|s| s.len() as u64 != n) {
         return Err(bad("extras.normal", s.len()));
+    }
+    if let Some(s) = fields.classification.filter(|s| s.len() as u64 != n) {
+        return Err(bad("extras.classification", s.len()));
     }
     Ok(())
 }
@@ -502,6 +515,8 @@ mod tests {
             seg[n - 2] = u64::MAX;
         }
         let nrm: Vec<[f64; 3]> = (0..n).map(|i| [0.0, (i as f64).sin(), 1.0]).collect();
+        // Noise flags: the LAS field is replaced, PLY and XYZ get a column.
+        let cls: Vec<u8> = (0..n).map(|i| if i % 5 == 0 { 7 } else { 2 }).collect();
         let disp: Vec<f64> = set
             .positions()
             .iter()
@@ -515,6 +530,7 @@ mod tests {
                     segment: Some(&seg),
                     normal: Some(&nrm),
                     displacement: Some(&disp),
+                    classification: Some(&cls),
                 }
             } else {
                 ExtraFields::default()
@@ -528,6 +544,7 @@ mod tests {
                     segment: Some(&seg),
                     normal: Some(&nrm),
                     displacement: true,
+                    classification: Some(&cls),
                 }
             } else {
                 StreamFields::default()
@@ -604,8 +621,8 @@ mod tests {
         let seg: Vec<u64> = (0..300).collect();
         let fields = StreamFields {
             segment: Some(&seg),
-            normal: None,
             displacement: true,
+            ..Default::default()
         };
         let a = d.join("a.laz");
         let b = d.join("b.laz");

@@ -14,6 +14,7 @@
 //! prints nothing: the terminal belongs to the caller.
 
 pub mod report;
+pub mod select;
 pub mod source;
 pub mod write;
 
@@ -153,6 +154,8 @@ pub struct Results<'a> {
     pub positions: &'a [Vec3],
     pub normals: &'a [Vec3],
     pub labels: Option<&'a [u64]>,
+    /// The classes to write (noise flags), when asked for.
+    pub classification: Option<&'a [u8]>,
 }
 
 /// Runs a job: read, denoise (in memory or in tiles), write.
@@ -182,6 +185,7 @@ fn run_in_memory(job: &Job, progress: &dyn Progress) -> Result<Report> {
         positions: &out.positions,
         normals: &out.normals,
         labels: out.labels.as_deref(),
+        classification: None,
     };
     write::in_memory(job, &set, &results)?;
     let mut report = Report::in_memory(job, &out.report);
@@ -201,6 +205,7 @@ fn run_tiled(job: &Job, progress: &dyn Progress) -> Result<Report> {
         positions: outcome.positions.as_slice(),
         normals: outcome.normals.as_slice(),
         labels: outcome.labels.as_ref().map(|l| l.as_slice()),
+        classification: None,
     };
     let cache_bytes = input.cache_bytes();
     let written_by = write::tiled(job, input, &results)?;

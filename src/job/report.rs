@@ -120,7 +120,7 @@ impl Report {
         let r = &o.report;
         let mut out = Report::new(job, "tiled", written_by, o.settings.clone());
         out.points = r.points;
-        out.non_finite = r.points - r.finite;
+        out.non_finite = r.points - r.taking_part;
         out.passes = r
             .bandwidths
             .iter()

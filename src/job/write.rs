@@ -37,6 +37,7 @@ pub(super) fn in_memory(job: &Job, set: &PointSet, results: &Results<'_>) -> Res
         segment: results.labels.filter(|_| job.fields.segment),
         normal: job.fields.normal.then_some(results.normals),
         displacement: displacement.as_deref(),
+        classification: results.classification,
     };
     io::write(&job.output, set, results.positions, &extras)
 }
@@ -56,6 +57,7 @@ pub(super) fn tiled(job: &Job, input: FileSource, results: &Results<'_>) -> Resu
             segment: results.labels.filter(|_| job.fields.segment),
             normal: job.fields.normal.then_some(results.normals),
             displacement: job.fields.displacement,
+            classification: results.classification,
         };
         let cached = match &input {
             FileSource::Laz { laz, .. } => Some(laz.path.clone()),

@@ -6,7 +6,7 @@
 //! so local coordinates are bit-identical) and the grid cells that tiles are
 //! made of.
 
-use super::source::PointSource;
+use super::source::Input;
 use crate::core::geom::{self, Vec3};
 use crate::core::Aabb;
 use crate::Result;
@@ -82,8 +82,8 @@ impl DensityGrid {
 pub struct Scan {
     /// All points, finite or not.
     pub points: u64,
-    /// Points with three finite coordinates.
-    pub finite: u64,
+    /// Points that take part: finite and selected.
+    pub taking_part: u64,
     /// Lower corner of the finite points' bounds: the local origin.
     pub origin: Vec3,
     /// Upper corner of the finite points' bounds in local coordinates.
@@ -99,15 +99,16 @@ pub fn finite(p: &Vec3) -> bool {
 }
 
 impl Scan {
-    /// Two passes over `source`: bounds, then the grid. `None` when the
-    /// source has no finite point.
-    pub fn run(source: &dyn PointSource) -> Result<Option<Scan>> {
+    /// Two passes over `source`: bounds, then the grid, of the points that
+    /// take part. `None` when none does.
+    pub fn run(source: Input<'_>) -> Result<Option<Scan>> {
         let t = std::time::Instant::now();
         let mut points = 0u64;
         let mut bounds: Option<Aabb> = None;
-        source.for_each_chunk(&mut |start, chunk| {
+        source.for_each_chunk(&mut |start, chunk, takes| {
             points = points.max(start + chunk.len() as u64);
-            if let Some(b) = Aabb::of(chunk.iter().copied()) {
+            let taking = chunk.iter().zip(takes).filter(|(_, &t)| t).map(|(p, _)| *p);
+            if let Some(b) = Aabb::of(taking) {
                 bounds = Some(match bounds {
                     None => b,
                     Some(a) => Aabb {
@@ -128,8 +129,8 @@ impl Scan {
         let mut grid = DensityGrid::new(geom::sub(bounds.max, origin));
         // Local maxima from the points themselves (not bounds.max - origin),
         // so that every comparison later sees the same numbers.
-        source.for_each_chunk(&mut |_, chunk| {
-            for p in chunk.iter().filter(|p| finite(p)) {
+        source.for_each_chunk(&mut |_, chunk, takes| {
+            for (p, _) in chunk.iter().zip(takes).filter(|(_, &t)| t) {
                 let l = geom::sub(*p, origin);
                 for a in 0..3 {
                     local_max[a] = local_max[a].max(l[a]);
@@ -142,7 +143,7 @@ impl Scan {
         })?;
         Ok(Some(Scan {
             points,
-            finite: finite_count,
+            taking_part: finite_count,
             origin,
             local_max,
             grid,

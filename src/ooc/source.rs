@@ -1,5 +1,6 @@
 //! Where the points come from: anything that can hand out its positions in
-//! order, chunk by chunk, as many times as the pipeline needs (scan, bin).
+//! order, chunk by chunk, as many times as the pipeline needs (scan, bin,
+//! finalize), and which of them take part ([`Input`]).
 
 use crate::core::geom::Vec3;
 use crate::Result;
@@ -31,5 +32,52 @@ impl PointSource for Slice<'_> {
             f((c * CHUNK) as u64, chunk)?;
         }
         Ok(())
+    }
+}
+
+/// The engine's input: a source and which of its points take part — the
+/// finite ones, of those selected (`None`: all selected). A point that
+/// takes no part keeps its position and is in no neighbourhood, as in
+/// [`crate::core::denoise_selected`].
+#[derive(Clone, Copy)]
+pub struct Input<'a> {
+    pub points: &'a dyn PointSource,
+    pub selected: Option<&'a [bool]>,
+}
+
+impl<'a> Input<'a> {
+    /// Every point of `points` selected.
+    pub fn all(points: &'a dyn PointSource) -> Input<'a> {
+        Input {
+            points,
+            selected: None,
+        }
+    }
+
+    /// Number of points (taking part or not).
+    pub fn len(&self) -> u64 {
+        self.points.len()
+    }
+
+    /// Whether there are no points.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Calls `f(start, positions, takes_part)` for consecutive chunks, in
+    /// point order; `takes_part[j]` says whether `positions[j]` does.
+    pub fn for_each_chunk(
+        &self,
+        f: &mut dyn FnMut(u64, &[Vec3], &[bool]) -> Result<()>,
+    ) -> Result<()> {
+        let mut takes = Vec::with_capacity(CHUNK);
+        self.points.for_each_chunk(&mut |start, chunk| {
+            takes.clear();
+            let s = start as usize;
+            takes.extend(chunk.iter().enumerate().map(|(j, p)| {
+                p.iter().all(|v| v.is_finite()) && self.selected.is_none_or(|m| m[s + j])
+            }));
+            f(start, chunk, &takes)
+        })
     }
 }

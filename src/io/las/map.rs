@@ -34,6 +34,8 @@ pub struct LasMap {
     map: Mmap,
     offset: usize,
     record_len: usize,
+    /// Point data record format (0–10).
+    format: u8,
     n: u64,
     transforms: Vector<Transform>,
 }
@@ -79,6 +81,7 @@ impl LasMap {
             map,
             offset,
             record_len,
+            format: raw.point_data_record_format & 0x3F,
             n,
             transforms: Vector {
                 x: Transform {
@@ -127,6 +130,30 @@ impl LasMap {
 }
 
 impl LasMap {
+    /// Calls `f(start, records)` for consecutive chunks of `chunk` records,
+    /// in order, releasing the mapped pages behind.
+    fn for_each_record_chunk(
+        &self,
+        chunk: usize,
+        f: &mut dyn FnMut(u64, &[u8]) -> Result<()>,
+    ) -> Result<()> {
+        let mut released = self.offset;
+        let mut start = 0u64;
+        while start < self.n {
+            let m = (chunk as u64).min(self.n - start) as usize;
+            let from = self.offset + start as usize * self.record_len;
+            let to = from + m * self.record_len;
+            f(start, &self.map[from..to])?;
+            start += m as u64;
+            if to - released >= RELEASE_BYTES {
+                self.release(released, to);
+                released = to;
+            }
+        }
+        self.release(released, self.map.len());
+        Ok(())
+    }
+
     /// Calls `f(start, positions)` for consecutive chunks of `chunk`
     /// points, in order.
     pub fn for_each_position_chunk(
@@ -135,23 +162,24 @@ impl LasMap {
         f: &mut IndexedPositionSink<'_>,
     ) -> Result<()> {
         let mut buf = Vec::with_capacity(chunk);
-        let mut released = self.offset;
-        let mut start = 0u64;
-        while start < self.n {
-            let m = (chunk as u64).min(self.n - start) as usize;
-            let from = self.offset + start as usize * self.record_len;
-            let bytes = &self.map[from..from + m * self.record_len];
+        self.for_each_record_chunk(chunk, &mut |start, bytes| {
             positions_of(bytes, self.record_len, &self.transforms, &mut buf);
-            f(start, &buf)?;
-            start += m as u64;
-            let to = from + m * self.record_len;
-            if to - released >= RELEASE_BYTES {
-                self.release(released, to);
-                released = to;
-            }
-        }
-        self.release(released, self.map.len());
-        Ok(())
+            f(start, &buf)
+        })
+    }
+
+    /// Calls `f(start, classes)` for consecutive chunks of `chunk` points:
+    /// what the selection rules read ([`crate::io::PointClass`]).
+    pub fn for_each_class_chunk(
+        &self,
+        chunk: usize,
+        f: &mut dyn FnMut(u64, &[crate::io::PointClass]) -> Result<()>,
+    ) -> Result<()> {
+        let mut buf = Vec::with_capacity(chunk);
+        self.for_each_record_chunk(chunk, &mut |start, bytes| {
+            super::classes::record_classes(self.format, self.record_len, bytes, &mut buf);
+            f(start, &buf)
+        })
     }
 }
 

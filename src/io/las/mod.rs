@@ -43,7 +43,8 @@
 //! silent only for a thread inside the decode and passes every other panic
 //! to the previous hook (safe with concurrent users, e.g. parallel tests).
 //!
-//! One concern a file: [`header`] (the raw header, offset reads, the
+//! One concern a file: [`classes`] (class, returns and withheld of a
+//! record), [`header`] (the raw header, offset reads, the
 //! crate's errors), [`validate`] (the checks before the crates see a
 //! file), [`fields`] (standard fields per point format, extra-bytes
 //! descriptors), [`data`] ([`LasData`]: a file read whole), [`coords`]
@@ -52,6 +53,7 @@
 //! same-format and cross-format writes), [`map`] ([`LasMap`]: uncompressed
 //! LAS memory-mapped, and [`write_patched`]).
 
+mod classes;
 mod coords;
 mod data;
 mod fields;
@@ -61,6 +63,7 @@ mod read;
 mod validate;
 mod write;
 
+pub(crate) use classes::{record_class, record_classes};
 pub(crate) use coords::record_positions;
 pub(crate) use data::LasData;
 pub(crate) use fields::header_has_field;

@@ -9,8 +9,8 @@
 //! ([`super::tiles`], [`super::halo`]).
 
 use super::super::plan::Plan;
-use super::super::scan::{finite, Scan};
-use super::super::source::PointSource;
+use super::super::scan::Scan;
+use super::super::source::Input;
 use super::super::spill::{codec, Blocks, TempDir};
 use super::budget;
 use crate::core::geom::{self, Vec3};
@@ -91,10 +91,10 @@ impl BinCache {
 }
 
 impl Bins {
-    /// Bin: every finite point of `source` to its bin of `plan`, in buffers
+    /// Bin: every point of `source` that takes part to its bin of `plan`, in buffers
     /// flushed as blocks (to `temp`, else kept in memory).
     pub fn write(
-        source: &dyn PointSource,
+        source: Input<'_>,
         scan: &Scan,
         plan: &Plan,
         temp: Option<&TempDir>,
@@ -107,9 +107,9 @@ impl Bins {
         let mut bounds: Vec<Option<Aabb>> = vec![None; nt];
         let mut counts = vec![0u64; nt];
         let origin = scan.origin;
-        source.for_each_chunk(&mut |start, chunk| {
+        source.for_each_chunk(&mut |start, chunk, takes| {
             for (j, p) in chunk.iter().enumerate() {
-                if !finite(p) {
+                if !takes[j] {
                     continue;
                 }
                 let l = geom::sub(*p, origin);

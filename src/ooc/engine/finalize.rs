@@ -1,10 +1,9 @@
-//! Finalize: the positions back in global coordinates and the non-finite
-//! input points as they were (label `u64::MAX`), as the in-memory path
-//! leaves them; and the whole result for a source without a finite point,
-//! the core's early return.
+//! Finalize: the positions back in global coordinates and the points that
+//! took no part (non-finite or not selected) as they were (label
+//! `u64::MAX`), as the in-memory path leaves them; and the whole result for
+//! a source of which no point takes part, the core's early return.
 
-use super::super::scan::finite;
-use super::super::source::PointSource;
+use super::super::source::Input;
 use super::super::spill::TempDir;
 use super::super::store::Store;
 use super::arrays::Results;
@@ -13,15 +12,15 @@ use crate::core::geom::{self, Vec3};
 use crate::core::{Method, Params, Settings};
 use crate::Result;
 
-/// One pass over the source: each finite point's output moved from local
-/// to global coordinates (`origin` added), each non-finite one copied.
-pub(super) fn finalize(source: &dyn PointSource, origin: Vec3, out: &mut Results) -> Result<()> {
+/// One pass over the source: the output of each point taking part moved
+/// from local to global coordinates (`origin` added), each other one copied.
+pub(super) fn finalize(source: Input<'_>, origin: Vec3, out: &mut Results) -> Result<()> {
     let pos = out.positions.as_mut_slice();
     let mut ls = out.labels.as_mut().map(|l| l.as_mut_slice());
-    source.for_each_chunk(&mut |start, chunk| {
+    source.for_each_chunk(&mut |start, chunk, takes| {
         let s = start as usize;
         for (j, p) in chunk.iter().enumerate() {
-            if finite(p) {
+            if takes[j] {
                 pos[s + j] = geom::add(pos[s + j], origin);
             } else {
                 pos[s + j] = *p;
@@ -34,9 +33,10 @@ pub(super) fn finalize(source: &dyn PointSource, origin: Vec3, out: &mut Results
     })
 }
 
-/// The result for a source without a finite point: the core's early return.
-pub(super) fn all_non_finite(
-    source: &dyn PointSource,
+/// The result for a source of which no point takes part: the core's early
+/// return.
+pub(super) fn none_taking_part(
+    source: Input<'_>,
     params: &Params,
     temp: Option<TempDir>,
 ) -> Result<Outcome> {
@@ -44,7 +44,7 @@ pub(super) fn all_non_finite(
     let mut positions = Store::<Vec3>::anon(n)?;
     {
         let out = positions.as_mut_slice();
-        source.for_each_chunk(&mut |start, chunk| {
+        source.for_each_chunk(&mut |start, chunk, _| {
             out[start as usize..start as usize + chunk.len()].copy_from_slice(chunk);
             Ok(())
         })?;

@@ -58,7 +58,8 @@
 //! - [`arrays`]: the per-point arrays (positions, ranges, normals, labels);
 //! - [`sweep`]: one sweep per pass;
 //! - [`labels`]: the cross-tile label merge (a union-find over labels);
-//! - [`finalize`]: global coordinates, non-finite points as they were;
+//! - [`finalize`]: global coordinates, the points that took no part as
+//!   they were;
 //! - [`report`]: the report, resident-memory samples;
 //! - [`prefetch`]: load the next item while consuming this one.
 
@@ -81,7 +82,7 @@ pub use report::{rss, OocReport, RssSampler};
 
 use super::plan::Plan;
 use super::scan::Scan;
-use super::source::PointSource;
+use super::source::{Input, PointSource};
 use super::spill::TempDir;
 use super::store::Store;
 use crate::core::geom::{self, Vec3};
@@ -128,11 +129,11 @@ impl Default for Options {
 pub struct Outcome {
     pub settings: Settings,
     pub report: OocReport,
-    /// New positions (non-finite inputs as they were).
+    /// New positions (the points that took no part as they were).
     pub positions: Store<Vec3>,
-    /// Output normals (zero for non-finite inputs).
+    /// Output normals (zero for the points that took no part).
     pub normals: Store<Vec3>,
-    /// Segment labels (`u64::MAX` for non-finite inputs), for the mean-shift
+    /// Segment labels (`u64::MAX` for the points that took no part), for the mean-shift
     /// method with at least one pass.
     pub labels: Option<Store<u64>>,
     /// The temp directory, alive as long as the file-backed arrays are.
@@ -161,9 +162,19 @@ struct Engine<'a> {
     bin_spacing: Vec<f64>,
 }
 
-/// Runs the tiled engine on `source`.
+/// Runs the tiled engine on every point of `source`.
 pub fn run(
     source: &dyn PointSource,
+    params: &Params,
+    options: &Options,
+    progress: &dyn Progress,
+) -> Result<Outcome> {
+    run_selected(Input::all(source), params, options, progress)
+}
+
+/// Runs the tiled engine on the points of `source` that take part.
+pub fn run_selected(
+    source: Input<'_>,
     params: &Params,
     options: &Options,
     progress: &dyn Progress,
@@ -175,11 +186,11 @@ pub fn run(
         None => None,
     };
     let Some(scan) = Scan::run(source)? else {
-        return finalize::all_non_finite(source, params, temp);
+        return finalize::none_taking_part(source, params, temp);
     };
     let report = OocReport {
         points: source.len(),
-        finite: scan.finite,
+        taking_part: scan.taking_part,
         grid_dims: scan.grid.dims,
         grid_cell: scan.grid.cell,
         seconds_scan: t.elapsed().as_secs_f64(),
@@ -200,11 +211,11 @@ pub fn run(
 impl<'a> Engine<'a> {
     /// The bin stage: the bin plan, cut before k is known (it may come from
     /// the noise estimate over the bins) for the largest automatic k, and
-    /// every finite point to its bin. The processing tiles are cut again
+    /// every point taking part to its bin. The processing tiles are cut again
     /// once k is known ([`Engine::plan_tiles`]), each reading the bins it
     /// overlaps.
     fn bin(
-        source: &dyn PointSource,
+        source: Input<'_>,
         params: &'a Params,
         options: &'a Options,
         scan: Scan,
@@ -235,7 +246,7 @@ impl<'a> Engine<'a> {
     }
 
     /// The stages after binning, in order.
-    fn run(mut self, source: &dyn PointSource, progress: &dyn Progress) -> Result<Outcome> {
+    fn run(mut self, source: Input<'_>, progress: &dyn Progress) -> Result<Outcome> {
         let t = Instant::now();
         let settings = self.resolve()?;
         self.report.seconds_noise = t.elapsed().as_secs_f64();
@@ -280,7 +291,8 @@ impl<'a> Engine<'a> {
         self.report.fallback_regions = s.fallback_regions;
         self.report.loaded_points = s.loaded_points;
         self.report.regions = regions.states.keys();
-        self.report.halo_overhead = s.loaded_points as f64 / self.scan.finite.max(1) as f64 - 1.0;
+        self.report.halo_overhead =
+            s.loaded_points as f64 / self.scan.taking_part.max(1) as f64 - 1.0;
         self.report.seconds_regions = t.elapsed().as_secs_f64();
         self.sample_memory();
     }
@@ -290,9 +302,9 @@ impl<'a> Engine<'a> {
         self.report.sample_memory(self.temp.as_ref());
     }
 
-    /// The neighbourhood size a cloud of this many finite points allows.
+    /// The neighbourhood size a cloud of this many points taking part allows.
     fn k_eff(&self, k: usize) -> usize {
-        k.min(self.scan.finite.saturating_sub(1) as usize)
+        k.min(self.scan.taking_part.saturating_sub(1) as usize)
     }
 
     /// The diagonal of the cloud's bounds.

@@ -49,7 +49,7 @@ impl Engine<'_> {
         let p = self.params;
         let needs_estimate =
             p.k.is_none() || p.iterations.is_none() || p.clustering == Clustering::Octree;
-        let noise = if needs_estimate && self.scan.finite > 1 {
+        let noise = if needs_estimate && self.scan.taking_part > 1 {
             Some(self.noise_estimate()?)
         } else {
             None
@@ -73,7 +73,7 @@ impl Engine<'_> {
     /// one sweep over the bins per neighbourhood size tried.
     fn noise_estimate(&mut self) -> Result<NoiseEstimate> {
         let stride = noise::sample_stride(self.report.points);
-        let n_finite = self.scan.finite as usize;
+        let n_finite = self.scan.taking_part as usize;
         let mut k = noise::START_K;
         loop {
             self.report.noise_sweeps += 1;

@@ -143,7 +143,7 @@ impl Engine<'_> {
         // Region states are written once and read every sweep, on the
         // critical path: zstd's fast negative level.
         let mut states = Blocks::new(dir, "regions", 0)?.with_level(-3);
-        progress.begin("regions", self.scan.finite);
+        progress.begin("regions", self.scan.taking_part);
         let mut stats = RegionStats::default();
         let mut terms = BandwidthSum::default();
         {

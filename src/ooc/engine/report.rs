@@ -16,7 +16,7 @@ use crate::core::range::Bandwidth;
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct OocReport {
     pub points: u64,
-    pub finite: u64,
+    pub taking_part: u64,
     pub grid_dims: [usize; 3],
     pub grid_cell: f64,
     pub tile_target: u64,

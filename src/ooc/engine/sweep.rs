@@ -195,7 +195,7 @@ impl Engine<'_> {
             self.report.bandwidths.push(sweep.bandwidth);
             progress.begin(
                 &format!("pass {}/{}", pass + 1, iterations),
-                self.scan.finite,
+                self.scan.taking_part,
             );
             let mut writer = pairs.writer();
             terms = sweep.run(&regions.states, arrays, &mut writer, progress)?;
