@@ -60,7 +60,7 @@ use geom::Vec3;
 use meanshift::{MeanShift, Mode};
 use neighbors::{KnnGraph, NeighborIndex};
 use noise::NoiseEstimate;
-pub use params::{Clustering, Kernel, Method, Params};
+pub use params::{Cap, Clustering, Kernel, Method, Params};
 use range::{Bandwidth, BandwidthSum, Range};
 use rayon::prelude::*;
 use serde::Serialize;

@@ -47,6 +47,59 @@ pub enum Clustering {
     Octree,
 }
 
+/// The largest distance a point may move ([`Params::max_displacement`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Cap {
+    /// A multiple of the estimated noise σ.
+    Sigma(f64),
+    /// A length, in the cloud's unit (metres for LiDAR).
+    Length(f64),
+    /// No cap.
+    None,
+}
+
+impl Cap {
+    /// The default: 6 σ. Measured on the fandisk cases (σ = 0.2, 0.5 and
+    /// 1 % of the diagonal) no surface point moves more than 5.2 σ, so no
+    /// mesh result changes; on the LiDAR scene (σ = 5 cm) 6 points in
+    /// 100 000 move more than 6 σ without a cap, each of them an outlier or
+    /// beside one.
+    pub const DEFAULT: Cap = Cap::Sigma(6.0);
+
+    /// Parses `0.3` or `0.3m` (a length), `6sigma` or `6σ` (a multiple of
+    /// σ), or `none`.
+    pub fn parse(s: &str) -> std::result::Result<Cap, String> {
+        let t = s.trim().to_ascii_lowercase();
+        if t == "none" || t == "off" {
+            return Ok(Cap::None);
+        }
+        let (num, sigma) = if let Some(n) = t.strip_suffix("sigma").or_else(|| t.strip_suffix('σ'))
+        {
+            (n, true)
+        } else {
+            (t.strip_suffix('m').unwrap_or(&t), false)
+        };
+        let v: f64 = num
+            .trim()
+            .parse()
+            .map_err(|_| format!("{s:?} is not a distance (examples: 0.3, 0.3m, 6sigma, none)"))?;
+        if !(v.is_finite() && v > 0.0) {
+            return Err(format!("{s:?}: the distance must be positive"));
+        }
+        Ok(if sigma { Cap::Sigma(v) } else { Cap::Length(v) })
+    }
+
+    /// The cap as a length, at noise `sigma`; infinite for none.
+    pub fn length(&self, sigma: f64) -> f64 {
+        match *self {
+            Cap::Sigma(m) => m * sigma,
+            Cap::Length(l) => l,
+            Cap::None => f64::INFINITY,
+        }
+    }
+}
+
 /// Everything that steers one run. `None` means "choose automatically".
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Params {
@@ -85,6 +138,14 @@ pub struct Params {
     /// the labels are an output only (a union-find over every edge: 4 % of
     /// a pass at k = 12), so a caller that does not write them can skip them.
     pub segment_labels: bool,
+    /// No point moves farther than this; a point the filter would move
+    /// farther, or that lies farther off the surface its neighbours form,
+    /// is an outlier and stays where it is (see [`super::surface`]).
+    pub max_displacement: Cap,
+    /// A point whose neighbourhood spreads more than this many noise σ off
+    /// a surface lies in a volume and is not moved; `None`: every point is
+    /// taken for a surface sample.
+    pub volume_threshold: Option<f64>,
 }
 
 impl Default for Params {
@@ -104,6 +165,8 @@ impl Default for Params {
             sigma_offset: 1.5,
             sigma_curvature: 2.0,
             segment_labels: true,
+            max_displacement: Cap::DEFAULT,
+            volume_threshold: Some(3.0),
         }
     }
 }
@@ -135,6 +198,14 @@ impl Params {
             ("sigma-offset", Some(self.sigma_offset)),
             ("sigma-curvature", Some(self.sigma_curvature)),
             ("shift-epsilon", Some(self.shift_epsilon)),
+            ("volume-threshold", self.volume_threshold),
+            (
+                "max-displacement",
+                match self.max_displacement {
+                    Cap::Sigma(v) | Cap::Length(v) => Some(v),
+                    Cap::None => None,
+                },
+            ),
         ];
         for (name, v) in positive {
             if let Some(v) = v {

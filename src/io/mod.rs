@@ -102,6 +102,77 @@ pub struct PointClass {
     pub withheld: bool,
 }
 
+impl PointClass {
+    /// A single return of class `c` (a PLY class value; out of 0–255:
+    /// 255, never selected by a class list of ASPRS codes).
+    fn of_class(c: f64) -> PointClass {
+        PointClass {
+            class: if (0.0..=255.0).contains(&c) {
+                c as u8
+            } else {
+                255
+            },
+            return_number: 1,
+            number_of_returns: 1,
+            withheld: false,
+        }
+    }
+}
+
+/// The class fields of every point of a set read in memory, as the tiled
+/// path streams them from the file ([`for_each_class_chunk`]): LAS/LAZ
+/// class, returns and withheld flag; a PLY class property
+/// ([`ply::CLASS_PROPERTIES`]) as the class; `None` for XYZ and PLY files
+/// without one.
+pub fn classes_of(set: &PointSet) -> Option<Vec<PointClass>> {
+    let n = set.len();
+    let column = |name: &str| set.scalar(name).filter(|v| v.len() == n);
+    match set.source_format()? {
+        Format::Las | Format::Laz => {
+            let class = column("classification")?;
+            let r = column("return_number")?;
+            let nr = column("number_of_returns")?;
+            let w = column("withheld")?;
+            Some(
+                (0..n)
+                    .map(|i| PointClass {
+                        class: class[i] as u8,
+                        return_number: r[i] as u8,
+                        number_of_returns: nr[i] as u8,
+                        withheld: w[i] != 0.0,
+                    })
+                    .collect(),
+            )
+        }
+        Format::Ply => {
+            let class = ply::CLASS_PROPERTIES.iter().find_map(|p| column(p))?;
+            Some(class.iter().map(|&c| PointClass::of_class(c)).collect())
+        }
+        Format::Xyz => None,
+    }
+}
+
+/// Streams the class fields of a PLY file's points (its class property
+/// as the class) in chunks: `f(start, classes)`. `Ok(false)` when it has
+/// none. LAS and LAZ inputs stream theirs from their records.
+pub fn for_each_ply_class_chunk(
+    path: &Path,
+    f: &mut dyn FnMut(u64, &[PointClass]) -> Result<()>,
+) -> Result<bool> {
+    let mut buf = Vec::new();
+    let found = ply::for_each_property_chunk(
+        path,
+        &ply::CLASS_PROPERTIES,
+        stream::CHUNK,
+        &mut |start, v| {
+            buf.clear();
+            buf.extend(v.iter().map(|&c| PointClass::of_class(c)));
+            f(start, &buf)
+        },
+    )?;
+    Ok(found.is_some())
+}
+
 /// A point-cloud file format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {

@@ -65,6 +65,12 @@ pub struct Job {
     /// The output; its extension chooses the format.
     pub output: PathBuf,
     pub params: Params,
+    /// Which points are denoised (LiDAR classes and returns).
+    pub select: select::Selection,
+    /// Give outliers this class in the output.
+    pub noise_class: Option<u8>,
+    /// Move nothing; only classify (with `noise_class`).
+    pub classify_only: bool,
     pub fields: NewFields,
     /// Bytes the program's own (anonymous) memory may use.
     pub memory: u64,
@@ -80,6 +86,9 @@ impl Job {
             input: input.into(),
             output: output.into(),
             params: Params::default(),
+            select: select::Selection::default(),
+            noise_class: None,
+            classify_only: false,
             fields: NewFields::default(),
             memory: 1 << 30,
             tiling: Tiling::Auto,

@@ -71,6 +71,25 @@ impl FileSource {
         }
     }
 
+    /// Streams the class fields of every point, in order: `f(start,
+    /// classes)`. `Ok(false)` when the input has none (XYZ, or a PLY
+    /// without a class property): the same rule as [`crate::io::classes_of`].
+    pub fn for_each_class_chunk(
+        &self,
+        path: &Path,
+        f: &mut dyn FnMut(u64, &[crate::io::PointClass]) -> Result<()>,
+    ) -> Result<bool> {
+        match self {
+            FileSource::Las(map) => map.for_each_class_chunk(CHUNK, f).map(|()| true),
+            FileSource::Laz { laz, .. } => laz.for_each_class_chunk(f).map(|()| true),
+            FileSource::Ply(_) => crate::io::for_each_ply_class_chunk(path, f),
+            FileSource::Text { .. } => match Format::from_path(path)? {
+                Format::Ply => crate::io::for_each_ply_class_chunk(path, f),
+                _ => Ok(false),
+            },
+        }
+    }
+
     /// Bytes the decoded input takes in the temp directory.
     pub fn cache_bytes(&self) -> u64 {
         match self {
@@ -238,6 +257,25 @@ impl CachedLaz {
                 };
             }
         }
+    }
+}
+
+impl CachedLaz {
+    /// The class fields of the decoded records, in chunks.
+    fn for_each_class_chunk(
+        &self,
+        f: &mut dyn FnMut(u64, &[crate::io::PointClass]) -> Result<()>,
+    ) -> Result<()> {
+        let Some(m) = &self.map else { return Ok(()) };
+        let format = self.header.point_format().to_u8().unwrap_or(0);
+        let step = CHUNK * self.record_len;
+        let mut buf = Vec::with_capacity(CHUNK);
+        for (c, recs) in m.chunks(step).enumerate() {
+            crate::io::las::record_classes(format, self.record_len, recs, &mut buf);
+            f((c * CHUNK) as u64, &buf)?;
+        }
+        self.release(0, usize::MAX);
+        Ok(())
     }
 }
 

@@ -36,13 +36,14 @@ impl PointSource for Slice<'_> {
 }
 
 /// The engine's input: a source and which of its points take part — the
-/// finite ones, of those selected (`None`: all selected). A point that
-/// takes no part keeps its position and is in no neighbourhood, as in
-/// [`crate::core::denoise_selected`].
+/// finite ones, of those selected (`selected[i] != 0`; `None`: all
+/// selected). A point that takes no part keeps its position and is in no
+/// neighbourhood, as in [`crate::core::denoise_selected`]. (Bytes, not
+/// `bool`s: the mask of a large input is a file-backed map.)
 #[derive(Clone, Copy)]
 pub struct Input<'a> {
     pub points: &'a dyn PointSource,
-    pub selected: Option<&'a [bool]>,
+    pub selected: Option<&'a [u8]>,
 }
 
 impl<'a> Input<'a> {
@@ -75,7 +76,7 @@ impl<'a> Input<'a> {
             takes.clear();
             let s = start as usize;
             takes.extend(chunk.iter().enumerate().map(|(j, p)| {
-                p.iter().all(|v| v.is_finite()) && self.selected.is_none_or(|m| m[s + j])
+                p.iter().all(|v| v.is_finite()) && self.selected.is_none_or(|m| m[s + j] != 0)
             }));
             f(start, chunk, &takes)
         })

@@ -14,6 +14,7 @@ use std::path::Path;
 /// # Safety
 /// Implementors must be `Copy`, without padding, valid for every bit pattern.
 pub unsafe trait Plain: Copy + Send + Sync + 'static {}
+unsafe impl Plain for u8 {}
 unsafe impl Plain for u64 {}
 unsafe impl Plain for [f64; 3] {}
 unsafe impl Plain for [f64; 4] {}

@@ -3,7 +3,8 @@
 //! (types, ranges), the rest are [`Job::validate`]'s.
 
 use clap::{Args, Parser, Subcommand};
-use msdenoise::core::{Clustering, Kernel, Method, Params};
+use msdenoise::core::{Cap, Clustering, Kernel, Method, Params};
+use msdenoise::job::select::Selection;
 use msdenoise::job::{self, Job, NewFields, Tiling};
 use std::path::PathBuf;
 
@@ -77,6 +78,37 @@ pub struct DenoiseArgs {
     /// Mean-shift convergence threshold, in range-bandwidth units.
     #[arg(long, default_value_t = Params::default().shift_epsilon)]
     pub shift_epsilon: f64,
+    /// Denoise only the points of these ASPRS classes, e.g. 2,6 [default: the surface classes 2,6,9,10,11,17 when the input is classified, else every point]. The others are written unchanged and take no part in any neighbourhood.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "CLASSES",
+        help_heading = "LiDAR"
+    )]
+    pub classes: Option<Vec<u8>>,
+    /// Never denoise these ASPRS classes, e.g. 7,18.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "CLASSES",
+        help_heading = "LiDAR"
+    )]
+    pub ignore_classes: Vec<u8>,
+    /// Which returns are denoised: all, or last (last and single returns only).
+    #[arg(long, value_enum, default_value = "all", help_heading = "LiDAR")]
+    pub returns: Returns,
+    /// The farthest a point may move: a length (0.3, 0.3m), a multiple of the estimated noise σ (6sigma), or none. A point the filter would move farther is an outlier: left where it is (and flagged with --classify-noise).
+    #[arg(long, value_name = "DISTANCE", default_value = "6sigma", value_parser = Cap::parse, help_heading = "LiDAR")]
+    pub max_displacement: Cap,
+    /// A point whose neighbourhood spreads more than this many noise σ off a surface is in a volume (vegetation) and is not moved; off: every point is a surface sample.
+    #[arg(long, value_name = "F", default_value = "3", value_parser = parse_threshold, help_heading = "LiDAR")]
+    pub volume_threshold: Option<f64>,
+    /// Give outliers this class (ASPRS 7, low noise, when no class is given; lidR uses 18).
+    #[arg(long, value_name = "CLASS", num_args = 0..=1, default_missing_value = "7", help_heading = "LiDAR")]
+    pub classify_noise: Option<u8>,
+    /// Move nothing: only classify outliers (implies --classify-noise).
+    #[arg(long, help_heading = "LiDAR")]
+    pub classify_only: bool,
     /// Worker threads [default: all cores].
     #[arg(long)]
     pub threads: Option<usize>,
@@ -110,6 +142,25 @@ pub struct DenoiseArgs {
     pub out_of_core: bool,
 }
 
+/// Which returns of a multi-return pulse are denoised.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Returns {
+    All,
+    /// Last and single returns only.
+    Last,
+}
+
+/// `off` or a positive number.
+fn parse_threshold(s: &str) -> Result<Option<f64>, String> {
+    if s.eq_ignore_ascii_case("off") {
+        return Ok(None);
+    }
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(Some(v)),
+        _ => Err(format!("{s:?} is not a positive number or off")),
+    }
+}
+
 impl DenoiseArgs {
     /// The library's job for these flags.
     pub fn job(&self) -> Job {
@@ -130,8 +181,17 @@ impl DenoiseArgs {
                 sigma_spatial: self.sigma_spatial,
                 sigma_offset: self.sigma_offset,
                 sigma_curvature: self.sigma_curvature,
+                max_displacement: self.max_displacement,
+                volume_threshold: self.volume_threshold,
                 ..Params::default()
             },
+            select: Selection {
+                classes: self.classes.clone(),
+                ignore_classes: self.ignore_classes.clone(),
+                last_returns: self.returns == Returns::Last,
+            },
+            noise_class: self.classify_noise.or(self.classify_only.then_some(7)),
+            classify_only: self.classify_only,
             fields: NewFields {
                 segment: self.write_segment,
                 normal: self.write_normal,

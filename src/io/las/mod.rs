@@ -63,7 +63,7 @@ mod read;
 mod validate;
 mod write;
 
-pub(crate) use classes::{record_class, record_classes};
+pub(crate) use classes::record_classes;
 pub(crate) use coords::record_positions;
 pub(crate) use data::LasData;
 pub(crate) use fields::header_has_field;

@@ -480,3 +480,37 @@ pub(super) fn write_vertices(
     }
     out.write_all(s.as_bytes()).map_err(write_err(path))
 }
+
+/// Streams the vertex property `prop` (an index into the vertex
+/// properties, a scalar) of an ASCII file in chunks: `f(start, values)`.
+pub(super) fn property(
+    path: &Path,
+    prop: usize,
+    chunk: usize,
+    f: &mut dyn FnMut(u64, &[f64]) -> Result<()>,
+) -> Result<()> {
+    /// Hands one column on; the rest is only parsed.
+    struct Column<'f> {
+        prop: usize,
+        f: &'f mut dyn FnMut(u64, &[f64]) -> Result<()>,
+    }
+    impl BodySink for Column<'_> {
+        fn vertices(
+            &mut self,
+            start: usize,
+            _: &mut Vec<[f64; 3]>,
+            cols: &mut Vec<VCol>,
+        ) -> Result<()> {
+            match cols.get(self.prop) {
+                Some(VCol::Scalar(c)) => (self.f)(start as u64, &c.view().to_f64_vec()),
+                _ => Ok(()),
+            }
+        }
+        fn element_text(&mut self, _: usize, _: &str) -> Result<()> {
+            Ok(())
+        }
+    }
+    let (data, header_lines, r) = read_header(path)?;
+    let mut toks = LineTokens::new(r, header_lines);
+    walk(path, &data, &mut toks, true, chunk, &mut Column { prop, f })
+}

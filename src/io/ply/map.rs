@@ -110,4 +110,35 @@ impl PlyMap {
         self.release(released, end);
         Ok(())
     }
+
+    /// Calls `f(start, values)` with the scalar vertex property `prop` (an
+    /// index into the vertex properties) for consecutive chunks of `chunk`
+    /// vertices, in order.
+    pub(crate) fn for_each_property_chunk(
+        &self,
+        prop: usize,
+        chunk: usize,
+        f: &mut dyn FnMut(u64, &[f64]) -> Result<()>,
+    ) -> Result<()> {
+        let n = self.len();
+        let (mut at, end) = self.ranges[self.data.vertex];
+        let mut released = at;
+        let mut positions = Vec::with_capacity(chunk);
+        let mut cols = Vec::new();
+        let mut start = 0;
+        while start < n {
+            let m = chunk.min(n - start);
+            at = self.decode(at, m, &mut positions, Some(&mut cols))?;
+            if let Some(VCol::Scalar(c)) = cols.get(prop) {
+                f(start as u64, &c.view().to_f64_vec())?;
+            }
+            start += m;
+            if at - released >= RELEASE_BYTES {
+                self.release(released, at);
+                released = at;
+            }
+        }
+        self.release(released, end);
+        Ok(())
+    }
 }

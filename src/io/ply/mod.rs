@@ -75,6 +75,44 @@ pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, PlyData)> {
     Ok((positions, data))
 }
 
+/// The names a class property goes by in PLY files (written from LAS by
+/// PDAL and CloudCompare, or by hand), in the order they are looked for.
+pub(crate) const CLASS_PROPERTIES: [&str; 4] = [
+    "classification",
+    "Classification",
+    "class",
+    "scalar_Classification",
+];
+
+/// Streams the first of the scalar vertex properties `names` the file has,
+/// in chunks of `chunk` vertices: `f(start, values)`, from the mapped body
+/// (binary) or the one ASCII walker. `Ok(None)` when it has none of them;
+/// else the property's name.
+pub(crate) fn for_each_property_chunk(
+    path: &Path,
+    names: &[&str],
+    chunk: usize,
+    f: &mut dyn FnMut(u64, &[f64]) -> Result<()>,
+) -> Result<Option<String>> {
+    let (data, _, _) = header::read_header(path)?;
+    let Some((prop, name)) = names.iter().find_map(|n| {
+        data.vprops()
+            .iter()
+            .position(|p| p.name == *n)
+            .map(|i| (i, n))
+    }) else {
+        return Ok(None);
+    };
+    if !matches!(data.vcols.get(prop), Some(header::VCol::Scalar(_))) {
+        return Ok(None);
+    }
+    match PlyMap::open(path)? {
+        Some(map) => map.for_each_property_chunk(prop, chunk, f)?,
+        None => ascii::property(path, prop, chunk, f)?,
+    }
+    Ok(Some(name.to_string()))
+}
+
 /// The vertex count the header declares (the body is not read).
 pub(crate) fn vertex_count(path: &Path) -> Result<u64> {
     let (data, _, _) = header::read_header(path)?;
