@@ -45,6 +45,15 @@ pub enum Error {
     #[error("{0}")]
     Incompatible(String),
 
+    /// Two files that must hold the same points do not (a denoised file
+    /// given with another input).
+    #[error("{path}: {what}")]
+    Mismatch { path: PathBuf, what: String },
+
+    /// A quick-look picture could not be encoded as PNG.
+    #[error("could not encode the picture: {0}")]
+    Picture(String),
+
     /// A parameter is out of its valid range.
     #[error("invalid parameter {name}: {what}")]
     InvalidParameter { name: &'static str, what: String },

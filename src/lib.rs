@@ -13,6 +13,8 @@
 //!   attribute.
 //! - [`job`]: the one driver: file in, file out, in memory or in tiles.
 //! - [`ooc`]: the tiled (out-of-core) engine, bit for bit the in-memory result.
+//! - [`info`]: what `msdenoise info` says about a file, as a value.
+//! - [`look`]: quick-look pictures (top view, cross-section, before/after).
 //! - [`progress`]: the progress trait the library reports through.
 //! - [`cleanup`]: temporary paths removed on interruption.
 //! - [`error`]: typed errors.
@@ -24,8 +26,10 @@
 pub mod cleanup;
 pub mod core;
 pub mod error;
+pub mod info;
 pub mod io;
 pub mod job;
+pub mod look;
 pub mod ooc;
 pub mod progress;
 

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The README's first command: builds msdenoise, makes a noisy fandisk scan
 # (100 000 points, noise 0.5 % of the diagonal) from the mesh that ships in
-# tools/data, denoises it with the defaults, and prints before/after figures.
+# tools/data, denoises it with the defaults, prints before/after figures and
+# draws a quick-look picture of both (look.png).
 #
 #   tools/example.sh [OUT_DIR]        (default: ./example-output)
 set -euo pipefail
@@ -15,4 +16,5 @@ bin=target/release
 "$bin/msdenoise" denoise "$out/fandisk_noisy.ply" -o "$out/fandisk_denoised.ply" \
     --report "$out/report.json" --write-segment
 "$bin/msdenoise-eval" --mesh "$out/fandisk_gt.off" "$out/fandisk_denoised.ply"
-echo "files in $out/: fandisk_noisy.ply, fandisk_denoised.ply (with a 'segment' property), report.json"
+"$bin/msdenoise" look "$out/fandisk_noisy.ply" "$out/fandisk_denoised.ply" -o "$out/look.png"
+echo "files in $out/: fandisk_noisy.ply, fandisk_denoised.ply (with a 'segment' property), report.json, look.png"

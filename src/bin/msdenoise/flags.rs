@@ -25,11 +25,55 @@ pub struct Cli {
 pub enum Command {
     /// Denoise a point cloud: moves each point along its filtered normal.
     Denoise(DenoiseArgs),
-    /// Print format, point count, bounds, estimated spacing and noise.
+    /// Print format, point count, bounds, estimated spacing and noise; for
+    /// LAS/LAZ also the header, CRS and counts by class, return and flag; for
+    /// PLY the properties and their types.
     Info {
         /// Input file (.ply, .xyz, .txt, .las, .laz).
         input: PathBuf,
     },
+    /// Draw a quick-look PNG: top view and cross-section, the denoised file
+    /// beside the input when given.
+    Look(LookArgs),
+}
+
+#[derive(Args)]
+pub struct LookArgs {
+    /// Input file (.ply, .xyz, .txt, .las, .laz).
+    pub input: PathBuf,
+    /// Its denoised file (the same points in the same order).
+    pub denoised: Option<PathBuf>,
+    /// Output picture (.png).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// What colours the points [default: displacement with a denoised file, else height].
+    #[arg(long, value_enum)]
+    pub colour: Option<msdenoise::look::Colouring>,
+    /// Picture width, pixels.
+    #[arg(long, default_value_t = msdenoise::look::Options::default().width)]
+    pub width: u32,
+    /// Picture height, pixels.
+    #[arg(long, default_value_t = msdenoise::look::Options::default().height)]
+    pub height: u32,
+    /// Most points drawn per panel; beyond, a deterministic subsample.
+    #[arg(long, default_value_t = msdenoise::look::Options::default().max_points)]
+    pub max_points: usize,
+    /// Cross-section slab thickness, as a fraction of the shorter horizontal extent [default: 4 point spacings].
+    #[arg(long, value_name = "FRACTION")]
+    pub slab: Option<f64>,
+}
+
+impl LookArgs {
+    /// The library's options.
+    pub fn options(&self) -> msdenoise::look::Options {
+        msdenoise::look::Options {
+            width: self.width,
+            height: self.height,
+            colouring: self.colour,
+            max_points: self.max_points,
+            slab: self.slab,
+        }
+    }
 }
 
 #[derive(Args)]

@@ -5,9 +5,7 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use flags::{Cli, Command, DenoiseArgs};
-use msdenoise::core;
-use msdenoise::io;
+use flags::{Cli, Command, DenoiseArgs, LookArgs};
 use std::path::Path;
 
 mod flags;
@@ -26,6 +24,7 @@ fn main() {
     let result = match cli.command {
         Command::Denoise(args) => denoise(&args),
         Command::Info { input } => info(&input),
+        Command::Look(args) => look(&args),
     };
     if let Err(e) = result {
         // The library's errors already say their cause; print each further
@@ -63,49 +62,17 @@ fn denoise(args: &DenoiseArgs) -> Result<()> {
 }
 
 fn info(input: &Path) -> Result<()> {
-    let set = io::read(input)?;
-    let format = io::Format::from_path(input)?;
-    let mut text = String::new();
-    use std::fmt::Write as _;
-    let _ = writeln!(text, "file:    {}", input.display());
-    let _ = writeln!(text, "format:  {format:?}");
-    let _ = writeln!(text, "points:  {}", set.len());
-    match core::Aabb::of(set.positions().iter().copied()) {
-        Some(b) => {
-            let _ = writeln!(text, "bounds:  min {:?}", b.min);
-            let _ = writeln!(text, "         max {:?}", b.max);
-        }
-        None => {
-            let _ = writeln!(text, "bounds:  (no finite point)");
-        }
-    }
-    let non_finite = set
-        .positions()
-        .iter()
-        .filter(|p| !p.iter().all(|v| v.is_finite()))
-        .count();
-    if non_finite > 0 {
-        let _ = writeln!(text, "non-finite points: {non_finite}");
-    }
-    if let Some(e) = core::estimate_noise(set.positions()) {
-        let _ = writeln!(
-            text,
-            "spacing: {:.6e} (median in-plane spacing, {} samples, k = {})",
-            e.spacing, e.samples, e.k
-        );
-        let _ = writeln!(
-            text,
-            "noise:   {:.6e} ({:.3} × spacing)",
-            e.sigma,
-            e.ratio()
-        );
-        let (k, it) = core::noise::choose_k_and_iterations(&e);
-        let _ = writeln!(text, "auto:    k = {k}, iterations = {it}");
-    }
+    let text = msdenoise::info::describe(input)?.to_string();
     // A reader that went away (`msdenoise info x | head -1`) is not an error.
     use std::io::Write as _;
     match std::io::stdout().lock().write_all(text.as_bytes()) {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
         other => other.context("could not write to standard output"),
     }
+}
+
+fn look(args: &LookArgs) -> Result<()> {
+    let look = msdenoise::look::from_files(&args.input, args.denoised.as_deref(), &args.options())?;
+    look.picture.save_png(&args.output)?;
+    Ok(())
 }
