@@ -424,7 +424,7 @@ fn info_lists_ply_properties_and_classes() {
         line(&out, "vertex_indices").contains("list uchar int"),
         "{out}"
     );
-    assert!(line(&out, "classes (class)").len() > 0);
+    assert!(line(&out, "classes (class)").ends_with(':'), "{out}");
     let counts = |start: &str| -> Vec<u64> {
         line(&out, start)
             .split_whitespace()

@@ -324,7 +324,7 @@ const LEGEND_SEGMENTS: usize = 8;
 /// `2e-5`, `4e-5`).
 pub fn ticks(lo: f64, hi: f64) -> Vec<(f64, String)> {
     let span = hi - lo;
-    if !(span > 0.0) || !span.is_finite() {
+    if !span.is_finite() || span <= 0.0 {
         return vec![(lo, text::number(lo))];
     }
     let e = (span / 5.0).log10().floor() as i32;
