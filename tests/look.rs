@@ -474,3 +474,27 @@ fn look_of_a_denoised_file_with_segments_uses_them() {
         "after top view"
     );
 }
+
+#[test]
+fn info_on_damaged_las_files_is_an_error_naming_the_file() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/regressions");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "las") {
+            continue;
+        }
+        seen += 1;
+        let o = msdenoise(&["info", arg(&path)]);
+        // Exit code 1 (a reported error), not a panic or an abort.
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "{}: {}",
+            path.display(),
+            stderr(&o)
+        );
+        assert!(stderr(&o).contains(arg(&path)), "{}", stderr(&o));
+    }
+    assert!(seen >= 10, "only {seen} damaged LAS fixtures found");
+}

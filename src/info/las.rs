@@ -167,6 +167,24 @@ fn open(path: &Path) -> Result<Opened> {
     };
     let mut f = BufReader::new(File::open(path).map_err(|e| Error::io(path, e))?);
     let raw_header = raw::Header::read_from(&mut f).map_err(las_err)?;
+    // The `las` crate takes bit 7 of the point format for "compressed" and
+    // then reads a chunk table: only one the validation has checked (which
+    // it does when there is a laszip VLR) may be read.
+    if raw_header.point_data_record_format & 0x80 != 0 {
+        f.seek(SeekFrom::Start(u64::from(raw_header.header_size)))
+            .map_err(|e| Error::io(path, e))?;
+        let mut laszip = false;
+        for _ in 0..raw_header.number_of_variable_length_records {
+            let v = raw::Vlr::read_from(&mut f, false).map_err(las_err)?;
+            laszip |= v.user_id.starts_with(b"laszip encoded") && v.record_id == 22204;
+        }
+        if !laszip {
+            return Err(Error::malformed(
+                path,
+                "compressed point data without a valid laszip VLR",
+            ));
+        }
+    }
     // The `las` crate reads only the first EVLR; a WKT may be in a later one.
     let mut vlrs: Vec<Vlr> = Vec::new();
     if let Some(e) = raw_header.evlr {
