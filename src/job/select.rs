@@ -112,32 +112,6 @@ pub struct ClassRow {
     pub selected: u64,
 }
 
-/// The ASPRS name of a class (LAS 1.4, table 17).
-pub fn class_name(c: u8) -> &'static str {
-    match c {
-        0 => "never classified",
-        1 => "unclassified",
-        2 => "ground",
-        3 => "low vegetation",
-        4 => "medium vegetation",
-        5 => "high vegetation",
-        6 => "building",
-        7 => "low noise",
-        8 => "model key point",
-        9 => "water",
-        10 => "rail",
-        11 => "road surface",
-        12 => "overlap",
-        13 => "wire guard",
-        14 => "wire conductor",
-        15 => "transmission tower",
-        16 => "wire connector",
-        17 => "bridge deck",
-        18 => "high noise",
-        _ => "other",
-    }
-}
-
 impl ClassCounts {
     /// Rows from points and selected points per class.
     pub fn new(rule: &Rule, points: &[u64; 256], selected: &[u64; 256]) -> ClassCounts {
@@ -145,7 +119,7 @@ impl ClassCounts {
             .filter(|&c| points[c] > 0)
             .map(|c| ClassRow {
                 class: c as u8,
-                name: class_name(c as u8),
+                name: crate::info::class_name(c as u8).unwrap_or("other"),
                 points: points[c],
                 selected: selected[c],
             })

@@ -146,7 +146,7 @@ pub struct DenoiseArgs {
     pub max_displacement: Cap,
     /// A point whose neighbourhood spreads more than this many noise σ off a surface is in a volume (vegetation) and is not moved; off: every point is a surface sample.
     #[arg(long, value_name = "F", default_value = "3", value_parser = parse_threshold, help_heading = "LiDAR")]
-    pub volume_threshold: Option<f64>,
+    pub volume_threshold: Threshold,
     /// Give outliers this class (ASPRS 7, low noise, when no class is given; lidR uses 18).
     #[arg(long, value_name = "CLASS", num_args = 0..=1, default_missing_value = "7", help_heading = "LiDAR")]
     pub classify_noise: Option<u8>,
@@ -195,12 +195,17 @@ pub enum Returns {
 }
 
 /// `off` or a positive number.
-fn parse_threshold(s: &str) -> Result<Option<f64>, String> {
+/// A positive number or `off` (a newtype: clap reads a bare `Option` field
+/// as an optional flag and would ask the parser for the inner `f64`).
+#[derive(Clone, Copy, Debug)]
+pub struct Threshold(pub Option<f64>);
+
+fn parse_threshold(s: &str) -> Result<Threshold, String> {
     if s.eq_ignore_ascii_case("off") {
-        return Ok(None);
+        return Ok(Threshold(None));
     }
     match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(Some(v)),
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(Threshold(Some(v))),
         _ => Err(format!("{s:?} is not a positive number or off")),
     }
 }
@@ -226,7 +231,7 @@ impl DenoiseArgs {
                 sigma_offset: self.sigma_offset,
                 sigma_curvature: self.sigma_curvature,
                 max_displacement: self.max_displacement,
-                volume_threshold: self.volume_threshold,
+                volume_threshold: self.volume_threshold.0,
                 ..Params::default()
             },
             select: Selection {

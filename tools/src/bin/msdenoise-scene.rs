@@ -152,13 +152,13 @@ fn generate(a: &GenArgs) -> Result<()> {
     let header = b.into_header()?;
     let mut w = Writer::from_path(&a.output, header)
         .with_context(|| format!("{}: cannot create", a.output.display()))?;
-    let with_gps = true;
+    let format = Format::new(a.format)?;
     const BATCH: u64 = 1 << 18;
     for start in (0..a.points).step_by(BATCH as usize) {
         let end = (start + BATCH).min(a.points);
         let batch: Vec<Point> = (start..end)
             .into_par_iter()
-            .map(|i| to_point(&scene.sample(i), with_gps))
+            .map(|i| to_point(&scene.sample(i), &format))
             .collect::<Result<_>>()?;
         for p in batch {
             w.write_point(p)?;
@@ -168,7 +168,8 @@ fn generate(a: &GenArgs) -> Result<()> {
     Ok(())
 }
 
-fn to_point(s: &Sample, gps: bool) -> Result<Point> {
+/// The record of a sample, with the fields point format `f` has.
+fn to_point(s: &Sample, f: &Format) -> Result<Point> {
     Ok(Point {
         x: UTM_OFFSET[0] + s.pos[0],
         y: UTM_OFFSET[1] + s.pos[1],
@@ -179,7 +180,8 @@ fn to_point(s: &Sample, gps: bool) -> Result<Point> {
         classification: Classification::new(s.class)?,
         scan_angle: s.scan_angle,
         point_source_id: s.point_source_id,
-        gps_time: gps.then_some(s.gps_time),
+        gps_time: f.has_gps_time.then_some(s.gps_time),
+        color: f.has_color.then(las::Color::default),
         ..Default::default()
     })
 }
