@@ -4,11 +4,12 @@
 //! With `n = n_i*`, `v_i' = v_i + w_i n` (Eq. 12) where
 //! `w_i = Σ_{q ∈ Q_i} g_q <n, v_q - v_i> / Σ g_q` (Eq. 13) and
 //! `g_q = G(|v_i - v_q|; s_d) · G(<n, v_q - v_i>; s_h) · G(|H_i - H_q|; s_H)`
-//! (Eq. 14). Two choices differ from the paper as printed (DESIGN §1): the
-//! offset is `<n, q - v>` (Eq. 13 as printed pushes points away from their
-//! neighbours; this is the bilateral filter's sign, the one that smooths),
-//! and the third factor is a Gaussian of the curvature difference itself, so
-//! a large difference gives a small weight and ridges are kept.
+//! (Eq. 14). Two choices differ from the paper as printed (see
+//! docs/method.md): the offset is `<n, q - v>` (Eq. 13 as printed pushes
+//! points away from their neighbours; this is the bilateral filter's sign,
+//! the one that smooths), and the third factor is a Gaussian of the
+//! curvature difference itself, so a large difference gives a small weight
+//! and ridges are kept.
 //!
 //! All points move at once: each reads only the old positions, so the result
 //! does not depend on the order points are visited in.

@@ -244,8 +244,8 @@ fn renormalised_towards(sum: Vec3, reference: Vec3) -> Vec3 {
 /// own, compiled without AVX2, and the AVX lane operations it calls would
 /// not be inlined into it.
 ///
-/// The weight is taken from the parts of `rho²` (Eq. 8 with DESIGN §1's
-/// `rho`): for unit normals `|M_n - (±n_q)|² = 2 m` with
+/// The weight is taken from the parts of `rho²` (Eq. 8 with the
+/// per-component bandwidths of [`Bandwidth::rho2`]): for unit normals `|M_n - (±n_q)|² = 2 m` with
 /// `m = max(1 - |M_n · n_q|, 0)`, so `rho² = 2 m / h_n² + dH² / h_H²`; each
 /// profile folds its constant factors into the two factors it is given
 /// (exact: they are powers of two), which saves two operations per lane

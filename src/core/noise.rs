@@ -3,7 +3,7 @@
 //!
 //! When the noise exceeds the point spacing, a small neighbourhood sees a
 //! thick slab instead of a surface and cannot denoise it; the neighbourhood
-//! has to grow with the noise-to-spacing ratio (DESIGN §1, "Scale").
+//! has to grow with the noise-to-spacing ratio (see docs/method.md).
 //!
 //! Estimate: for a fixed, index-defined sample of points, fit a plane (PCA)
 //! to `N_k0(i) ∪ {i}`. The variance along the normal, `l1 / (k0 + 1)`,

@@ -32,8 +32,13 @@ pub struct Bandwidth {
 }
 
 impl Bandwidth {
-    /// `rho(a, b)²` (DESIGN §1): the squared range distance in bandwidth
-    /// units, with `b`'s normal sign-aligned to `a`'s first.
+    /// `rho(a, b)²`: the squared range distance of Eq. 8,
+    /// `|p^r - q^r|² / h^r²`, with one bandwidth per component:
+    /// `|n_a - n_b|² / h_n² + (H_a - H_b)² / h_H²`. A normal and a
+    /// curvature differ in scale, so a single `h^r` could not weigh both
+    /// (the paper too gives two, `h^r = (h_1^r, h_2^r)`). `b`'s normal is
+    /// sign-aligned to `a`'s first: PCA normals have no sign. (See
+    /// docs/method.md.)
     #[inline]
     pub fn rho2(&self, a: &Range, b: &Range) -> f64 {
         let nb = geom::aligned(b.n, a.n);
