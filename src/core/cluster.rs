@@ -7,12 +7,19 @@
 //! spatial and range neighbours (Eq. 9). Segment labels are the connected
 //! components of the mode-similarity graph, each named by its smallest
 //! global point index, so the label does not depend on tiling or threads.
+//!
+//! The pairwise test is `PairTest::similar` here, and four neighbours at a
+//! time, with the same flags, in `cluster/avx2.rs`.
 
-use super::geom::{self, Isa, Vec3};
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+
+use super::geom::{self, Vec3};
 use super::meanshift::Mode;
 use super::neighbors::KnnGraph;
 use super::params::Clustering;
 use super::range::Bandwidth;
+use super::simd::Isa;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 
@@ -140,10 +147,12 @@ impl ModeSimilarity {
         flags: &mut [bool],
     ) {
         match isa {
-            // SAFETY: `Isa::Avx2` is only ever detected (or listed as
-            // available) on a CPU that has AVX2.
+            // SAFETY: `Isa::Avx2` and `Isa::Avx512` are only ever detected
+            // (or listed as available) on a CPU that has AVX2.
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => unsafe { self.pairwise_avx2(modes, i, nb, spacing_i, flags) },
+            Isa::Avx2 | Isa::Avx512 => unsafe {
+                avx2::pairwise(self, modes, i, nb, spacing_i, flags)
+            },
             _ => {
                 let t = PairTest::new(self, &modes[i], spacing_i);
                 for (flag, &j) in flags.iter_mut().zip(nb) {
@@ -152,77 +161,7 @@ impl ModeSimilarity {
             }
         }
     }
-
-    /// The pairwise test four neighbours at a time: the same IEEE
-    /// operations in the same order as [`PairTest::similar`], lane by lane,
-    /// so the same flags.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn pairwise_avx2(
-        &self,
-        modes: &[Mode],
-        i: usize,
-        nb: &[u32],
-        spacing_i: f64,
-        flags: &mut [bool],
-    ) {
-        use std::arch::x86_64::*;
-        let t = PairTest::new(self, &modes[i], spacing_i);
-        let [o0, o1, o2] = t.x.map(|v| _mm256_set1_pd(v));
-        let [a0, a1, a2, ah] = t.range.map(|v| _mm256_set1_pd(v));
-        let (hn2, hh2, r2) = (
-            _mm256_set1_pd(t.hn2),
-            _mm256_set1_pd(t.hh2),
-            _mm256_set1_pd(t.r2),
-        );
-        let one = _mm256_set1_pd(1.0);
-        let quads = nb.chunks_exact(4);
-        let rest = quads.remainder();
-        let mut out = flags.chunks_exact_mut(4);
-        for (q, f) in quads.zip(&mut out) {
-            let m = [q[0], q[1], q[2], q[3]].map(|j| &modes[j as usize]);
-            let [x0, x1, x2] = geom::columns3(m.map(|m| &m.x));
-            let [bx, by, bz, bh] = geom::rows4(m.map(|m| m.range.as_row()));
-            let dn2 = geom::aligned_dist2_pd([a0, a1, a2], [bx, by, bz]);
-            let dh = _mm256_sub_pd(ah, bh);
-            let rho2 = _mm256_add_pd(
-                _mm256_div_pd(dn2, hn2),
-                _mm256_div_pd(_mm256_mul_pd(dh, dh), hh2),
-            );
-            let (px, py, pz) = (
-                _mm256_sub_pd(o0, x0),
-                _mm256_sub_pd(o1, x1),
-                _mm256_sub_pd(o2, x2),
-            );
-            let d2 = geom::dot3_pd([px, py, pz], [px, py, pz]);
-            // `!(rho² >= 1)`: true for NaN, as in `similar`; `d² < r²`.
-            let yes = _mm256_and_pd(
-                _mm256_cmp_pd::<_CMP_NGE_UQ>(rho2, one),
-                _mm256_cmp_pd::<_CMP_LT_OQ>(d2, r2),
-            );
-            f.copy_from_slice(&LANE_FLAGS[_mm256_movemask_pd(yes) as usize & 15]);
-        }
-        for (flag, &j) in out.into_remainder().iter_mut().zip(rest) {
-            *flag = t.similar(&modes[j as usize]);
-        }
-    }
 }
-
-/// The four flags of a four-bit lane mask (bit `l` is lane `l`).
-#[cfg(target_arch = "x86_64")]
-const LANE_FLAGS: [[bool; 4]; 16] = {
-    let mut t = [[false; 4]; 16];
-    let mut m = 0;
-    while m < 16 {
-        let mut l = 0;
-        while l < 4 {
-            t[m][l] = m & (1 << l) != 0;
-            l += 1;
-        }
-        m += 1;
-    }
-    t
-};
 
 /// [`ModeSimilarity::similar`] (pairwise) for one `i`.
 struct PairTest {
@@ -445,7 +384,7 @@ mod tests {
             .collect();
         let some = want.iter().filter(|&&m| m).count();
         assert!(some > n && some < n * k - n / 10, "{some}");
-        for isa in Isa::available() {
+        for isa in crate::core::simd::isas_under_test() {
             let got = sim.influence_regions_on(isa, &modes, &spacing, &graph);
             assert_eq!(got.member, want, "{isa:?}");
         }

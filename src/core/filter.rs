@@ -13,11 +13,23 @@
 //!
 //! All points move at once: each reads only the old positions, so the result
 //! does not depend on the order points are visited in.
+//!
+//! Eq. 14's exponent and the offset of one neighbour are `Centre::term`;
+//! `filter/sse2.rs` and `filter/avx2.rs` compute them two and four
+//! neighbours at a time, and the sums of Eq. 13 over the exponentials run
+//! on eight lanes in `filter/lanes.rs`, all with the same bits.
+
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+mod lanes;
+#[cfg(target_arch = "x86_64")]
+mod sse2;
 
 use super::cluster::InfluenceRegions;
-use super::geom::{self, Isa, Lanes, Vec3};
+use super::geom::{self, Vec3};
 use super::neighbors::KnnGraph;
 use super::range::Range;
+use super::simd::{self, Isa, Lanes};
 use rayon::prelude::*;
 
 /// Kernel widths of Eq. 14. The spatial and offset widths are per point
@@ -83,30 +95,24 @@ impl Trilateral {
     ) -> f64 {
         let args = (positions, ranges, i, n, nb, in_region, spacing, terms);
         match isa {
-            // SAFETY: `Isa::Avx2` is only ever detected (or listed as
-            // available) on a CPU that has AVX2.
+            // SAFETY: `Isa::Avx2` and `Isa::Avx512` are only ever detected
+            // (or listed as available) on a CPU that has AVX2.
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => unsafe { self.offset_avx2(args) },
+            Isa::Avx2 | Isa::Avx512 => unsafe { avx2::offset(self, args) },
             // SAFETY: SSE2 is part of baseline x86-64.
             #[cfg(target_arch = "x86_64")]
-            _ => unsafe { self.offset_with::<geom::Sse8>(args) },
+            _ => unsafe { self.offset_with::<simd::sse2::Sse8>(args) },
             // SAFETY: `Scalar8` is plain Rust.
             #[cfg(not(target_arch = "x86_64"))]
-            _ => unsafe { self.offset_with::<geom::Scalar8>(args) },
+            _ => unsafe { self.offset_with::<simd::scalar::Scalar8>(args) },
         }
     }
 
-    /// [`Trilateral::offset_with`] compiled with AVX2: the exponentials of
-    /// eight neighbours in one register.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn offset_avx2(&self, args: OffsetArgs) -> f64 {
-        self.offset_with::<geom::Avx8>(args)
-    }
-
+    /// `w_i` of Eq. 13 with the weights on `V`'s eight lanes.
+    ///
     /// # Safety
     ///
-    /// As for `V`'s methods ([`geom::Lanes`]).
+    /// As for `V`'s methods ([`Lanes`]).
     #[inline(always)]
     unsafe fn offset_with<V: Lanes>(&self, args: OffsetArgs) -> f64 {
         let (positions, ranges, i, n, nb, in_region, spacing, terms) = args;
@@ -135,22 +141,8 @@ impl Trilateral {
         // exponential is most of the cost). Members outside `Q_i` get an
         // exponent of -∞ (a weight of exactly 0) and an offset of 0.
         terms.fill::<V>(positions, ranges, centre, nb, in_region);
-        let (mut num, mut den) = (V::splat(0.0), V::splat(0.0));
-        let (pa, pt, pm) = (terms.arg.as_ptr(), terms.t.as_ptr(), terms.member.as_ptr());
-        let neg_inf = V::splat(f32::NEG_INFINITY);
-        let mut c = 0;
-        // SAFETY: `fill` left the three columns at one whole number of
-        // lanes; each load reads LANES elements at `c + LANES <= len`.
-        while c < terms.arg.len() {
-            let member = V::from_flags(pm.add(c));
-            let arg = V::select(member, V::load(pa.add(c)), neg_inf);
-            let g = geom::exp_weight_lanes(arg);
-            num = num.add(g.mul(V::load(pt.add(c)).and(member)));
-            den = den.add(g);
-            c += LANES;
-        }
-        let num: f64 = num.to_array().iter().map(|&v| v as f64).sum();
-        let den: f64 = den.to_array().iter().map(|&v| v as f64).sum();
+        // Eq. 13: Σ g_q <n, v_q - v_i> and Σ g_q over `Q_i`.
+        let (num, den) = terms.weighted_sums::<V>();
         if den > 0.0 {
             num / den
         } else {
@@ -295,13 +287,13 @@ impl Terms {
         let (arg, t) = (&mut self.arg[..padded], &mut self.t[..padded]);
         // The same length as `positions`: one bounds check covers both.
         let ranges = &ranges[..positions.len()];
-        // SAFETY (`terms_avx2`): `V::AVX2` only for the AVX2 lanes, whose
+        // SAFETY (`avx2::terms`): `V::AVX2` only for the AVX2 lanes, whose
         // methods, being called, already need a CPU with AVX2.
         #[cfg(target_arch = "x86_64")]
         let s = if V::AVX2 {
-            terms_avx2(positions, ranges, c, nb, arg, t)
+            avx2::terms(positions, ranges, c, nb, arg, t)
         } else {
-            terms_sse2(positions, ranges, c, nb, arg, t)
+            sse2::terms(positions, ranges, c, nb, arg, t)
         };
         #[cfg(not(target_arch = "x86_64"))]
         let s = 0;
@@ -312,122 +304,6 @@ impl Terms {
             (arg[s], t[s]) = (f32::NEG_INFINITY, 0.0);
         }
     }
-}
-
-/// [`Centre::term`] for the neighbours `nb` two at a time, one per lane of
-/// an SSE2 register of doubles: the same IEEE operations, lane by lane (the
-/// negation a sign flip, the rounding to single `cvtpd2ps`'s, to nearest as
-/// `as f32`), so the same bits. Returns how many it did (a whole number of
-/// pairs).
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn terms_sse2(
-    positions: &[Vec3],
-    ranges: &[Range],
-    c: Centre,
-    nb: &[u32],
-    arg: &mut [f32],
-    t: &mut [f32],
-) -> usize {
-    use std::arch::x86_64::*;
-    let mut s = 0;
-    // SAFETY: SSE2 is part of baseline x86-64; the loads read the `Vec3`s
-    // and `h`s of bounds-checked elements, each store writes two floats at
-    // `s + 2 <= nb.len() <= arg.len(), t.len()` (asserted).
-    unsafe {
-        assert!(arg.len() >= nb.len() && t.len() >= nb.len());
-        let v = |x: f64| _mm_set1_pd(x);
-        let (vx, vy, vz, vh) = (v(c.v[0]), v(c.v[1]), v(c.v[2]), v(c.h));
-        let (n0, n1, n2) = (v(c.n[0]), v(c.n[1]), v(c.n[2]));
-        let (i0, i1, i2) = (v(c.inv[0]), v(c.inv[1]), v(c.inv[2]));
-        let sign = v(-0.0);
-        for q in nb.chunks_exact(2) {
-            let (ja, jb) = (q[0] as usize, q[1] as usize);
-            let (pa, pb) = (positions[ja].as_ptr(), positions[jb].as_ptr());
-            let (a, b) = (_mm_loadu_pd(pa), _mm_loadu_pd(pb));
-            let dx = _mm_sub_pd(_mm_unpacklo_pd(a, b), vx);
-            let dy = _mm_sub_pd(_mm_unpackhi_pd(a, b), vy);
-            let dz = _mm_sub_pd(_mm_loadh_pd(_mm_load_sd(pa.add(2)), pb.add(2)), vz);
-            let h = _mm_loadh_pd(_mm_load_sd(&ranges[ja].h), &ranges[jb].h);
-            let tj = _mm_add_pd(
-                _mm_add_pd(_mm_mul_pd(n0, dx), _mm_mul_pd(n1, dy)),
-                _mm_mul_pd(n2, dz),
-            );
-            let d2 = _mm_add_pd(
-                _mm_add_pd(_mm_mul_pd(dx, dx), _mm_mul_pd(dy, dy)),
-                _mm_mul_pd(dz, dz),
-            );
-            let dh = _mm_sub_pd(vh, h);
-            let e = _mm_add_pd(
-                _mm_add_pd(_mm_mul_pd(d2, i0), _mm_mul_pd(_mm_mul_pd(tj, tj), i1)),
-                _mm_mul_pd(_mm_mul_pd(dh, dh), i2),
-            );
-            let e = _mm_xor_pd(e, sign);
-            let st = |col: &mut [f32], x: __m128d| {
-                _mm_store_sd(
-                    col.as_mut_ptr().add(s) as *mut f64,
-                    _mm_castps_pd(_mm_cvtpd_ps(x)),
-                )
-            };
-            st(arg, e);
-            st(t, tj);
-            s += 2;
-        }
-    }
-    s
-}
-
-/// [`terms_sse2`] four neighbours at a time, one per lane of an AVX
-/// register of doubles: the same operations per lane, so the same bits.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[inline]
-unsafe fn terms_avx2(
-    positions: &[Vec3],
-    ranges: &[Range],
-    c: Centre,
-    nb: &[u32],
-    arg: &mut [f32],
-    t: &mut [f32],
-) -> usize {
-    use std::arch::x86_64::*;
-    let mut s = 0;
-    // SAFETY (of the loads and stores): as in `terms_sse2`, four floats
-    // per store.
-    assert!(arg.len() >= nb.len() && t.len() >= nb.len());
-    let v = |x: f64| _mm256_set1_pd(x);
-    let (vx, vy, vz, vh) = (v(c.v[0]), v(c.v[1]), v(c.v[2]), v(c.h));
-    let (n0, n1, n2) = (v(c.n[0]), v(c.n[1]), v(c.n[2]));
-    let (i0, i1, i2) = (v(c.inv[0]), v(c.inv[1]), v(c.inv[2]));
-    let sign = v(-0.0);
-    for q in nb.chunks_exact(4) {
-        let j = [q[0] as usize, q[1] as usize, q[2] as usize, q[3] as usize];
-        let p = j.map(|j| positions[j].as_ptr());
-        let xy = p.map(|p| _mm_loadu_pd(p));
-        let z2 = |a: usize, b: usize| _mm_loadh_pd(_mm_load_sd(p[a].add(2)), p[b].add(2));
-        let h2 = |a: usize, b: usize| _mm_loadh_pd(_mm_load_sd(&ranges[j[a]].h), &ranges[j[b]].h);
-        let x = _mm256_set_m128d(_mm_unpacklo_pd(xy[2], xy[3]), _mm_unpacklo_pd(xy[0], xy[1]));
-        let y = _mm256_set_m128d(_mm_unpackhi_pd(xy[2], xy[3]), _mm_unpackhi_pd(xy[0], xy[1]));
-        let dx = _mm256_sub_pd(x, vx);
-        let dy = _mm256_sub_pd(y, vy);
-        let dz = _mm256_sub_pd(_mm256_set_m128d(z2(2, 3), z2(0, 1)), vz);
-        let h = _mm256_set_m128d(h2(2, 3), h2(0, 1));
-        let tj = geom::dot3_pd([n0, n1, n2], [dx, dy, dz]);
-        let d2 = geom::dot3_pd([dx, dy, dz], [dx, dy, dz]);
-        let dh = _mm256_sub_pd(vh, h);
-        let e = _mm256_add_pd(
-            _mm256_add_pd(
-                _mm256_mul_pd(d2, i0),
-                _mm256_mul_pd(_mm256_mul_pd(tj, tj), i1),
-            ),
-            _mm256_mul_pd(_mm256_mul_pd(dh, dh), i2),
-        );
-        let e = _mm256_xor_pd(e, sign);
-        _mm_storeu_ps(arg.as_mut_ptr().add(s), _mm256_cvtpd_ps(e));
-        _mm_storeu_ps(t.as_mut_ptr().add(s), _mm256_cvtpd_ps(tj));
-        s += 4;
-    }
-    s
 }
 
 /// The k-NN Laplacian: each point moves to the centroid of `N_k(i) ∪ {i}`.
@@ -489,7 +365,7 @@ mod tests {
         let (ranges, spacing) = range::estimate_with_spacing(&pts, &graph);
         let bw =
             BandwidthSum::accumulate(&ranges, &graph, (0..pts.len()).into_par_iter()).bandwidth(k);
-        let isas = Isa::available();
+        let isas = simd::isas_under_test();
         eprintln!("instruction sets compared: {isas:?}");
         for kernel in [Kernel::Gaussian, Kernel::Epanechnikov] {
             let ms = MeanShift {

@@ -7,11 +7,25 @@
 //! moves all seven components of `M` to the weighted mean of the candidates
 //! (Eqs. 2, 3). The weights depend on the range part alone; the spatial part
 //! follows along.
+//!
+//! The weight of one candidate is `candidate_weight`; the loop that
+//! weighs all candidates of a step at once is written once on eight lanes
+//! (`meanshift/lanes.rs`) and compiled for each instruction set; the
+//! spatial sums of the mode are `spatial_sums` here and four candidates
+//! at a time in `meanshift/avx2.rs`; `meanshift/sse2.rs` gathers the
+//! candidates' range parts into columns.
 
-use super::geom::{self, Isa, Lanes, Vec3};
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+mod lanes;
+#[cfg(target_arch = "x86_64")]
+mod sse2;
+
+use super::geom::{self, Vec3};
 use super::neighbors::KnnGraph;
 use super::params::Kernel;
 use super::range::{Bandwidth, Range};
+use super::simd::{self, Isa, Lanes};
 use rayon::prelude::*;
 
 /// A local mode `M_conv(p_i) = (x_i*, n_i*, H_i*)` (Eq. 10).
@@ -64,40 +78,28 @@ impl MeanShift {
         c: &mut Candidates,
     ) -> Mode {
         match isa {
-            // SAFETY: `Isa::Avx2` is only ever detected (or listed as
-            // available) on a CPU that has AVX2.
+            // SAFETY: `Isa::Avx2` and `Isa::Avx512` are only ever detected
+            // (or listed as available) on a CPU that has AVX2.
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => unsafe { self.mode_avx2(positions, ranges, table, i, nb, c) },
+            Isa::Avx2 | Isa::Avx512 => unsafe {
+                avx2::mode(self, positions, ranges, table, i, nb, c)
+            },
             // SAFETY: SSE2 is part of baseline x86-64.
             #[cfg(target_arch = "x86_64")]
-            _ => unsafe { self.mode_with::<geom::Sse8>(positions, ranges, table, i, nb, c) },
+            _ => unsafe { self.mode_with::<simd::sse2::Sse8>(positions, ranges, table, i, nb, c) },
             // SAFETY: `Scalar8` is plain Rust.
             #[cfg(not(target_arch = "x86_64"))]
-            _ => unsafe { self.mode_with::<geom::Scalar8>(positions, ranges, table, i, nb, c) },
+            _ => unsafe {
+                self.mode_with::<simd::scalar::Scalar8>(positions, ranges, table, i, nb, c)
+            },
         }
-    }
-
-    /// [`MeanShift::mode_with`] on AVX registers, everything inlined into it
-    /// compiled with AVX2.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn mode_avx2(
-        &self,
-        positions: &[Vec3],
-        ranges: &[Range],
-        table: &[[f32; 4]],
-        i: usize,
-        nb: &[u32],
-        c: &mut Candidates,
-    ) -> Mode {
-        self.mode_with::<geom::Avx8>(positions, ranges, table, i, nb, c)
     }
 
     /// The mode of point `i` with the weight loop on `V`'s eight lanes.
     ///
     /// # Safety
     ///
-    /// As for `V`'s methods ([`geom::Lanes`]).
+    /// As for `V`'s methods ([`Lanes`]).
     #[inline(always)]
     unsafe fn mode_with<V: Lanes>(
         &self,
@@ -174,7 +176,7 @@ impl MeanShift {
             let (sw, sx) = if V::AVX2 {
                 // SAFETY: `V::AVX2` only for the AVX2 lanes, whose methods,
                 // being called, already need a CPU with AVX2.
-                spatial_sums_avx2(positions, o, nb, w)
+                avx2::spatial_sums(positions, o, nb, w)
             } else {
                 spatial_sums(positions, o, nb, w)
             };
@@ -245,8 +247,8 @@ fn renormalised_towards(sum: Vec3, reference: Vec3) -> Vec3 {
 /// not be inlined into it.
 ///
 /// The weight is taken from the parts of `rho²` (Eq. 8 with the
-/// per-component bandwidths of [`Bandwidth::rho2`]): for unit normals `|M_n - (±n_q)|² = 2 m` with
-/// `m = max(1 - |M_n · n_q|, 0)`, so `rho² = 2 m / h_n² + dH² / h_H²`; each
+/// per-component bandwidths of [`Bandwidth::rho2`]): for unit normals
+/// `|M_n - (±n_q)|² = 2 m` with `m = max(1 - |M_n · n_q|, 0)`, so `rho² = 2 m / h_n² + dH² / h_H²`; each
 /// profile folds its constant factors into the two factors it is given
 /// (exact: they are powers of two), which saves two operations per lane
 /// and step in the loop that is most of the mean shift.
@@ -276,7 +278,7 @@ impl Profile for Gaussian {
     }
     #[inline(always)]
     unsafe fn weight_lanes<V: Lanes>(m: V, dh2: V, f: (V, V)) -> V {
-        geom::exp_weight_lanes_nonpositive(m.mul(f.0).add(dh2.mul(f.1)))
+        simd::exp_weight_lanes_nonpositive(m.mul(f.0).add(dh2.mul(f.1)))
     }
 }
 
@@ -320,7 +322,7 @@ fn range_table(ranges: &[Range]) -> Vec<[f32; 4]> {
 ///
 /// The candidate in slot `s` goes to lane `s % 4` of each sum and the lanes
 /// are added as `(l0 + l1) + (l2 + l3)`: a fixed order given by the slots
-/// alone, which [`spatial_sums_avx2`] follows four slots at a time (one
+/// alone, which `meanshift/avx2.rs` follows four slots at a time (one
 /// sequential sum per component took 17 instructions per candidate, a
 /// fifth of the mean shift at k = 68).
 #[inline(always)]
@@ -335,57 +337,7 @@ fn spatial_sums(positions: &[Vec3], o: Vec3, nb: &[u32], w: &[f32]) -> (f64, Vec
         l[2][lane] += w * d[1];
         l[3][lane] += w * d[2];
     }
-    let [sw, x, y, z] = geom::sum_lanes(l);
-    (sw, [x, y, z])
-}
-
-/// [`spatial_sums`] four candidates at a time, the same operations lane by
-/// lane. A last, partial quad is filled with the centre itself and weight
-/// 0: every term `+0` (`0 · 0`), which leaves a sum unchanged (a lane sum
-/// that starts at `+0` is never `-0`).
-///
-/// # Safety
-///
-/// The CPU must have AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[inline]
-unsafe fn spatial_sums_avx2(positions: &[Vec3], o: Vec3, nb: &[u32], w: &[f32]) -> (f64, Vec3) {
-    use std::arch::x86_64::*;
-    let len = nb.len().min(w.len());
-    let (nb, w) = (&nb[..len], &w[..len]);
-    let [ox, oy, oz] = o.map(|v| _mm256_set1_pd(v));
-    let mut acc = [_mm256_setzero_pd(); 4];
-    let mut quad = |p: [&Vec3; 4], w: __m256d| {
-        let [x, y, z] = geom::columns3(p);
-        let d = [
-            _mm256_sub_pd(x, ox),
-            _mm256_sub_pd(y, oy),
-            _mm256_sub_pd(z, oz),
-        ];
-        acc[0] = _mm256_add_pd(acc[0], w);
-        for c in 0..3 {
-            acc[c + 1] = _mm256_add_pd(acc[c + 1], _mm256_mul_pd(w, d[c]));
-        }
-    };
-    let quads = nb.chunks_exact(4);
-    let rest = quads.remainder();
-    for (q, wq) in quads.zip(w.chunks_exact(4)) {
-        // SAFETY: four floats of a chunk of four.
-        let wq = _mm256_cvtps_pd(_mm_loadu_ps(wq.as_ptr()));
-        quad([q[0], q[1], q[2], q[3]].map(|j| &positions[j as usize]), wq);
-    }
-    if !rest.is_empty() {
-        let base = len - rest.len();
-        let wq: [f32; 4] = std::array::from_fn(|l| if l < rest.len() { w[base + l] } else { 0.0 });
-        // SAFETY: four floats of a `[f32; 4]`.
-        let wq = _mm256_cvtps_pd(_mm_loadu_ps(wq.as_ptr()));
-        quad(
-            std::array::from_fn(|l| rest.get(l).map_or(&o, |&j| &positions[j as usize])),
-            wq,
-        );
-    }
-    let [sw, x, y, z] = geom::sum_lanes_pd(acc);
+    let [sw, x, y, z] = simd::sum_lanes(l);
     (sw, [x, y, z])
 }
 
@@ -437,30 +389,13 @@ impl Candidates {
         let (ny, rest) = rest.split_at_mut(padded);
         let (nz, rest) = rest.split_at_mut(padded);
         let h = &mut rest[..padded];
-        let mut s = 0;
+        // The rows of whole quads transposed into the columns (SSE2 is part
+        // of baseline x86-64), the rest one by one.
+        // SAFETY: every column is `padded >= nb.len()` long.
         #[cfg(target_arch = "x86_64")]
-        {
-            use std::arch::x86_64::*;
-            // Four candidates at a time: four rows loaded, transposed into
-            // four columns (the SSE 4×4 transpose), stored.
-            // SAFETY: SSE2 is part of baseline x86-64; each row is a
-            // `[f32; 4]` of `table` (indexed with a bounds check), each
-            // store writes slots `s..s + 4 <= len` of a column of length
-            // `padded >= len`.
-            unsafe {
-                for q in nb.chunks_exact(4) {
-                    let row = |k: usize| _mm_loadu_ps(table[q[k] as usize].as_ptr());
-                    let (r0, r1, r2, r3) = (row(0), row(1), row(2), row(3));
-                    let (t0, t1) = (_mm_unpacklo_ps(r0, r1), _mm_unpacklo_ps(r2, r3));
-                    let (t2, t3) = (_mm_unpackhi_ps(r0, r1), _mm_unpackhi_ps(r2, r3));
-                    _mm_storeu_ps(nx.as_mut_ptr().add(s), _mm_movelh_ps(t0, t1));
-                    _mm_storeu_ps(ny.as_mut_ptr().add(s), _mm_movehl_ps(t1, t0));
-                    _mm_storeu_ps(nz.as_mut_ptr().add(s), _mm_movelh_ps(t2, t3));
-                    _mm_storeu_ps(h.as_mut_ptr().add(s), _mm_movehl_ps(t3, t2));
-                    s += 4;
-                }
-            }
-        }
+        let s = unsafe { sse2::gather_quads(table, nb, [&mut *nx, &mut *ny, &mut *nz, &mut *h]) };
+        #[cfg(not(target_arch = "x86_64"))]
+        let s = 0;
         for (s, &q) in nb.iter().enumerate().skip(s) {
             [nx[s], ny[s], nz[s], h[s]] = table[q as usize];
         }
@@ -476,96 +411,24 @@ impl Candidates {
     fn weights(&self) -> &[f32] {
         &self.cols[4 * self.padded..COLUMNS * self.padded]
     }
+}
 
-    /// Weights at `m` into the weight column, and the sums `Σ w`, `Σ w ±n_q` (each
-    /// normal with the sign that aligns it to `M_n`) and `Σ w H_q`.
-    ///
-    /// For unit normals, `|M_n - (±n_q)|² = 2 - 2 |M_n · n_q|`. The sums are
-    /// kept per lane (candidate `s` in lane `s % LANES`) and the lanes added
-    /// in a fixed order at the end, so the result does not depend on
-    /// anything but the candidates.
-    ///
-    /// # Safety
-    ///
-    /// As for `V`'s methods.
-    #[inline(always)]
-    unsafe fn weigh<V: Lanes, G: Profile>(
-        &mut self,
-        m: Range,
-        inv_n2: f32,
-        inv_h2: f32,
-    ) -> (f64, Vec3, f64) {
-        let (mx, my, mz, mh) = (m.n[0] as f32, m.n[1] as f32, m.n[2] as f32, m.h as f32);
-        let (fn_, fh) = G::factors(inv_n2, inv_h2);
-        // The point itself, by the same formula as the lanes below.
-        let f = &self.first;
-        let (w0, ws0) = {
-            let (nx, ny, nz, h) = (f.n[0] as f32, f.n[1] as f32, f.n[2] as f32, f.h as f32);
-            let d = mx * nx + my * ny + mz * nz;
-            let dh = mh - h;
-            let m1 = 1.0 - d.abs();
-            let m1 = if m1 > 0.0 { m1 } else { 0.0 };
-            let wl = G::weight(m1, dh * dh, (fn_, fh));
-            (wl, f32::from_bits(wl.to_bits() ^ (d.to_bits() & (1 << 31))))
-        };
-        self.w0 = w0;
-        let n = self.padded;
-        assert!(
-            n.is_multiple_of(LANES) && self.cols.len() == COLUMNS * n,
-            "columns of one whole-lane length"
-        );
-        // Weights and sums in one loop: each lane the scalar formula above
-        // (`maxps(m, 0)` is `if m > 0 { m } else { 0 }`; the sign of `d`
-        // moved onto `w`).
-        let (vmx, vmy, vmz, vmh) = (V::splat(mx), V::splat(my), V::splat(mz), V::splat(mh));
-        let (one, zero) = (V::splat(1.0), V::splat(0.0));
-        let (abs, sign) = (V::splat(f32::from_bits(!(1 << 31))), V::splat(-0.0));
-        let factors = (V::splat(fn_), V::splat(fh));
-        let mut a = [zero; 5];
-        let mut c = 0;
-        // Raw pointers taken once: through `self` they were reloaded at
-        // every store to `w`, which might have aliased the vectors.
-        let pnx = self.cols.as_mut_ptr();
-        // SAFETY: offsets of whole columns inside `cols` (asserted above).
-        let (pny, pnz, ph, pw) = (pnx.add(n), pnx.add(2 * n), pnx.add(3 * n), pnx.add(4 * n));
-        let (pnx, pny, pnz, ph) = (
-            pnx as *const f32,
-            pny as *const f32,
-            pnz as *const f32,
-            ph as *const f32,
-        );
-        // SAFETY: every load and store is of LANES floats at `c`,
-        // `c + LANES <= n`, in columns of length `n` (asserted above).
-        while c < n {
-            let nx = V::load(pnx.add(c));
-            let ny = V::load(pny.add(c));
-            let nz = V::load(pnz.add(c));
-            let h = V::load(ph.add(c));
-            let d = vmx.mul(nx).add(vmy.mul(ny)).add(vmz.mul(nz));
-            let dh = vmh.sub(h);
-            let m1 = one.sub(d.and(abs)).max(zero);
-            let w = G::weight_lanes(m1, dh.mul(dh), factors);
-            let ws = w.xor(d.and(sign));
-            w.store(pw.add(c));
-            a[0] = a[0].add(w);
-            a[1] = a[1].add(ws.mul(nx));
-            a[2] = a[2].add(ws.mul(ny));
-            a[3] = a[3].add(ws.mul(nz));
-            a[4] = a[4].add(w.mul(h));
-            c += LANES;
-        }
-        let a = a.map(|a| a.sum_f64());
-        let (w0, ws0) = (w0 as f64, ws0 as f64);
-        (
-            w0 + a[0],
-            [
-                ws0 * f.n[0] + a[1],
-                ws0 * f.n[1] + a[2],
-                ws0 * f.n[2] + a[3],
-            ],
-            w0 * f.h + a[4],
-        )
-    }
+/// The weight `g(rho(M^r, q^r)²)` of Eq. 2 of one candidate with range
+/// `q = [n_x, n_y, n_z, H]` at the mean-shift point `m` (the same layout),
+/// both in single precision, and the weight with the sign of `M_n · n_q`
+/// (so that `ws n_q` is `w` times the normal aligned to `M_n`).
+///
+/// For unit normals, `|M_n - (±n_q)|² = 2 - 2 |M_n · n_q|` (see
+/// [`Profile`]). The lanes of `meanshift/lanes.rs` do these operations, in
+/// this order, for eight candidates at once.
+#[inline(always)]
+fn candidate_weight<G: Profile>(m: [f32; 4], q: [f32; 4], factors: (f32, f32)) -> (f32, f32) {
+    let d = m[0] * q[0] + m[1] * q[1] + m[2] * q[2];
+    let dh = m[3] - q[3];
+    let m1 = 1.0 - d.abs();
+    let m1 = if m1 > 0.0 { m1 } else { 0.0 };
+    let w = G::weight(m1, dh * dh, factors);
+    (w, f32::from_bits(w.to_bits() ^ (d.to_bits() & (1 << 31))))
 }
 
 #[cfg(test)]
@@ -684,5 +547,102 @@ mod tests {
         let b = ms.mode_of(&positions, &b_in, 0, &nb);
         assert_eq!(a.range.n, b.range.n);
         assert_eq!(a.x, b.x);
+    }
+
+    /// The weight loop on every [`Lanes`] gives, slot by slot, the bits of
+    /// [`candidate_weight`], and sums that are those weights added per lane
+    /// in single precision, the lanes folded as [`Lanes::sum_f64`] says,
+    /// and the point's own terms added in double precision.
+    #[test]
+    fn the_weight_lanes_are_the_scalar_weight() {
+        let mut rnd = crate::core::test_rng::unit(23);
+        // 37 candidates: four whole lanes of eight and a partial one.
+        let ranges: Vec<Range> = (0..38)
+            .map(|i| {
+                let s = if i % 3 == 0 { -1.0 } else { 1.0 };
+                range([rnd() - 0.5, rnd() - 0.5, s * (rnd() + 0.2)], 0.1 * rnd())
+            })
+            .collect();
+        let table = range_table(&ranges);
+        let nb: Vec<u32> = (1..ranges.len() as u32).collect();
+        let m = range([0.1, -0.2, 1.0], 0.05);
+        let inv = (1.0 / (0.3f32 * 0.3), 1.0 / (0.04f32 * 0.04));
+
+        type Run = (Vec<u32>, [u64; 5]);
+        unsafe fn run<V: Lanes, G: Profile>(c: &mut Candidates, m: Range, inv: (f32, f32)) -> Run {
+            let (sw, sn, sh) = c.weigh::<V, G>(m, inv.0, inv.1);
+            (
+                c.weights().iter().map(|w| w.to_bits()).collect(),
+                [sw, sn[0], sn[1], sn[2], sh].map(f64::to_bits),
+            )
+        }
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        unsafe fn run_avx2<G: Profile>(c: &mut Candidates, m: Range, inv: (f32, f32)) -> Run {
+            run::<simd::avx2::Avx8, G>(c, m, inv)
+        }
+        fn check<G: Profile>(
+            c: &mut Candidates,
+            m: Range,
+            inv: (f32, f32),
+            nb: &[u32],
+            table: &[[f32; 4]],
+        ) {
+            // The reference: candidate_weight slot by slot (padding slots
+            // as `gather` leaves them), summed into lane `s % 8`.
+            let f = G::factors(inv.0, inv.1);
+            let m32 = [m.n[0] as f32, m.n[1] as f32, m.n[2] as f32, m.h as f32];
+            let mut lanes = [[0.0f32; LANES]; 5];
+            let mut weights = Vec::new();
+            for s in 0..nb.len().div_ceil(LANES) * LANES {
+                let q = nb
+                    .get(s)
+                    .map_or([0.0, 0.0, 0.0, f32::MAX], |&j| table[j as usize]);
+                let (w, ws) = candidate_weight::<G>(m32, q, f);
+                weights.push(w.to_bits());
+                let terms = [w, ws * q[0], ws * q[1], ws * q[2], w * q[3]];
+                for (lane, t) in lanes.iter_mut().zip(terms) {
+                    lane[s % LANES] += t;
+                }
+            }
+            let fold = |l: [f32; LANES]| {
+                let l = l.map(|v| v as f64);
+                ((l[0] + l[4]) + (l[2] + l[6])) + ((l[1] + l[5]) + (l[3] + l[7]))
+            };
+            let p = c.first;
+            let (w0, ws0) = candidate_weight::<G>(m32, table[0], f);
+            let (w0, ws0) = (w0 as f64, ws0 as f64);
+            let a = lanes.map(fold);
+            let sums = [
+                w0 + a[0],
+                ws0 * p.n[0] + a[1],
+                ws0 * p.n[1] + a[2],
+                ws0 * p.n[2] + a[3],
+                w0 * p.h + a[4],
+            ];
+            let want: Run = (weights, sums.map(f64::to_bits));
+            assert!(want.0.iter().any(|&w| w != 0), "some weight");
+            // SAFETY: `Scalar8` is plain Rust; SSE2 is baseline x86-64.
+            assert_eq!(
+                unsafe { run::<simd::scalar::Scalar8, G>(c, m, inv) },
+                want,
+                "Scalar8"
+            );
+            #[cfg(target_arch = "x86_64")]
+            {
+                assert_eq!(
+                    unsafe { run::<simd::sse2::Sse8, G>(c, m, inv) },
+                    want,
+                    "Sse8"
+                );
+                simd::require(Isa::Avx2);
+                // SAFETY: the CPU has AVX2 (required above).
+                assert_eq!(unsafe { run_avx2::<G>(c, m, inv) }, want, "Avx8");
+            }
+        }
+        let mut c = Candidates::default();
+        c.gather(&table, &ranges, 0, &nb);
+        check::<Gaussian>(&mut c, m, inv, &nb, &table);
+        check::<Epanechnikov>(&mut c, m, inv, &nb, &table);
     }
 }

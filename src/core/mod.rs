@@ -9,6 +9,11 @@
 //! 3. [`cluster`]: mode similarity, influence regions `Q_i`, segments;
 //! 4. [`filter`]: the trilateral filter along the filtered normal (Eqs. 12–14).
 //!
+//! Each step's file holds the portable code, which is the equation; its
+//! hand-vectorised kernels, with the same bits, sit beside it, one file per
+//! instruction set (`range/avx2.rs`, `meanshift/avx2.rs`, ...), and
+//! [`simd`] says which instruction set runs ([`simd::Isa`]).
+//!
 //! Passes repeat steps 1–4 on the new positions. The neighbour *graph* is
 //! built once, on the input positions, and kept: the paper's iteration "uses
 //! the resulting adaptive neighbors as inputs to estimate range information"
@@ -31,6 +36,7 @@ pub mod neighbors;
 pub mod noise;
 pub mod params;
 pub mod range;
+pub mod simd;
 pub mod surface;
 
 /// Seeded xorshift64 sequences for the unit tests: reproducible random

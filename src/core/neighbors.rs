@@ -6,11 +6,11 @@
 //! cloud (tile) is loaded and whichever thread asks, so the set and its order
 //! are a property of the cloud alone.
 
-mod bitonic;
 mod grid;
 mod scan;
 
-use super::geom::{Isa, Vec3};
+use super::geom::Vec3;
+use super::simd::Isa;
 use grid::Grid;
 use kiddo::{ImmutableKdTree, QueryResultItem, SquaredEuclidean};
 use rayon::prelude::*;
@@ -236,7 +236,7 @@ fn sort_key(d2: f64, pos: usize) -> u64 {
 }
 
 /// Up to this many keys, [`smallest_of_keys`] sorts them all rather than
-/// selecting first; up to [`bitonic::NETWORK_MAX`] where the CPU sorts
+/// selecting first; up to 128 (`scan/avx512.rs`) where the CPU sorts
 /// them by a network (fandisk, 100 000 points, k = 68: the k-NN graph
 /// 0.139–0.178 s with selection and `sort_unstable`, 0.111–0.140 s by the
 /// network, five alternating runs). A counting sort on the distances, which
@@ -1170,7 +1170,7 @@ mod tests {
         let ids: Vec<u64> = (0..n as u64).map(|i| (i * 7919) % n as u64).collect();
         let every: Vec<u32> = (0..n as u32).collect();
         let scrambled: Vec<u32> = (0..n as u32).map(|i| (i * 4999) % n as u32).collect();
-        for isa in Isa::available() {
+        for isa in crate::core::simd::isas_under_test() {
             for k in [1, 12, 40] {
                 // A fresh index per k: its first graph runs without the
                 // kd-tree (sized by the subsample, unsettled queries from

@@ -11,11 +11,16 @@
 //! neighbour, `R`, gives the spacing `s = R √(π / k0)` (k0 points on a disk
 //! of radius R). The medians over the sample are robust to edges and
 //! outliers. The estimate is trusted once the neighbourhood is wide compared
-//! with the noise (`R ≥ 4σ`); until then k0 grows.
+//! with the noise (`R ≥ 4σ`); until then k0 grows. The largest in-plane
+//! distance is taken four neighbours at a time on AVX2 (`noise/avx2.rs`).
 
-use super::geom::{self, Isa, Vec3};
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+
+use super::geom::{self, Vec3};
 use super::neighbors::{KnnGraph, NeighborIndex};
 use super::range;
+use super::simd::Isa;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -66,9 +71,10 @@ fn terms_of(positions: &[Vec3], nb: &[u32], centre: usize) -> (f64, f64) {
     let sigma = (ev[0] / (nb.len() + 1) as f64).sqrt();
     let vi = positions[centre];
     let r2max = match Isa::detect() {
-        // SAFETY: `Isa::Avx2` is only ever detected on a CPU that has AVX2.
+        // SAFETY: `Isa::Avx2` and `Isa::Avx512` are only ever detected on a
+        // CPU that has AVX2.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { largest_in_plane_avx2(positions, vi, r.n, nb) },
+        Isa::Avx2 | Isa::Avx512 => unsafe { avx2::largest_in_plane(positions, vi, r.n, nb) },
         _ => largest_in_plane(positions, vi, r.n, nb, 0.0),
     };
     let spacing = r2max.sqrt() * (std::f64::consts::PI / nb.len() as f64).sqrt();
@@ -86,33 +92,6 @@ fn largest_in_plane(positions: &[Vec3], vi: Vec3, n: Vec3, nb: &[u32], start: f6
         r2max = r2max.max(geom::norm2(d) - t * t);
     }
     r2max
-}
-
-/// [`largest_in_plane`] four neighbours at a time: the same operations per
-/// neighbour, and a maximum does not depend on the order it is taken in,
-/// so the same bits. `_mm256_max_pd(x, m)` returns `m` when `x` is NaN, as
-/// `m.max(x)` does (`m` never is).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn largest_in_plane_avx2(positions: &[Vec3], vi: Vec3, n: Vec3, nb: &[u32]) -> f64 {
-    use std::arch::x86_64::*;
-    let [ox, oy, oz] = vi.map(|v| _mm256_set1_pd(v));
-    let [n0, n1, n2] = n.map(|v| _mm256_set1_pd(v));
-    let mut m = _mm256_setzero_pd();
-    let quads = nb.chunks_exact(4);
-    let rest = quads.remainder();
-    for q in quads {
-        let [x, y, z] = geom::columns3([q[0], q[1], q[2], q[3]].map(|j| &positions[j as usize]));
-        let (dx, dy, dz) = (
-            _mm256_sub_pd(x, ox),
-            _mm256_sub_pd(y, oy),
-            _mm256_sub_pd(z, oz),
-        );
-        let t = geom::dot3_pd([dx, dy, dz], [n0, n1, n2]);
-        let d2 = geom::dot3_pd([dx, dy, dz], [dx, dy, dz]);
-        m = _mm256_max_pd(_mm256_sub_pd(d2, _mm256_mul_pd(t, t)), m);
-    }
-    largest_in_plane(positions, vi, n, rest, geom::max_lanes_pd(m))
 }
 
 /// Median of a list (sorted in place); the mean of the middle two for an
@@ -292,9 +271,10 @@ mod tests {
             let want = largest_in_plane(&pts, pts[5], n, &nb, 0.0);
             assert!(want > 0.0);
             #[cfg(target_arch = "x86_64")]
-            if Isa::available().contains(&Isa::Avx2) {
-                // SAFETY: the CPU has AVX2.
-                let got = unsafe { largest_in_plane_avx2(&pts, pts[5], n, &nb) };
+            {
+                crate::core::simd::require(Isa::Avx2);
+                // SAFETY: the CPU has AVX2 (required above).
+                let got = unsafe { avx2::largest_in_plane(&pts, pts[5], n, &nb) };
                 assert_eq!(got, want, "k = {k}");
             }
         }

@@ -2,17 +2,27 @@
 //!
 //! PCA of `N_k(i) ∪ {i}`: covariance `C_i` (Eq. 5), normal `n_i` = the
 //! eigenvector of the smallest eigenvalue (Eq. 6), surface variation
-//! `H_i = l1 / (l1 + l2 + l3)` (Eq. 7).
+//! `H_i = l1 / (l1 + l2 + l3)` (Eq. 7). The range bandwidths `h^r`
+//! (Step 1 of the paper's Sect. 3.3): the mean over the cloud of `L∞^i`.
+//!
+//! The sums of Eq. 5 and the largest differences behind `L∞^i` are written
+//! here one neighbour at a time; `range/avx2.rs` does them four neighbours
+//! at a time, with the same bits.
 
-use super::geom::{self, Isa, Sym3, Vec3};
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+
+use super::geom::{self, Sym3, Vec3};
 use super::neighbors::KnnGraph;
+use super::simd::{self, Isa};
 use rayon::prelude::*;
 
 /// The range part of a generalised point: an unsigned unit normal and the
 /// surface variation.
 ///
 /// `repr(C)`: four `f64` in the order `n[0], n[1], n[2], h`, which the
-/// vectorised loops load as one row of four lanes (see [`geom::rows4`]).
+/// vectorised loops load as one row of four lanes (see
+/// `simd::avx2::rows4`).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[repr(C)]
 pub struct Range {
@@ -82,16 +92,16 @@ struct Sums {
 #[inline(always)]
 fn sums(isa: Isa, positions: &[Vec3], o: Vec3, neighbors: &[u32]) -> Sums {
     match isa {
-        // SAFETY: `Isa::Avx2` is only ever detected (or listed as
-        // available) on a CPU that has AVX2.
+        // SAFETY: `Isa::Avx2` and `Isa::Avx512` are only ever detected (or
+        // listed as available) on a CPU that has AVX2.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { sums_avx2(positions, o, neighbors) },
+        Isa::Avx2 | Isa::Avx512 => unsafe { avx2::sums(positions, o, neighbors) },
         _ => sums_lanes(positions, o, neighbors),
     }
 }
 
 /// The ten sums of [`Sums`], each added up from its lanes
-/// ([`geom::sum_lanes`]).
+/// ([`simd::sum_lanes`]).
 #[inline(always)]
 fn sums_of_totals(t: [f64; 10]) -> Sums {
     Sums {
@@ -124,58 +134,7 @@ fn sums_lanes(positions: &[Vec3], o: Vec3, neighbors: &[u32]) -> Sums {
             acc[s % 4] += t;
         }
     }
-    sums_of_totals(geom::sum_lanes(l))
-}
-
-/// [`sums_lanes`] four neighbours at a time, the same operations lane by
-/// lane. A last, partial quad is filled with the centre itself: `d = +0`,
-/// every term `+0`, and adding `+0` leaves a sum unchanged (a lane sum
-/// that starts at `+0` is never `-0`).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn sums_avx2(positions: &[Vec3], o: Vec3, neighbors: &[u32]) -> Sums {
-    use std::arch::x86_64::*;
-    let [ox, oy, oz] = o.map(|v| _mm256_set1_pd(v));
-    let mut acc = [_mm256_setzero_pd(); 10];
-    let mut quad = |p: [&Vec3; 4]| {
-        let [x, y, z] = geom::columns3(p);
-        let (dx, dy, dz) = (
-            _mm256_sub_pd(x, ox),
-            _mm256_sub_pd(y, oy),
-            _mm256_sub_pd(z, oz),
-        );
-        let (xx, yy, zz) = (
-            _mm256_mul_pd(dx, dx),
-            _mm256_mul_pd(dy, dy),
-            _mm256_mul_pd(dz, dz),
-        );
-        let terms = [
-            dx,
-            dy,
-            dz,
-            xx,
-            _mm256_mul_pd(dx, dy),
-            _mm256_mul_pd(dx, dz),
-            yy,
-            _mm256_mul_pd(dy, dz),
-            zz,
-            _mm256_sqrt_pd(_mm256_add_pd(_mm256_add_pd(xx, yy), zz)),
-        ];
-        for (a, t) in acc.iter_mut().zip(terms) {
-            *a = _mm256_add_pd(*a, t);
-        }
-    };
-    let quads = neighbors.chunks_exact(4);
-    let rest = quads.remainder();
-    for q in quads {
-        quad([q[0], q[1], q[2], q[3]].map(|j| &positions[j as usize]));
-    }
-    if !rest.is_empty() {
-        quad(std::array::from_fn(|l| {
-            rest.get(l).map_or(&o, |&j| &positions[j as usize])
-        }));
-    }
-    sums_of_totals(geom::sum_lanes_pd(acc))
+    sums_of_totals(simd::sum_lanes(l))
 }
 
 /// [`pca`] and the mean distance from the centre to its neighbours, from
@@ -227,24 +186,18 @@ fn covariance_and_spacing(
 }
 
 /// [`range_of_covariance`] of each of `c` into `out`, four at a time on
-/// AVX2 (the same bits: see [`geom::sym3_eigen4`]). One thread, a 500 k-point
+/// AVX2 (the same bits: see `geom/avx2.rs`). One thread, a 500 k-point
 /// sphere at k = 12: the range step took 0.110–0.129 s with one matrix at a
 /// time, 0.059–0.066 s four at a time.
 #[inline(always)]
 fn ranges_of_covariances(isa: Isa, c: &[Sym3], out: &mut [Range]) {
-    let mut done = 0;
-    #[cfg(target_arch = "x86_64")]
-    if isa == Isa::Avx2 {
-        for (out, c) in out.chunks_exact_mut(4).zip(c.chunks_exact(4)) {
-            // SAFETY: `Isa::Avx2` is only ever detected (or listed as
-            // available) on a CPU that has AVX2.
-            let e = unsafe { geom::sym3_eigen4([&c[0], &c[1], &c[2], &c[3]]) };
-            for (out, e) in out.iter_mut().zip(e) {
-                *out = range_of_eigen(e).0;
-            }
-            done += 4;
-        }
-    }
+    let done = match isa {
+        // SAFETY: `Isa::Avx2` and `Isa::Avx512` are only ever detected (or
+        // listed as available) on a CPU that has AVX2.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 | Isa::Avx512 => unsafe { avx2::ranges_of_covariances(c, out) },
+        _ => 0,
+    };
     for (out, c) in out[done..].iter_mut().zip(&c[done..]) {
         *out = range_of_covariance(c).0;
     }
@@ -468,10 +421,10 @@ impl BandwidthSum {
 #[inline(always)]
 fn largest_differences_on(isa: Isa, ranges: &[Range], i: usize, nb: &[u32]) -> (f64, f64) {
     match isa {
-        // SAFETY: `Isa::Avx2` is only ever detected (or listed as
-        // available) on a CPU that has AVX2.
+        // SAFETY: `Isa::Avx2` and `Isa::Avx512` are only ever detected (or
+        // listed as available) on a CPU that has AVX2.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { largest_differences_avx2(ranges, i, nb) },
+        Isa::Avx2 | Isa::Avx512 => unsafe { avx2::largest_differences(ranges, i, nb) },
         _ => largest_differences(ranges, &ranges[i], nb, (0.0, 0.0)),
     }
 }
@@ -487,33 +440,6 @@ fn largest_differences(ranges: &[Range], ri: &Range, nb: &[u32], start: (f64, f6
         dh = dh.max((ri.h - rj.h).abs());
     }
     (dn2, dh)
-}
-
-/// [`largest_differences`] four neighbours at a time. The same IEEE
-/// operations in the same order per neighbour (the sign flip is a
-/// multiplication by ±1, exact), and a maximum does not depend on the order
-/// it is taken in: the same bits. `_mm256_max_pd(x, m)` returns `m` when `x`
-/// is NaN, as `m.max(x)` does (`m` never is).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn largest_differences_avx2(ranges: &[Range], i: usize, nb: &[u32]) -> (f64, f64) {
-    use std::arch::x86_64::*;
-    let ri = &ranges[i];
-    let [a0, a1, a2, ah] = ri.as_row().map(|v| _mm256_set1_pd(v));
-    let zero = _mm256_setzero_pd();
-    let abs_mask = _mm256_set1_pd(f64::from_bits(!(1u64 << 63)));
-    let (mut vn, mut vh) = (zero, zero);
-    let quads = nb.chunks_exact(4);
-    let rest = quads.remainder();
-    for q in quads {
-        let [bx, by, bz, bh] =
-            geom::rows4([q[0], q[1], q[2], q[3]].map(|j| ranges[j as usize].as_row()));
-        let n2 = geom::aligned_dist2_pd([a0, a1, a2], [bx, by, bz]);
-        vn = _mm256_max_pd(n2, vn);
-        vh = _mm256_max_pd(_mm256_and_pd(_mm256_sub_pd(ah, bh), abs_mask), vh);
-    }
-    let start = (geom::max_lanes_pd(vn), geom::max_lanes_pd(vh));
-    largest_differences(ranges, ri, rest, start)
 }
 
 #[cfg(test)]
@@ -604,7 +530,7 @@ mod tests {
         for k in [1, 6, 12, 13, 15] {
             let g = KnnGraph::build(&far, &ids, k);
             let want = estimate_with_spacing_on(Isa::Baseline, &far, &g);
-            for isa in Isa::available() {
+            for isa in simd::isas_under_test() {
                 assert_eq!(
                     estimate_with_spacing_on(isa, &far, &g),
                     want,
@@ -646,7 +572,7 @@ mod tests {
             let want =
                 BandwidthSum::accumulate_on(Isa::Baseline, &ranges, &graph, (0..n).into_par_iter());
             assert_eq!(want.count(), n as u64);
-            for isa in Isa::available() {
+            for isa in simd::isas_under_test() {
                 let got = BandwidthSum::accumulate_on(isa, &ranges, &graph, (0..n).into_par_iter());
                 assert_eq!(got, want, "{isa:?}, k = {k}");
             }

@@ -1,4 +1,5 @@
-//! Sorting networks on AVX-512 for candidate lists of up to 128 keys.
+//! Sorting networks on AVX-512 for candidate lists of up to 128 keys: the
+//! sort of [`sort_distinct`](super::sort_distinct) on `Isa::Avx512`.
 //!
 //! At k = 68 a query keeps about 85 candidate keys and needs them sorted;
 //! a comparison sort mispredicts a branch at about every other comparison
@@ -7,20 +8,10 @@
 //! unsigned min and max per instruction. Exact on integers, so the order is
 //! the same on every instruction set.
 
-#[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 
 /// The most keys [`sort`] takes.
 pub(super) const NETWORK_MAX: usize = 128;
-
-/// Whether the CPU has the AVX-512 instructions [`sort`] needs (std
-/// caches the detection: one load after the first call).
-pub(super) fn available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    return std::arch::is_x86_feature_detected!("avx512f");
-    #[cfg(not(target_arch = "x86_64"))]
-    false
-}
 
 /// Sorts `keys` ascending, `keys.len() <= NETWORK_MAX`, by a bitonic
 /// network over the fewest registers that hold them: 1, 2, 3, 4, 6, 8, 12
@@ -29,8 +20,7 @@ pub(super) fn available() -> bool {
 ///
 /// # Safety
 ///
-/// The CPU must have AVX-512F ([`available`]).
-#[cfg(target_arch = "x86_64")]
+/// The CPU must have AVX-512F (`Isa::Avx512`).
 #[target_feature(enable = "avx512f")]
 pub(super) unsafe fn sort(keys: &mut [u64]) {
     assert!(keys.len() <= NETWORK_MAX, "at most {NETWORK_MAX} keys");
@@ -47,7 +37,6 @@ pub(super) unsafe fn sort(keys: &mut [u64]) {
 }
 
 /// [`sort`] in `R` registers (`8 R >= keys.len()`).
-#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
 fn sort_in<const R: usize>(keys: &mut [u64]) {
@@ -98,7 +87,6 @@ fn sort_in<const R: usize>(keys: &mut [u64]) {
 /// mirror image in the upper half (`i` with `i ^ (b - 1)`), then each with
 /// the key at distance `j = b / 4, ..., 1` (`i` with `i ^ j`); the lower
 /// index takes the minimum.
-#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
 fn network<const R: usize>(v: &mut [__m512i; R]) {
@@ -125,7 +113,6 @@ fn network<const R: usize>(v: &mut [__m512i; R]) {
 /// the ones a block would need beyond them are taken as padding
 /// (`u64::MAX`): a step that pairs a key with padding changes neither, so
 /// it is left out.
-#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
 fn merge_blocks(v: &mut [__m512i], block: usize) {
@@ -169,7 +156,6 @@ fn merge_blocks(v: &mut [__m512i], block: usize) {
 /// over all of `A..2 A` would find them sorted and the rest padding). Then
 /// the last merge, of blocks of `16 A` keys. For 65–96 keys (k = 68 keeps
 /// about 85) about 30 % fewer operations than the 16-register network.
-#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
 fn split_network<const A: usize, const B: usize, const R: usize>(v: &mut [__m512i; R]) {
@@ -188,7 +174,6 @@ fn halvings(from: usize, to: usize) -> impl Iterator<Item = usize> {
 
 /// One compare-exchange step inside a register: lane `l` against lane
 /// `l ^ x` (`x` in 1..8), the lower lane of each pair keeping the minimum.
-#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
 fn in_register(v: __m512i, x: usize) -> __m512i {
@@ -201,22 +186,20 @@ fn in_register(v: __m512i, x: usize) -> __m512i {
 }
 
 /// The lanes of `v` in reverse order.
-#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
 fn reversed(v: __m512i) -> __m512i {
     _mm512_permutexvar_epi64(_mm512_set_epi64(0, 1, 2, 3, 4, 5, 6, 7), v)
 }
 
-#[cfg(all(test, target_arch = "x86_64"))]
+#[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::simd::{require, Isa};
 
     #[test]
     fn sorts_every_length_as_sort_unstable_does() {
-        if !available() {
-            return;
-        }
+        require(Isa::Avx512);
         let mut rnd = crate::core::test_rng::bits(17);
         for n in 0..=NETWORK_MAX {
             for round in 0..20 {
@@ -232,7 +215,7 @@ mod tests {
                     .collect();
                 let mut want = keys.clone();
                 want.sort_unstable();
-                // SAFETY: AVX-512F is available (checked above).
+                // SAFETY: the CPU has AVX-512F (required above).
                 unsafe { sort(&mut keys) };
                 assert_eq!(keys, want, "n = {n}, round {round}");
             }

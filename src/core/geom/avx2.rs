@@ -4,7 +4,8 @@
 //! divisions and square roots (about eight per matrix), which the scalar
 //! code issues one at a time. Four lanes issue four per instruction.
 
-use super::{lanes_pd, sym3_eigen, Eigen3, Sym3};
+use super::{sym3_eigen, Eigen3, Sym3};
+use crate::core::simd::avx2::lanes_pd;
 use std::arch::x86_64::*;
 
 /// [`sym3_eigen`] of each of `a`: lane by lane the same IEEE operations in
@@ -170,7 +171,7 @@ fn common_path(a: [&Sym3; 4]) -> (i32, [Eigen3; 4]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::core::geom::Isa;
+    use crate::core::simd::{require, Isa};
 
     /// Covariances of every kind `sym3_eigen` meets: noisy planes at many
     /// scales (the common path), lines and isotropic blobs (Jacobi), near-
@@ -229,9 +230,7 @@ mod tests {
 
     #[test]
     fn four_lanes_give_the_bits_of_the_scalar_decomposition() {
-        if !Isa::available().contains(&Isa::Avx2) {
-            return;
-        }
+        require(Isa::Avx2);
         let m = matrices();
         let bits = |e: Option<Eigen3>| {
             e.map(|e| {
@@ -246,7 +245,7 @@ mod tests {
         for shift in 0..4 {
             for q in m[shift..].chunks_exact(4) {
                 let quad = [&q[0], &q[1], &q[2], &q[3]];
-                // SAFETY: AVX2 is available (checked above).
+                // SAFETY: the CPU has AVX2 (required above).
                 let got = unsafe { sym3_eigen4(quad) };
                 // SAFETY: as above.
                 let (ok, _) = unsafe { common_path(quad) };
