@@ -5,7 +5,7 @@
 //! every instruction set; this compares whole runs of the default build.
 
 use crate::common;
-use msdenoise::core::geom::Isa;
+use msdenoise::core::simd::Isa;
 use std::path::Path;
 use std::process::Command;
 

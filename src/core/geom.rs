@@ -6,11 +6,6 @@
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod avx2;
 
-/// The instruction set type, at the path it had before the kernels moved
-/// to `simd`: `tests/isa.rs` still names it here. New code names
-/// [`simd::Isa`](super::simd::Isa); this goes once that test does too.
-pub use super::simd::Isa;
-
 /// A point or vector in 3D.
 pub type Vec3 = [f64; 3];
 
