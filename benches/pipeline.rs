@@ -111,7 +111,7 @@ fn steps(c: &mut Criterion) {
                 let mut r = Region::new(pts.clone(), ids.clone(), n, None, K);
                 r.estimate_range();
                 let bw = settings.bandwidth(r.bandwidth_terms().bandwidth(K));
-                r.filter_pass(&settings, bw, true);
+                r.filter_pass(&settings, bw, 0);
                 r.positions
             })
         });

@@ -57,7 +57,7 @@ fn run_region(
             Some(b) => b[pass],
             None => settings.bandwidth(region.bandwidth_terms().bandwidth(settings.k)),
         };
-        region.filter_pass(settings, bw, pass + 1 == settings.iterations);
+        region.filter_pass(settings, bw, pass);
         used.push(bw);
     }
     used

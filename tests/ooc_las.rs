@@ -91,7 +91,7 @@ fn las_in_las_out_patches_only_xyz_and_bounds() {
     let out = ooc::run(&map, &params, &options, &core::Silent).unwrap();
     assert!(out.report.tiles > 10);
     let output = dir.path().join("out.las");
-    ooc::las::write_patched(&map, &output, out.positions.as_slice()).unwrap();
+    ooc::las::write_patched(&map, &output, out.positions.as_slice(), None).unwrap();
     drop(out);
     assert_eq!(
         std::fs::read_dir(&tmp).unwrap().count(),

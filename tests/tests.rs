@@ -15,6 +15,7 @@ mod core_quality;
 mod disk_full;
 mod io_roundtrip;
 mod isa;
+mod lidar;
 mod look;
 mod ooc_cli;
 mod ooc_identity;

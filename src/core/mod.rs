@@ -71,6 +71,7 @@ use range::{Bandwidth, BandwidthSum, Range};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
+pub use surface::{Status, SurfaceTest};
 
 pub use crate::progress::{Progress, Silent};
 
@@ -116,6 +117,8 @@ pub struct Settings {
     pub octree_cell: f64,
     /// The noise estimate the choices came from, if one was made.
     pub noise: Option<NoiseEstimate>,
+    /// Which points are surface samples ([`surface`]); `None`: all are.
+    pub surface: Option<SurfaceTest>,
 }
 
 impl Settings {
@@ -128,7 +131,15 @@ impl Settings {
             k,
             iterations,
             noise: None,
+            surface: None,
         }
+    }
+
+    /// Whether the surface test sorts the points (volumes, outliers) in the
+    /// first pass: for the mean-shift method, whose influence regions the
+    /// test reads. The cap holds for every method.
+    pub fn sorts_points(&self) -> bool {
+        self.surface.is_some() && self.params.method == Method::MeanShift
     }
 
     /// The bandwidth of a pass: the user's, where given, else the automatic one.
@@ -205,6 +216,9 @@ pub struct Region {
     pub normals: Vec<Vec3>,
     /// Segment labels of the last pass (mean-shift method only).
     pub labels: Option<Vec<u64>>,
+    /// What each point is ([`surface`]); empty: every point a surface
+    /// sample. Only surface points take part in the bandwidths and move.
+    status: Vec<Status>,
     passes: usize,
 }
 
@@ -255,6 +269,7 @@ impl Region {
             spacing: Vec::new(),
             normals: Vec::new(),
             labels: None,
+            status: Vec::new(),
             passes: 0,
         }
     }
@@ -302,20 +317,51 @@ impl Region {
         self.range_valid = self.valid.clone();
     }
 
+    /// Before the first bandwidth, at the input positions: the points whose
+    /// neighbourhoods are volumes are held back ([`SurfaceTest::volumes`]),
+    /// from the bandwidths and from moving. Requires the ranges.
+    pub fn hold_volumes(&mut self, test: &SurfaceTest) {
+        self.status = test
+            .volumes(&self.positions, &self.graph)
+            .into_iter()
+            .map(|v| if v { Status::Volume } else { Status::Surface })
+            .collect();
+    }
+
+    /// What each point is; empty when every point is a surface sample.
+    pub fn status(&self) -> &[Status] {
+        &self.status
+    }
+
+    /// The status of every point, decided elsewhere (out of core: by the
+    /// regions owning the points).
+    pub fn set_status(&mut self, status: Vec<Status>) {
+        assert!(status.is_empty() || status.len() == self.positions.len());
+        self.status = status;
+    }
+
+    fn is_surface(&self, i: usize) -> bool {
+        self.status.get(i).is_none_or(|&s| s == Status::Surface)
+    }
+
     /// This region's part of the automatic bandwidth: the exact sum of
-    /// `L∞^i` over its interior points (those whose terms are complete).
+    /// `L∞^i` over its interior surface points (those whose terms are
+    /// complete). A volume's random normals would widen the bandwidths
+    /// until the mean shift no longer told the faces of an edge apart.
     pub fn bandwidth_terms(&self) -> BandwidthSum {
         let complete = hop(&self.range_valid, &self.graph);
         let selected = (0..self.n_interior)
             .into_par_iter()
-            .filter(move |&i| complete[i]);
+            .filter(move |&i| complete[i] && self.is_surface(i));
         BandwidthSum::accumulate(&self.ranges, &self.graph, selected)
     }
 
-    /// Steps 2–4 of one pass with the given bandwidth; `last` computes the
-    /// segment labels too, where `Params::segment_labels` asks for them.
+    /// Steps 2–4 of pass `pass` (from 0) with the given bandwidth; the last
+    /// pass computes the segment labels too, where `Params::segment_labels`
+    /// asks for them; the first sorts the points ([`surface`]) after step 3.
     /// Requires [`Region::estimate_range`] first.
-    pub fn filter_pass(&mut self, s: &Settings, bandwidth: Bandwidth, last: bool) -> PassStats {
+    pub fn filter_pass(&mut self, s: &Settings, bandwidth: Bandwidth, pass: usize) -> PassStats {
+        let last = pass + 1 == s.iterations;
         let p = &s.params;
         let mut stats = PassStats {
             bandwidth: Some(bandwidth),
@@ -385,12 +431,28 @@ impl Region {
         stats.influence_mean = regions.total() as f64 / self.len().max(1) as f64;
         stats.seconds.clustering = t.elapsed().as_secs_f64();
 
-        // Step 4: move along the filtered normal.
-        let t = Instant::now();
         let normals: Vec<Vec3> = match &modes {
             Some(m) => m.par_iter().map(|m| m.range.n).collect(),
             None => self.ranges.par_iter().map(|r| r.n).collect(),
         };
+        // Beyond the paper: which points are surface samples, from the
+        // first pass's influence regions (complete where they are).
+        if let (0, Some(test), true) = (pass, &s.surface, s.sorts_points()) {
+            let volume: Vec<bool> = (0..self.len())
+                .map(|i| self.status.get(i) == Some(&Status::Volume))
+                .collect();
+            self.status = test.classify(
+                &self.positions,
+                &normals,
+                &self.graph,
+                &regions,
+                &self.spacing,
+                &volume,
+            );
+        }
+
+        // Step 4: move along the filtered normal (surface points only).
+        let t = Instant::now();
         let tri = Trilateral {
             spatial: p.sigma_spatial,
             offset: p.sigma_offset,
@@ -401,7 +463,7 @@ impl Region {
                 p.sigma_curvature * bandwidth.curvature
             },
         };
-        let (next, w) = tri.apply(
+        let (mut next, mut w) = tri.apply(
             &self.positions,
             &self.ranges,
             &normals,
@@ -409,6 +471,16 @@ impl Region {
             &regions,
             &self.spacing,
         );
+        if !self.status.is_empty() {
+            next.par_iter_mut()
+                .zip(w.par_iter_mut())
+                .zip(self.status.par_iter().zip(&self.positions))
+                .filter(|(_, (&st, _))| st != Status::Surface)
+                .for_each(|((p, w), (_, &here))| {
+                    *p = here;
+                    *w = 0.0;
+                });
+        }
         stats.displacement_rms =
             (w.iter().map(|w| w * w).sum::<f64>() / w.len().max(1) as f64).sqrt();
         self.positions = next;
@@ -456,6 +528,10 @@ pub struct Denoised {
     /// Segment labels (the smallest point index of each segment), for the
     /// mean-shift method; `u64::MAX` for non-finite inputs.
     pub labels: Option<Vec<u64>>,
+    /// What each point is ([`surface`]): only surface points moved, and
+    /// outliers ([`Status::is_noise`]) are where they were. `Surface` for
+    /// the points that took no part.
+    pub status: Vec<Status>,
     /// What was done and how long it took.
     pub report: Report,
 }
@@ -467,6 +543,8 @@ pub struct Report {
     pub points: usize,
     /// Points with a non-finite coordinate, left where they were.
     pub non_finite: usize,
+    /// Points denoised: finite and selected.
+    pub taking_part: usize,
     pub seconds_noise_estimate: f64,
     pub seconds_neighbors: f64,
     pub passes: Vec<PassStats>,
@@ -482,23 +560,31 @@ pub fn resolve(
     index: &NeighborIndex,
     n_total: u64,
 ) -> Settings {
-    let needs_estimate = params.k.is_none()
-        || params.iterations.is_none()
-        || params.clustering == Clustering::Octree;
-    let noise = (needs_estimate && positions.len() > 1)
+    let noise = (params.needs_noise_estimate() && positions.len() > 1)
         .then(|| noise::estimate(positions, ids, index, n_total));
-    let (k_auto, it_auto) = noise
-        .as_ref()
-        .map_or((12, 1), noise::choose_k_and_iterations);
-    let spacing = noise.as_ref().map_or(1.0, |e| e.spacing);
-    let mut s = Settings::explicit(
-        params.clone(),
-        params.k.unwrap_or(k_auto),
-        params.iterations.unwrap_or(it_auto),
-        spacing,
-    );
-    s.noise = noise;
-    s
+    Settings::from_estimate(params, noise)
+}
+
+impl Settings {
+    /// The settings once the noise is estimated (or not needed): the
+    /// automatic k and passes, and the surface test at that noise.
+    pub fn from_estimate(params: &Params, noise: Option<NoiseEstimate>) -> Settings {
+        let (k_auto, it_auto) = noise
+            .as_ref()
+            .map_or((12, 1), noise::choose_k_and_iterations);
+        let spacing = noise.as_ref().map_or(1.0, |e| e.spacing);
+        let mut s = Settings::explicit(
+            params.clone(),
+            params.k.unwrap_or(k_auto),
+            params.iterations.unwrap_or(it_auto),
+            spacing,
+        );
+        s.surface = noise
+            .as_ref()
+            .and_then(|e| SurfaceTest::new(params, e, s.k));
+        s.noise = noise;
+        s
+    }
 }
 
 /// The local index of a point that is not in the region (a non-finite one).
@@ -510,11 +596,33 @@ pub fn denoise(
     params: &Params,
     progress: &dyn Progress,
 ) -> crate::Result<Denoised> {
+    denoise_selected(input, None, params, progress)
+}
+
+/// [`denoise`] on the points that take part: the finite ones that
+/// `selected` (one byte a point, non-zero: selected; `None`: all) selects.
+/// The others keep their position and are in no neighbourhood.
+pub fn denoise_selected(
+    input: &[Vec3],
+    selected: Option<&[u8]>,
+    params: &Params,
+    progress: &dyn Progress,
+) -> crate::Result<Denoised> {
     params.validate()?;
+    if let Some(sel) = selected {
+        if sel.len() != input.len() {
+            return Err(crate::Error::InvalidParameter {
+                name: "selection",
+                what: format!("{} flags for {} points", sel.len(), input.len()),
+            });
+        }
+    }
     let start = Instant::now();
     // Non-finite points take no part: they keep their position.
+    let is_finite = |i: &usize| input[*i].iter().all(|v| v.is_finite());
+    let non_finite = input.len() - (0..input.len()).filter(is_finite).count();
     let finite: Vec<usize> = (0..input.len())
-        .filter(|&i| input[i].iter().all(|v| v.is_finite()))
+        .filter(|i| is_finite(i) && selected.is_none_or(|s| s[*i] != 0))
         .collect();
     let bounds = Aabb::of(finite.iter().map(|&i| input[i]));
     let Some(bounds) = bounds else {
@@ -522,6 +630,7 @@ pub fn denoise(
             positions: input.to_vec(),
             normals: vec![[0.0; 3]; input.len()],
             labels: (params.method == Method::MeanShift).then(|| vec![u64::MAX; input.len()]),
+            status: vec![Status::Surface; input.len()],
             report: Report {
                 settings: Settings::explicit(
                     params.clone(),
@@ -530,7 +639,8 @@ pub fn denoise(
                     1.0,
                 ),
                 points: input.len(),
-                non_finite: input.len(),
+                non_finite,
+                taking_part: 0,
                 seconds_noise_estimate: 0.0,
                 seconds_neighbors: 0.0,
                 passes: Vec::new(),
@@ -556,7 +666,7 @@ pub fn denoise(
     let t = Instant::now();
     progress.begin("neighbours", local.len() as u64);
     let index = NeighborIndex::new(&local, &ids);
-    let settings = resolve(params, &local, &ids, &index, input.len() as u64);
+    let settings = resolve(params, &local, &ids, &index, local.len() as u64);
     let seconds_noise_estimate = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let graph = index.graph(settings.k);
@@ -571,15 +681,14 @@ pub fn denoise(
         let t = Instant::now();
         progress.begin("range", n as u64);
         region.estimate_range();
+        if let (0, Some(test), true) = (pass, &settings.surface, settings.sorts_points()) {
+            region.hold_volumes(test);
+        }
         let automatic = region.bandwidth_terms().bandwidth(settings.k);
         progress.end("range");
         let range_seconds = t.elapsed().as_secs_f64();
         progress.begin("filter", n as u64);
-        let mut st = region.filter_pass(
-            &settings,
-            settings.bandwidth(automatic),
-            pass + 1 == settings.iterations,
-        );
+        let mut st = region.filter_pass(&settings, settings.bandwidth(automatic), pass);
         st.seconds.range = range_seconds;
         progress.end("filter");
         passes.push(st);
@@ -596,15 +705,20 @@ pub fn denoise(
     for (local_i, &id) in region.ids.iter().enumerate() {
         local_of[id as usize] = local_i as u32;
     }
-    let (out_pos, out_n): (Vec<Vec3>, Vec<Vec3>) = local_of
+    let status_of = |l: usize| region.status.get(l).copied().unwrap_or_default();
+    let ((out_pos, out_n), status): ((Vec<Vec3>, Vec<Vec3>), Vec<Status>) = local_of
         .par_iter()
         .zip(input)
         .map(|(&l, &p)| match l {
-            NOT_LOCAL => (p, [0.0; 3]),
-            l => (
-                geom::add(region.positions[l as usize], origin),
-                region.normals[l as usize],
-            ),
+            NOT_LOCAL => ((p, [0.0; 3]), Status::Surface),
+            l => {
+                let l = l as usize;
+                let (out, st) = settings.surface.as_ref().map_or(
+                    (geom::add(region.positions[l], origin), Status::Surface),
+                    |t| t.output(p, region.positions[l], origin, status_of(l)),
+                );
+                ((out, region.normals[l]), st)
+            }
         })
         .unzip();
     let labels = region.labels.as_ref().map(|rl| {
@@ -620,10 +734,12 @@ pub fn denoise(
         positions: out_pos,
         normals: out_n,
         labels,
+        status,
         report: Report {
             settings,
             points: input.len(),
-            non_finite: input.len() - n,
+            non_finite,
+            taking_part: n,
             seconds_noise_estimate,
             seconds_neighbors,
             passes,

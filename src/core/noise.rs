@@ -35,9 +35,51 @@ pub struct NoiseEstimate {
     pub k: usize,
     /// Points in the sample.
     pub samples: usize,
+    /// Sample points left out as not lying on a surface (see
+    /// [`NoiseEstimate::from_terms`]).
+    pub off_surface: usize,
 }
 
+/// A sample point whose noise-to-spacing ratio `σ_i / s_i` exceeds this
+/// many times the sample's lower quartile is not on a surface.
+pub const OFF_SURFACE_RATIO: f64 = 3.0;
+
 impl NoiseEstimate {
+    /// The estimate from the sample's terms `(σ_i, s_i)` at size `k`: the
+    /// medians over the sample points that lie on a surface. A point in a
+    /// volume (a tree crown) has a "noise" of the crown's depth: on a tile
+    /// that is mostly canopy the plain median would be the canopy's, not
+    /// the ground's. Surface points have ratios `σ_i / s_i` near the
+    /// cloud's lowest; the ones above [`OFF_SURFACE_RATIO`] times the lower
+    /// quartile are left out (measured on the LiDAR scene with a forest
+    /// half: σ 0.075 → 0.046 m for a true 0.05 m; on every fandisk case no
+    /// sample is left out). The result does not depend on the terms' order.
+    pub fn from_terms(sigma: Vec<f64>, spacing: Vec<f64>, k: usize) -> NoiseEstimate {
+        let samples = sigma.len();
+        let ratio = |s: f64, d: f64| if d > 0.0 { s / d } else { 0.0 };
+        let mut ratios: Vec<f64> = sigma
+            .iter()
+            .zip(&spacing)
+            .map(|(&s, &d)| ratio(s, d))
+            .collect();
+        ratios.sort_unstable_by(f64::total_cmp);
+        let limit = ratios
+            .get(samples / 4)
+            .map_or(f64::INFINITY, |&q| OFF_SURFACE_RATIO * q);
+        let (mut sig, mut sp): (Vec<f64>, Vec<f64>) = sigma
+            .into_iter()
+            .zip(spacing)
+            .filter(|&(s, d)| limit <= 0.0 || ratio(s, d) <= limit)
+            .unzip();
+        NoiseEstimate {
+            sigma: median(&mut sig),
+            spacing: median(&mut sp),
+            k,
+            samples,
+            off_surface: samples - sig.len(),
+        }
+    }
+
     /// Noise in units of spacing.
     pub fn ratio(&self) -> f64 {
         if self.spacing > 0.0 {
@@ -158,17 +200,12 @@ pub fn estimate(
         if kk > graph.k {
             graph = index.graph_of(&sample, (2 * k).min(MAX_K).max(k));
         }
-        let (mut sig, mut sp): (Vec<f64>, Vec<f64>) = sample
+        let (sig, sp): (Vec<f64>, Vec<f64>) = sample
             .par_iter()
             .enumerate()
             .map(|(row, &i)| terms_of(positions, &graph.of(row)[..kk], i as usize))
             .unzip();
-        let e = NoiseEstimate {
-            sigma: median(&mut sig),
-            spacing: median(&mut sp),
-            k: kk,
-            samples: sample.len(),
-        };
+        let e = NoiseEstimate::from_terms(sig, sp, kk);
         match next_k(&e) {
             Some(bigger) if bigger < positions.len() => k = bigger,
             _ => return e,
@@ -244,17 +281,12 @@ mod tests {
         let mut k = START_K;
         loop {
             let graph = index.graph_of(&sample, k);
-            let (mut sig, mut sp): (Vec<f64>, Vec<f64>) = sample
+            let (sig, sp): (Vec<f64>, Vec<f64>) = sample
                 .iter()
                 .enumerate()
                 .map(|(row, &i)| sample_terms(pts, &graph, row, i as usize))
                 .unzip();
-            let e = NoiseEstimate {
-                sigma: median(&mut sig),
-                spacing: median(&mut sp),
-                k: graph.k,
-                samples: sample.len(),
-            };
+            let e = NoiseEstimate::from_terms(sig, sp, graph.k);
             match next_k(&e) {
                 Some(bigger) if bigger < pts.len() => k = bigger,
                 _ => return e,

@@ -172,6 +172,16 @@ impl Default for Params {
 }
 
 impl Params {
+    /// Whether a run needs the noise estimate: for an automatic choice, the
+    /// octree cell, or the surface test (whose thresholds are in σ).
+    pub fn needs_noise_estimate(&self) -> bool {
+        self.k.is_none()
+            || self.iterations.is_none()
+            || self.clustering == Clustering::Octree
+            || self.volume_threshold.is_some()
+            || matches!(self.max_displacement, Cap::Sigma(_))
+    }
+
     /// Checks ranges; the error names the parameter.
     pub fn validate(&self) -> crate::Result<()> {
         let bad = |name: &'static str, what: &str| {

@@ -17,9 +17,11 @@
 //!    its mean neighbour distance more than [`ISOLATION_LOCAL`] times the
 //!    median of theirs and more than the cap, or more than
 //!    [`ISOLATION_GLOBAL`] times the cloud's typical one — or one lying
-//!    farther than the cap off the plane of neighbours that do form a
-//!    surface. A surface filter would pull it onto that surface: that is
-//!    the move the cap forbids.
+//!    off the plane of neighbours that do form a surface by more than the
+//!    cap and more than the typical neighbour distance (an edge point lies
+//!    off its neighbours' best plane by a fraction of that distance). A
+//!    surface filter would pull it onto that surface: that is the move the
+//!    cap forbids.
 //! 3. **Volume** (after step 3): the influence region `Q_i` (the neighbours
 //!    whose modes are similar, step 3) spreads more than `volume · σ`
 //!    along the filtered normal `n_i*`. At an edge `Q_i` is the point's own
@@ -36,6 +38,8 @@
 use super::cluster::InfluenceRegions;
 use super::geom::{self, Vec3};
 use super::neighbors::KnnGraph;
+use super::noise::NoiseEstimate;
+use super::params::Params;
 use super::range;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -94,6 +98,44 @@ pub struct SurfaceTest {
 }
 
 impl SurfaceTest {
+    /// The test for a cloud of noise and spacing `noise` at neighbourhood
+    /// size `k`; `None` when it would hold back and flag nothing (no volume
+    /// threshold and no cap).
+    pub fn new(params: &Params, noise: &NoiseEstimate, k: usize) -> Option<SurfaceTest> {
+        let volume_spread = params
+            .volume_threshold
+            .map_or(f64::INFINITY, |v| v * noise.sigma);
+        let cap = params.max_displacement.length(noise.sigma);
+        if volume_spread == f64::INFINITY && cap == f64::INFINITY {
+            return None;
+        }
+        // k points on a disk of the cloud's spacing: radius s √(k/π), mean
+        // distance from the centre two thirds of it.
+        let typical_distance = 2.0 / 3.0 * noise.spacing * (k as f64 / std::f64::consts::PI).sqrt();
+        Some(SurfaceTest {
+            volume_spread,
+            cap,
+            typical_distance,
+        })
+    }
+
+    /// A point's output and final status after the last pass, from its
+    /// `input` position, its last `local` position (relative to `origin`)
+    /// and its status: a point that is not a surface sample, or that moved
+    /// farther than the cap (then flagged [`Status::Capped`]), is output at
+    /// its input position, the very bits it was read with. The one rule
+    /// for both engines.
+    pub fn output(&self, input: Vec3, local: Vec3, origin: Vec3, status: Status) -> (Vec3, Status) {
+        if status != Status::Surface {
+            return (input, status);
+        }
+        let out = geom::add(local, origin);
+        if geom::norm(geom::sub(out, input)) > self.cap {
+            return (input, Status::Capped);
+        }
+        (out, Status::Surface)
+    }
+
     /// Step 1 of the module docs: the points whose neighbours spread more
     /// than [`SurfaceTest::volume_spread`] off their own plane.
     pub fn volumes(&self, positions: &[Vec3], graph: &KnnGraph) -> Vec<bool> {
@@ -153,9 +195,12 @@ impl SurfaceTest {
         {
             return Status::Outlier;
         }
-        // Far off the surface its neighbours form.
+        // Far off the surface its neighbours form: farther than the cap and
+        // than the neighbourhood's own reach (a point on a sharp edge lies
+        // off its neighbours' best plane by a fraction of that reach,
+        // however small the noise).
         let (spread, offset) = neighbour_plane(positions, nb, positions[i]);
-        if spread <= self.volume_spread && offset.abs() > self.cap {
+        if spread <= self.volume_spread && offset.abs() > self.cap.max(self.typical_distance) {
             return Status::Outlier;
         }
         if volume[i]
@@ -170,10 +215,40 @@ impl SurfaceTest {
 /// The RMS distance of the neighbours `nb` from their own least-squares
 /// plane, and the signed distance of `v` from that plane. `(0, 0)` for
 /// fewer than three neighbours (no plane to speak of).
+///
+/// The plane is fitted twice: the second time without the neighbours
+/// farther off the first plane than [`TRIM`] times the median distance, so
+/// that an outlier beside an outlier (multipath comes in bursts) does not
+/// tilt and thicken the surface it is measured against.
 fn neighbour_plane(positions: &[Vec3], nb: &[u32], v: Vec3) -> (f64, f64) {
     if nb.len() < 3 {
         return (0.0, 0.0);
     }
+    let (spread, offset, offsets) = plane_of(positions, nb, v);
+    let mut sorted: Vec<f64> = offsets.iter().map(|o| o.abs()).collect();
+    let mid = sorted.len() / 2;
+    let (_, &mut median, _) = sorted.select_nth_unstable_by(mid, f64::total_cmp);
+    let kept: Vec<u32> = nb
+        .iter()
+        .zip(&offsets)
+        .filter(|(_, o)| o.abs() <= TRIM * median)
+        .map(|(&j, _)| j)
+        .collect();
+    if kept.len() == nb.len() || kept.len() < 3 {
+        return (spread, offset);
+    }
+    let (spread, offset, _) = plane_of(positions, &kept, v);
+    (spread, offset)
+}
+
+/// Neighbours farther off their first plane than this many times the
+/// median distance are left out of the second fit. On a Gaussian surface
+/// the median is 0.67 σ: 4 times it leaves out 1 point in 100.
+const TRIM: f64 = 4.0;
+
+/// [`neighbour_plane`]'s one fit: the spread, `v`'s offset and every
+/// neighbour's offset.
+fn plane_of(positions: &[Vec3], nb: &[u32], v: Vec3) -> (f64, f64, Vec<f64>) {
     // PCA of the neighbours alone: the first is the centre of the set.
     let (r, ev) = range::pca(positions, nb[0] as usize, &nb[1..]);
     let k = nb.len() as f64;
@@ -183,7 +258,11 @@ fn neighbour_plane(positions: &[Vec3], nb: &[u32], v: Vec3) -> (f64, f64) {
         c = geom::add(c, geom::sub(positions[j as usize], v));
     }
     let c = geom::scale(c, 1.0 / k);
-    ((ev[0].max(0.0) / k).sqrt(), -geom::dot(c, r.n))
+    let offsets = nb
+        .iter()
+        .map(|&j| geom::dot(geom::sub(geom::sub(positions[j as usize], v), c), r.n))
+        .collect();
+    ((ev[0].max(0.0) / k).sqrt(), -geom::dot(c, r.n), offsets)
 }
 
 /// The standard deviation of the offsets `<n, v_q - v_i>` over the

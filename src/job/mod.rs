@@ -187,17 +187,47 @@ pub fn run(job: &Job, progress: &dyn Progress) -> Result<Report> {
 fn run_in_memory(job: &Job, progress: &dyn Progress) -> Result<Report> {
     let t = Instant::now();
     let set = io::read(&job.input)?;
+    let classes = io::classes_of(&set);
+    let each = |f: &mut dyn FnMut(u64, &[io::PointClass]) -> Result<()>| -> Result<bool> {
+        let Some(cs) = &classes else {
+            return Ok(false);
+        };
+        for (c, chunk) in cs.chunks(ooc::source::CHUNK).enumerate() {
+            f((c * ooc::source::CHUNK) as u64, chunk)?;
+        }
+        Ok(true)
+    };
+    let keep_classes = job.noise_class.is_some();
+    let marks = select::mark(
+        &job.select,
+        &job.input,
+        set.len() as u64,
+        &each,
+        None,
+        keep_classes,
+    )?;
+    drop(classes);
     let seconds_read = t.elapsed().as_secs_f64();
-    let out = core::denoise(set.positions(), &job.engine_params(), progress)?;
+    let selected = marks.selected.as_ref().map(|s| s.as_slice());
+    let out = core::denoise_selected(set.positions(), selected, &job.engine_params(), progress)?;
     let t = Instant::now();
+    let status: Vec<u8> = out.status.iter().map(|&s| s as u8).collect();
+    let mut marks = marks;
+    let classification = flag_noise(job.noise_class, &status, marks.classes.as_mut());
     let results = Results {
-        positions: &out.positions,
+        positions: if job.classify_only {
+            set.positions()
+        } else {
+            &out.positions
+        },
         normals: &out.normals,
         labels: out.labels.as_deref(),
-        classification: None,
+        classification,
     };
     write::in_memory(job, &set, &results)?;
     let mut report = Report::in_memory(job, &out.report);
+    report.selection = marks.counts;
+    report.surface = report::SurfaceCounts::of(&status, out.report.settings.surface.is_some());
     report.seconds.read = seconds_read;
     report.seconds.write = t.elapsed().as_secs_f64();
     Ok(report)
@@ -207,21 +237,71 @@ fn run_tiled(job: &Job, progress: &dyn Progress) -> Result<Report> {
     let options = job.options();
     let t = Instant::now();
     let input = source::FileSource::open(&job.input, options.spill_dir.as_deref())?;
+    // The selection's bytes, one a point, in a temp directory of their own.
+    let marks_dir = match &options.spill_dir {
+        Some(d) => Some(ooc::spill::TempDir::new(d)?),
+        None => None,
+    };
+    let keep_classes = job.noise_class.is_some();
+    let each = |f: &mut dyn FnMut(u64, &[io::PointClass]) -> Result<()>| {
+        input.for_each_class_chunk(&job.input, f)
+    };
+    let n = input.points().len();
+    let dir = marks_dir.as_ref().map(|d| d.path());
+    let mut marks = select::mark(&job.select, &job.input, n, &each, dir, keep_classes)?;
     let seconds_read = t.elapsed().as_secs_f64();
-    let outcome = ooc::run(input.points(), &job.engine_params(), &options, progress)?;
+    let engine_input = ooc::source::Input {
+        points: input.points(),
+        selected: marks.selected.as_ref().map(|s| s.as_slice()),
+    };
+    let mut outcome =
+        ooc::engine::run_selected(engine_input, &job.engine_params(), &options, progress)?;
     let t = Instant::now();
+    if job.classify_only {
+        let out = outcome.positions.as_mut_slice();
+        input.points().for_each_chunk(&mut |start, chunk| {
+            out[start as usize..start as usize + chunk.len()].copy_from_slice(chunk);
+            Ok(())
+        })?;
+    }
+    let status = outcome.status.as_ref().map(|s| s.as_slice());
+    let classification = flag_noise(
+        job.noise_class,
+        status.unwrap_or(&[]),
+        marks.classes.as_mut(),
+    );
     let results = Results {
         positions: outcome.positions.as_slice(),
         normals: outcome.normals.as_slice(),
         labels: outcome.labels.as_ref().map(|l| l.as_slice()),
-        classification: None,
+        classification,
     };
     let cache_bytes = input.cache_bytes();
     let written_by = write::tiled(job, input, &results)?;
     let mut report = Report::tiled(job, &outcome, written_by, cache_bytes);
+    report.selection = marks.counts;
+    report.surface = report::SurfaceCounts::of(status.unwrap_or(&[]), outcome.status.is_some());
     report.seconds.read = seconds_read;
     report.seconds.write = t.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// The output's classes, with `--classify-noise`: the classes read, with
+/// class `noise` for the points flagged as noise (`status`, one
+/// [`core::Status`] byte a point; empty: none flagged).
+fn flag_noise<'a>(
+    noise: Option<u8>,
+    status: &[u8],
+    classes: Option<&'a mut ooc::store::Store<u8>>,
+) -> Option<&'a [u8]> {
+    let (noise, classes) = (noise?, classes?);
+    let cs = classes.as_mut_slice();
+    for (c, &s) in cs.iter_mut().zip(status) {
+        if core::Status::from_u8(s).is_noise() {
+            *c = noise;
+        }
+    }
+    Some(classes.as_slice())
 }
 
 /// Whether two paths name the same existing file.

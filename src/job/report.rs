@@ -1,8 +1,9 @@
 //! What a run did, in one shape for the in-memory path and the tiled
 //! engine: the parameters used, counts, times per stage, memory.
 
+use super::select::ClassCounts;
 use super::Job;
-use crate::core::{self, PassStats, Settings};
+use crate::core::{self, PassStats, Settings, Status};
 use crate::ooc::{OocReport, Outcome};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -23,6 +24,12 @@ pub struct Report {
     pub points: u64,
     /// Points with a non-finite coordinate, left where they were.
     pub non_finite: u64,
+    /// Points denoised: finite and selected.
+    pub taking_part: u64,
+    /// Which points were selected: the rule, the counts per class.
+    pub selection: ClassCounts,
+    /// What the surface test made of the points taking part.
+    pub surface: SurfaceCounts,
     /// The parameters used, once the automatic choices were made.
     pub settings: Settings,
     /// Figures of each pass (the tiled engine reports the bandwidth).
@@ -31,6 +38,44 @@ pub struct Report {
     pub memory: Memory,
     /// The tiled engine's own figures: plan, regions, halo, bins.
     pub tiled: Option<OocReport>,
+}
+
+/// Points the surface test held back or flagged (see `core::surface`).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SurfaceCounts {
+    /// Whether the test ran (it needs a noise estimate and the mean-shift
+    /// method; the cap alone holds for every method).
+    pub tested: bool,
+    /// In a volume (vegetation): not moved.
+    pub volume: u64,
+    /// Isolated or far off its neighbours' surface: not moved, flagged.
+    pub outlier: u64,
+    /// Moved farther than the cap: put back, flagged.
+    pub capped: u64,
+}
+
+impl SurfaceCounts {
+    /// Counts of a run's status bytes.
+    pub fn of(status: &[u8], tested: bool) -> SurfaceCounts {
+        let mut c = SurfaceCounts {
+            tested,
+            ..Default::default()
+        };
+        for &s in status {
+            match Status::from_u8(s) {
+                Status::Volume => c.volume += 1,
+                Status::Outlier => c.outlier += 1,
+                Status::Capped => c.capped += 1,
+                Status::Surface => {}
+            }
+        }
+        c
+    }
+
+    /// Points flagged as noise.
+    pub fn flagged(&self) -> u64 {
+        self.outlier + self.capped
+    }
 }
 
 /// Seconds per stage.
@@ -84,6 +129,9 @@ impl Report {
             memory_budget_bytes: job.memory,
             points: 0,
             non_finite: 0,
+            taking_part: 0,
+            selection: ClassCounts::default(),
+            surface: SurfaceCounts::default(),
             settings,
             passes: Vec::new(),
             seconds: Seconds::default(),
@@ -97,6 +145,7 @@ impl Report {
         let mut out = Report::new(job, "in-memory", "in-memory writer", r.settings.clone());
         out.points = r.points as u64;
         out.non_finite = r.non_finite as u64;
+        out.taking_part = r.taking_part as u64;
         out.passes = r.passes.clone();
         out.seconds.noise_estimate = r.seconds_noise_estimate;
         out.seconds.neighbors = r.seconds_neighbors;
@@ -120,7 +169,8 @@ impl Report {
         let r = &o.report;
         let mut out = Report::new(job, "tiled", written_by, o.settings.clone());
         out.points = r.points;
-        out.non_finite = r.points - r.taking_part;
+        out.non_finite = r.non_finite;
+        out.taking_part = r.taking_part;
         out.passes = r
             .bandwidths
             .iter()

@@ -11,7 +11,10 @@
 //! selected, and noise (7, 18) only when asked for by `--classes`.
 
 use crate::io::PointClass;
+use crate::ooc::store::Store;
+use crate::{Error, Result};
 use serde::Serialize;
+use std::path::Path;
 
 /// The ASPRS classes of surfaces: what is denoised by default.
 pub const SURFACE_CLASSES: [u8; 6] = [2, 6, 9, 10, 11, 17];
@@ -133,6 +136,103 @@ impl ClassCounts {
             classes,
         }
     }
+}
+
+/// Calls its argument for consecutive chunks of the input's point classes
+/// (start, classes), in point order; `false` when the input has none.
+pub type ClassChunks<'a> =
+    dyn Fn(&mut dyn FnMut(u64, &[PointClass]) -> Result<()>) -> Result<bool> + 'a;
+
+/// The selection applied to one input.
+pub struct Marks {
+    pub counts: ClassCounts,
+    /// One byte a point, 1 where selected; `None`: every point.
+    pub selected: Option<Store<u8>>,
+    /// Each point's class as read (0 where the input has none), when asked
+    /// for.
+    pub classes: Option<Store<u8>>,
+}
+
+/// Applies `sel` to an input of `n` points whose classes `chunks` reads
+/// (twice: the counts decide the rule, then the rule marks the points).
+/// The per-point bytes are files in `dir` (a large input's marks stay out
+/// of memory), else anonymous memory; `keep_classes` keeps each point's
+/// class for the output.
+pub fn mark(
+    sel: &Selection,
+    input: &Path,
+    n: u64,
+    chunks: &ClassChunks<'_>,
+    dir: Option<&Path>,
+    keep_classes: bool,
+) -> Result<Marks> {
+    let store = |name: &str| -> Result<Store<u8>> {
+        match dir {
+            Some(d) => Store::file(&d.join(name), n as usize),
+            None => Store::anon(n as usize),
+        }
+    };
+    let mut points = [0u64; 256];
+    let has_classes = chunks(&mut |_, cs| {
+        for c in cs {
+            points[c.class as usize] += 1;
+        }
+        Ok(())
+    })?;
+    if !has_classes {
+        if sel.classes.is_some() || !sel.ignore_classes.is_empty() || sel.last_returns {
+            return Err(Error::Incompatible(format!(
+                "{}: --classes, --ignore-classes and --returns need classes and returns                  (LAS/LAZ, or a PLY with a class property); this input has none",
+                input.display()
+            )));
+        }
+        return Ok(Marks {
+            counts: ClassCounts {
+                rule: "every point (the input carries no classes)".into(),
+                selected: n,
+                kept: 0,
+                classes: Vec::new(),
+            },
+            selected: None,
+            classes: if keep_classes {
+                Some(store("classes")?)
+            } else {
+                None
+            },
+        });
+    }
+    let rule = sel.rule(&points);
+    let mut selected = store("selected")?;
+    let mut classes = if keep_classes {
+        Some(store("classes")?)
+    } else {
+        None
+    };
+    let mut chosen = [0u64; 256];
+    {
+        let (m, cl) = (
+            selected.as_mut_slice(),
+            classes.as_mut().map(|c| c.as_mut_slice()),
+        );
+        let mut cl = cl;
+        chunks(&mut |start, cs| {
+            let s = start as usize;
+            for (j, c) in cs.iter().enumerate() {
+                let yes = rule.selects(c);
+                m[s + j] = u8::from(yes);
+                chosen[c.class as usize] += u64::from(yes);
+                if let Some(cl) = cl.as_mut() {
+                    cl[s + j] = c.class;
+                }
+            }
+            Ok(())
+        })?;
+    }
+    Ok(Marks {
+        counts: ClassCounts::new(&rule, &points, &chosen),
+        selected: Some(selected),
+        classes,
+    })
 }
 
 #[cfg(test)]

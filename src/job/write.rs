@@ -48,7 +48,7 @@ pub(super) fn tiled(job: &Job, input: FileSource, results: &Results<'_>) -> Resu
     let out_format = Format::from_path(&job.output)?;
     if let FileSource::Las(map) = &input {
         if out_format == Format::Las && !job.fields.any() {
-            write_patched(map, &job.output, results.positions)?;
+            write_patched(map, &job.output, results.positions, results.classification)?;
             return Ok("mmap patch");
         }
     }

@@ -84,6 +84,8 @@ pub struct Scan {
     pub points: u64,
     /// Points that take part: finite and selected.
     pub taking_part: u64,
+    /// Points with a non-finite coordinate (taking no part).
+    pub non_finite: u64,
     /// Lower corner of the finite points' bounds: the local origin.
     pub origin: Vec3,
     /// Upper corner of the finite points' bounds in local coordinates.
@@ -126,10 +128,12 @@ impl Scan {
         // The local upper corner as the tiles will compute it, point by point.
         let mut local_max = [0.0f64; 3];
         let mut finite_count = 0u64;
+        let mut non_finite = 0u64;
         let mut grid = DensityGrid::new(geom::sub(bounds.max, origin));
         // Local maxima from the points themselves (not bounds.max - origin),
         // so that every comparison later sees the same numbers.
         source.for_each_chunk(&mut |_, chunk, takes| {
+            non_finite += chunk.iter().filter(|p| !finite(p)).count() as u64;
             for (p, _) in chunk.iter().zip(takes).filter(|(_, &t)| t) {
                 let l = geom::sub(*p, origin);
                 for a in 0..3 {
@@ -144,6 +148,7 @@ impl Scan {
         Ok(Some(Scan {
             points,
             taking_part: finite_count,
+            non_finite,
             origin,
             local_max,
             grid,

@@ -77,6 +77,7 @@ pub fn summary(r: &Report) {
         .map(|e| format!(", noise {:.3} × spacing", e.ratio()))
         .unwrap_or_default();
     let rate = r.points as f64 / r.seconds.wall.max(1e-9);
+    selection(r);
     let Some(t) = &r.tiled else {
         eprintln!(
             "msdenoise: {} points, method {:?}, k = {}, {} pass(es){noise}; {:.3} s ({:.0} points/s)",
@@ -118,4 +119,32 @@ pub fn summary(r: &Report) {
         mb(r.memory.peak_rss_file_bytes),
         mb(r.memory.temp_bytes_peak)
     );
+}
+
+/// The selection and the surface test's counts, when there is anything to
+/// say (points kept by class, held back or flagged).
+fn selection(r: &Report) {
+    let sel = &r.selection;
+    if sel.kept > 0 {
+        let rows: Vec<String> = sel
+            .classes
+            .iter()
+            .map(|c| format!("{} {} {}/{}", c.class, c.name, c.selected, c.points))
+            .collect();
+        eprintln!(
+            "msdenoise: denoised {} of {} points: {}; kept as they were: {} (class, name, selected/points: {})",
+            sel.selected,
+            r.points,
+            sel.rule,
+            sel.kept,
+            rows.join(", ")
+        );
+    }
+    let s = &r.surface;
+    if s.volume + s.flagged() > 0 {
+        eprintln!(
+            "msdenoise: not moved: {} in volumes (vegetation), {} outliers, {} beyond the cap",
+            s.volume, s.outlier, s.capped,
+        );
+    }
 }

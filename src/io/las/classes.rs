@@ -25,6 +25,17 @@ pub(crate) fn record_class(format: u8, rec: &[u8]) -> PointClass {
     }
 }
 
+/// Sets the class of one record of point format `format` (legacy formats
+/// keep the three flag bits beside the five class bits; the class must fit).
+#[inline]
+pub(crate) fn set_record_class(format: u8, rec: &mut [u8], class: u8) {
+    if format >= 6 {
+        rec[16] = class;
+    } else {
+        rec[15] = (rec[15] & 0xE0) | (class & 0x1F);
+    }
+}
+
 /// The class fields of consecutive records of `len` bytes, into `out`.
 pub(crate) fn record_classes(format: u8, len: usize, records: &[u8], out: &mut Vec<PointClass>) {
     out.clear();

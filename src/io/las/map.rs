@@ -200,7 +200,29 @@ impl Drop for Remove {
 /// Writes `output` as a copy of the mapped input with X, Y, Z replaced by
 /// `positions` (by point index) and the header bounds recomputed. Written
 /// to a temp name in the output's directory and renamed when complete.
-pub fn write_patched(input: &LasMap, output: &Path, positions: &[[f64; 3]]) -> Result<()> {
+pub fn write_patched(
+    input: &LasMap,
+    output: &Path,
+    positions: &[[f64; 3]],
+    classification: Option<&[u8]>,
+) -> Result<()> {
+    if classification.is_some_and(|c| c.len() as u64 != input.n) {
+        return Err(Error::InvalidParameter {
+            name: "classification",
+            what: format!(
+                "classes for {} of {} points",
+                classification.map_or(0, <[u8]>::len),
+                input.n
+            ),
+        });
+    }
+    let format = input.format;
+    if let Some(c) = classification.and_then(|c| c.iter().find(|&&c| format < 6 && c > 31)) {
+        return Err(Error::Unsupported {
+            path: output.to_path_buf(),
+            what: format!("class {c} does not fit point format {format} (classes 0-31); choose a class below 32"),
+        });
+    }
     if positions.len() as u64 != input.n {
         return Err(Error::InvalidParameter {
             name: "positions",
@@ -245,6 +267,9 @@ pub fn write_patched(input: &LasMap, output: &Path, positions: &[[f64; 3]]) -> R
                 let mut lo = [f64::INFINITY; 3];
                 let mut hi = [f64::NEG_INFINITY; 3];
                 for (j, (rec, p)) in recs.chunks_exact_mut(rl).zip(ps).enumerate() {
+                    if let Some(cl) = classification {
+                        super::classes::set_record_class(format, rec, cl[start + c * 4096 + j]);
+                    }
                     for a in 0..3 {
                         let r = to_raw(p[a], &t[a]).ok_or_else(|| Error::Unsupported {
                             path: output.to_path_buf(),

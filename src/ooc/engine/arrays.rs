@@ -13,7 +13,7 @@ use super::super::spill::TempDir;
 use super::super::store::Store;
 use crate::core::geom::Vec3;
 use crate::core::range::Range;
-use crate::core::{Method, Settings};
+use crate::core::{Method, Settings, Status};
 use crate::Result;
 
 /// A range as stored between sweeps.
@@ -49,7 +49,28 @@ pub(super) struct PointArrays {
     /// Segment labels: for the mean-shift method with at least one pass,
     /// when asked for.
     pub labels: Option<Store<u64>>,
+    /// Each point's [`Status`] as its region decided it ([`StatusByte`]):
+    /// with a surface test, else empty.
+    pub status: Store<u8>,
     file_backed: bool,
+}
+
+/// A point's status as stored: the low nibble before the first pass
+/// (volume or surface, from sweep 0), the high nibble after the first
+/// pass's sorting (sweep 1). Two nibbles, because sweep 1's regions read
+/// the halo points' first status while their owners write the second.
+pub(super) struct StatusByte;
+
+impl StatusByte {
+    /// The status pass `pass` (from 0) starts from.
+    pub fn read(b: u8, pass: usize) -> Status {
+        Status::from_u8(if pass == 0 { b & 0x0f } else { b >> 4 })
+    }
+
+    /// The byte once the first pass sorted the point as `st`.
+    pub fn sorted(b: u8, st: Status) -> u8 {
+        (b & 0x0f) | (st as u8) << 4
+    }
 }
 
 /// The arrays a run hands back once the sweeps are done.
@@ -57,6 +78,7 @@ pub(super) struct Results {
     pub positions: Store<Vec3>,
     pub normals: Store<Vec3>,
     pub labels: Option<Store<u64>>,
+    pub status: Store<u8>,
 }
 
 impl PointArrays {
@@ -96,6 +118,11 @@ impl PointArrays {
             } else {
                 Store::anon(0)?
             },
+            status: if settings.surface.is_some() {
+                store(dir, "status", n)?
+            } else {
+                Store::anon(0)?
+            },
             file_backed: dir.is_some(),
         })
     }
@@ -117,6 +144,7 @@ impl PointArrays {
             positions: self.cur,
             normals: self.normals,
             labels: self.labels,
+            status: self.status,
         }
     }
 }

@@ -136,6 +136,9 @@ pub struct Outcome {
     /// Segment labels (`u64::MAX` for the points that took no part), for the mean-shift
     /// method with at least one pass.
     pub labels: Option<Store<u64>>,
+    /// Each point's [`crate::core::Status`] as a byte, with a surface test
+    /// (`Surface` for the points that took no part).
+    pub status: Option<Store<u8>>,
     /// The temp directory, alive as long as the file-backed arrays are.
     pub temp: Option<TempDir>,
 }
@@ -191,6 +194,7 @@ pub fn run_selected(
     let report = OocReport {
         points: source.len(),
         taking_part: scan.taking_part,
+        non_finite: scan.non_finite,
         grid_dims: scan.grid.dims,
         grid_cell: scan.grid.cell,
         seconds_scan: t.elapsed().as_secs_f64(),
@@ -271,7 +275,8 @@ impl<'a> Engine<'a> {
         self.report.seconds_labels = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
-        finalize::finalize(source, self.scan.origin, &mut results)?;
+        finalize::finalize(source, self.scan.origin, &settings, &mut results)?;
+        let surface = settings.surface.is_some();
         self.report.seconds_finalize = t.elapsed().as_secs_f64();
         self.sample_memory();
         Ok(Outcome {
@@ -280,6 +285,7 @@ impl<'a> Engine<'a> {
             positions: results.positions,
             normals: results.normals,
             labels: results.labels,
+            status: surface.then_some(results.status),
             temp: self.temp,
         })
     }

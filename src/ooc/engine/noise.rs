@@ -16,7 +16,7 @@ use super::Engine;
 use crate::core::geom::Vec3;
 use crate::core::neighbors::NeighborIndex;
 use crate::core::noise::{self, NoiseEstimate};
-use crate::core::{Clustering, Settings};
+use crate::core::Settings;
 use crate::Result;
 use std::collections::{HashMap, HashSet};
 
@@ -46,46 +46,26 @@ impl Engine<'_> {
     /// [`crate::core::resolve`] over tiles: the noise estimate where an
     /// automatic choice needs it, then the settings.
     pub(super) fn resolve(&mut self) -> Result<Settings> {
-        let p = self.params;
-        let needs_estimate =
-            p.k.is_none() || p.iterations.is_none() || p.clustering == Clustering::Octree;
-        let noise = if needs_estimate && self.scan.taking_part > 1 {
+        let noise = if self.params.needs_noise_estimate() && self.scan.taking_part > 1 {
             Some(self.noise_estimate()?)
         } else {
             None
         };
-        let (k_auto, it_auto) = noise
-            .as_ref()
-            .map_or((12, 1), noise::choose_k_and_iterations);
-        let spacing = noise.as_ref().map_or(1.0, |e| e.spacing);
-        let mut s = Settings::explicit(
-            p.clone(),
-            p.k.unwrap_or(k_auto),
-            p.iterations.unwrap_or(it_auto),
-            spacing,
-        );
-        s.noise = noise;
-        Ok(s)
+        Ok(Settings::from_estimate(self.params, noise))
     }
 
     /// The noise estimate of [`noise::estimate`], over tiles: each sample
     /// point's terms from a region where its k0-neighbourhood is complete;
     /// one sweep over the bins per neighbourhood size tried.
     fn noise_estimate(&mut self) -> Result<NoiseEstimate> {
-        let stride = noise::sample_stride(self.report.points);
+        let stride = noise::sample_stride(self.scan.taking_part);
         let n_finite = self.scan.taking_part as usize;
         let mut k = noise::START_K;
         loop {
             self.report.noise_sweeps += 1;
             let kk = self.k_eff(k);
-            let mut terms = self.noise_sweep(kk, stride)?;
-            let samples = terms.sigma.len();
-            let e = NoiseEstimate {
-                sigma: noise::median(&mut terms.sigma),
-                spacing: noise::median(&mut terms.spacing),
-                k: kk,
-                samples,
-            };
+            let terms = self.noise_sweep(kk, stride)?;
+            let e = NoiseEstimate::from_terms(terms.sigma, terms.spacing, kk);
             match noise::next_k(&e) {
                 Some(bigger) if bigger < n_finite => k = bigger,
                 _ => return Ok(e),

@@ -16,7 +16,7 @@ use super::arrays::PointArrays;
 use super::halo::{Points, Shape, Skip, RADIUS_SLACK};
 use super::prefetch::prefetch;
 use super::state::RegionState;
-use super::sweep::pass_terms;
+use super::sweep::first_terms;
 use super::{debug, Engine, HOPS};
 use crate::core::geom::Vec3;
 use crate::core::neighbors::{KnnGraph, NeighborIndex};
@@ -150,6 +150,7 @@ impl Engine<'_> {
             let cur = arrays.cur.as_mut_slice();
             let ranges = arrays.ranges_cur.as_mut_slice();
             let normals = arrays.normals.as_mut_slice();
+            let status = arrays.status.as_mut_slice();
             let states = &mut states;
             let (stats, terms) = (&mut stats, &mut terms);
             // States are encoded, compressed and written by their own
@@ -189,7 +190,7 @@ impl Engine<'_> {
                             }
                             tx.send(st.stored_copy()).map_err(|_| writer_gone())?;
                             let mut r = st.into_region(pos0);
-                            *terms = terms.merge(pass_terms(&mut r, ranges)?);
+                            *terms = terms.merge(first_terms(&mut r, settings, ranges, status)?);
                         }
                         Ok(())
                     },

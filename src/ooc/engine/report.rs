@@ -17,6 +17,8 @@ use crate::core::range::Bandwidth;
 pub struct OocReport {
     pub points: u64,
     pub taking_part: u64,
+    /// Points with a non-finite coordinate.
+    pub non_finite: u64,
     pub grid_dims: [usize; 3],
     pub grid_cell: f64,
     pub tile_target: u64,

@@ -10,7 +10,7 @@
 //! in the last pass, the next pass's ranges and bandwidth terms, and in the
 //! last pass the normals, labels and the label pairs of its halo.
 
-use super::arrays::{pack_range, unpack_range, PointArrays};
+use super::arrays::{pack_range, unpack_range, PointArrays, StatusByte};
 use super::labels::{LabelPairs, PairWriter};
 use super::prefetch::prefetch;
 use super::regions::Regions;
@@ -18,23 +18,29 @@ use super::state::RegionState;
 use super::Engine;
 use crate::core::geom::Vec3;
 use crate::core::range::{Bandwidth, BandwidthSum};
-use crate::core::{Region, Settings};
+use crate::core::{Region, Settings, Status};
 use crate::progress::Progress;
 use crate::{Error, Result};
 use std::time::Instant;
 
 /// Every interior point of a region must give its bandwidth terms: a
 /// missing one would change the global bandwidth silently.
+/// (Points held back from the bandwidths, [`Status`] other than surface,
+/// give none.)
 fn check_terms(terms: &BandwidthSum, r: &Region) -> Result<()> {
-    if terms.count() == r.n_interior as u64 {
+    let status = r.status();
+    let giving = (0..r.n_interior)
+        .filter(|&i| status.get(i).is_none_or(|&s| s == Status::Surface))
+        .count() as u64;
+    if terms.count() == giving {
         return Ok(());
     }
     Err(Error::InvalidParameter {
         name: "out-of-core",
         what: format!(
-            "internal: {} of {} interior points lack bandwidth terms (halo rule out of date)",
-            r.n_interior as u64 - terms.count().min(r.n_interior as u64),
-            r.n_interior
+            "internal: {} of {} interior surface points lack bandwidth terms (halo rule out of date)",
+            giving - terms.count().min(giving),
+            giving
         ),
     })
 }
@@ -45,6 +51,30 @@ fn check_terms(terms: &BandwidthSum, r: &Region) -> Result<()> {
 /// so the caller may merge them in any order.
 pub(super) fn pass_terms(r: &mut Region, ranges: &mut [[f64; 4]]) -> Result<BandwidthSum> {
     r.estimate_range();
+    range_terms(r, ranges)
+}
+
+/// Sweep 0's step 1, at the input positions: [`pass_terms`], the volumes
+/// held back first (their interior's status to `status`, by global id).
+pub(super) fn first_terms(
+    r: &mut Region,
+    settings: &Settings,
+    ranges: &mut [[f64; 4]],
+    status: &mut [u8],
+) -> Result<BandwidthSum> {
+    r.estimate_range();
+    if let (Some(test), true) = (&settings.surface, settings.sorts_points()) {
+        r.hold_volumes(test);
+        let st = r.status();
+        for i in 0..r.n_interior {
+            status[r.ids[i] as usize] = st[i] as u8;
+        }
+    }
+    range_terms(r, ranges)
+}
+
+/// The interior's ranges to `ranges` and the region's bandwidth terms.
+fn range_terms(r: &Region, ranges: &mut [[f64; 4]]) -> Result<BandwidthSum> {
     let terms = r.bandwidth_terms();
     check_terms(&terms, r)?;
     let rs = r.ranges();
@@ -63,12 +93,16 @@ struct SweepArrays<'s> {
     ranges_next: &'s mut [[f64; 4]],
     normals: &'s mut [Vec3],
     labels: Option<&'s mut [u64]>,
+    /// Read for every point of a region, written for its interior.
+    status: &'s mut [u8],
 }
 
-/// One sweep: the pass's settings, bandwidth, and whether it is the last.
+/// One sweep: the pass's settings, bandwidth, its index (from 0) and
+/// whether it is the last.
 struct Sweep<'a> {
     settings: &'a Settings,
     bandwidth: Bandwidth,
+    pass: usize,
     last: bool,
 }
 
@@ -89,6 +123,7 @@ impl Sweep<'_> {
             ranges_next: arrays.ranges_next.as_mut_slice(),
             normals: arrays.normals.as_mut_slice(),
             labels: arrays.labels.as_mut().map(|l| l.as_mut_slice()),
+            status: arrays.status.as_mut_slice(),
         };
         let mut next_terms = BandwidthSum::default();
         prefetch(
@@ -138,7 +173,16 @@ impl Sweep<'_> {
             .collect();
         let mut r = st.into_region(positions);
         r.set_ranges(ranges);
-        r.filter_pass(self.settings, self.bandwidth, self.last);
+        let sorted = self.settings.sorts_points();
+        if sorted {
+            let ids = &r.ids;
+            r.set_status(
+                ids.iter()
+                    .map(|&id| StatusByte::read(a.status[id as usize], self.pass))
+                    .collect::<Vec<Status>>(),
+            );
+        }
+        r.filter_pass(self.settings, self.bandwidth, self.pass);
         let complete = r.complete();
         if let Some(i) = (0..n_interior).find(|&i| !complete[i]) {
             return Err(Error::InvalidParameter {
@@ -151,6 +195,12 @@ impl Sweep<'_> {
         }
         for i in 0..n_interior {
             a.next[r.ids[i] as usize] = r.positions[i];
+        }
+        if sorted && self.pass == 0 {
+            for (i, &st) in r.status()[..n_interior].iter().enumerate() {
+                let id = r.ids[i] as usize;
+                a.status[id] = StatusByte::sorted(a.status[id], st);
+            }
         }
         if !self.last {
             return pass_terms(&mut r, a.ranges_next).map(Some);
@@ -190,6 +240,7 @@ impl Engine<'_> {
             let sweep = Sweep {
                 settings,
                 bandwidth: settings.bandwidth(terms.bandwidth(settings.k)),
+                pass,
                 last: pass + 1 == iterations,
             };
             self.report.bandwidths.push(sweep.bandwidth);
