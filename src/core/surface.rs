@@ -141,7 +141,10 @@ impl SurfaceTest {
     pub fn volumes(&self, positions: &[Vec3], graph: &KnnGraph) -> Vec<bool> {
         (0..positions.len())
             .into_par_iter()
-            .map(|i| neighbour_plane(positions, graph.of(i), positions[i]).0 > self.volume_spread)
+            .map(|i| {
+                let nb = graph.of(i);
+                nb.len() >= 3 && plane_of(positions, nb, positions[i]).0 > self.volume_spread
+            })
             .collect()
     }
 
@@ -199,7 +202,7 @@ impl SurfaceTest {
         // than the neighbourhood's own reach (a point on a sharp edge lies
         // off its neighbours' best plane by a fraction of that reach,
         // however small the noise).
-        let (spread, offset) = neighbour_plane(positions, nb, positions[i]);
+        let (spread, offset) = trimmed_plane(positions, nb, positions[i]);
         if spread <= self.volume_spread && offset.abs() > self.cap.max(self.typical_distance) {
             return Status::Outlier;
         }
@@ -213,14 +216,15 @@ impl SurfaceTest {
 }
 
 /// The RMS distance of the neighbours `nb` from their own least-squares
-/// plane, and the signed distance of `v` from that plane. `(0, 0)` for
-/// fewer than three neighbours (no plane to speak of).
+/// plane, and the signed distance of `v` from that plane, for the outlier
+/// test. `(0, 0)` for fewer than three neighbours (no plane to speak of).
 ///
 /// The plane is fitted twice: the second time without the neighbours
 /// farther off the first plane than [`TRIM`] times the median distance, so
 /// that an outlier beside an outlier (multipath comes in bursts) does not
-/// tilt and thicken the surface it is measured against.
-fn neighbour_plane(positions: &[Vec3], nb: &[u32], v: Vec3) -> (f64, f64) {
+/// tilt and thicken the surface it is measured against. (The volume test
+/// takes the first fit: trimmed, the faces of a crown's layer look thin.)
+fn trimmed_plane(positions: &[Vec3], nb: &[u32], v: Vec3) -> (f64, f64) {
     if nb.len() < 3 {
         return (0.0, 0.0);
     }
@@ -246,7 +250,7 @@ fn neighbour_plane(positions: &[Vec3], nb: &[u32], v: Vec3) -> (f64, f64) {
 /// the median is 0.67 σ: 4 times it leaves out 1 point in 100.
 const TRIM: f64 = 4.0;
 
-/// [`neighbour_plane`]'s one fit: the spread, `v`'s offset and every
+/// One least-squares fit of [`trimmed_plane`]: the spread, `v`'s offset and every
 /// neighbour's offset.
 fn plane_of(positions: &[Vec3], nb: &[u32], v: Vec3) -> (f64, f64, Vec<f64>) {
     // PCA of the neighbours alone: the first is the centre of the set.

@@ -148,6 +148,9 @@ pub struct LasInfo {
     /// (number of returns, points), for the numbers present.
     pub numbers_of_returns: Vec<(u8, u64)>,
     pub flags: FlagCounts,
+    /// What `msdenoise denoise` selects by default: the rule in words and
+    /// the points it selects (the others are written as they are).
+    pub default_selection: (String, u64),
 }
 
 /// A validated LAS/LAZ file, opened: its raw header, a reader at the first
@@ -251,6 +254,7 @@ fn crs_of(path: &Path, reader: &Reader, vlrs: &[Vlr]) -> Result<Crs> {
 /// Per-point tallies over the raw records.
 struct Tally {
     classes: [u64; 256],
+    withheld_by_class: [u64; 256],
     return_numbers: [u64; 16],
     numbers_of_returns: [u64; 16],
     flags: FlagCounts,
@@ -278,11 +282,29 @@ impl Tally {
             self.flags.synthetic += u64::from(flags & 1);
             self.flags.key_point += u64::from((flags >> 1) & 1);
             self.flags.withheld += u64::from((flags >> 2) & 1);
+            self.withheld_by_class[usize::from(class)] += u64::from((flags >> 2) & 1);
             if let Some(o) = self.flags.overlap.as_mut() {
                 *o += u64::from((flags >> 3) & 1);
             }
         }
     }
+}
+
+/// The default rule of [`crate::job::select`] on the tallied classes.
+fn default_selection(t: &Tally) -> (String, u64) {
+    let rule = crate::job::select::Selection::default().rule(&t.classes);
+    let selected = (0..256)
+        .filter(|&c| {
+            rule.selects(&crate::io::PointClass {
+                class: c as u8,
+                return_number: 1,
+                number_of_returns: 1,
+                withheld: false,
+            })
+        })
+        .map(|c| t.classes[c] - t.withheld_by_class[c])
+        .sum();
+    (rule.description, selected)
 }
 
 fn present<const N: usize>(counts: &[u64; N]) -> Vec<(u8, u64)> {
@@ -305,6 +327,7 @@ pub fn describe(path: &Path, format: Format) -> Result<FileInfo> {
     let extended = reader.header().point_format().is_extended;
     let mut tally = Tally {
         classes: [0; 256],
+        withheld_by_class: [0; 256],
         return_numbers: [0; 16],
         numbers_of_returns: [0; 16],
         flags: FlagCounts {
@@ -400,6 +423,7 @@ pub fn describe(path: &Path, format: Format) -> Result<FileInfo> {
         return_numbers: present(&tally.return_numbers),
         numbers_of_returns: present(&tally.numbers_of_returns),
         flags: tally.flags,
+        default_selection: default_selection(&tally),
     };
     Ok(FileInfo {
         path: path.to_path_buf(),
@@ -471,6 +495,13 @@ impl fmt::Display for LasInfo {
             v.iter().map(|&(c, n)| (i64::from(c), n)).collect()
         };
         write_counts(f, "classes:", &as_i64(&self.classes), true)?;
+        let total: u64 = self.classes.iter().map(|c| c.1).sum();
+        let (rule, selected) = &self.default_selection;
+        writeln!(
+            f,
+            "denoised by default: {selected} points ({rule}); kept as they are: {}",
+            total - selected
+        )?;
         write_counts(f, "return number:", &as_i64(&self.return_numbers), false)?;
         write_counts(
             f,
@@ -523,6 +554,7 @@ mod tests {
         extended[16] = 2; // ground
         let mut t = Tally {
             classes: [0; 256],
+            withheld_by_class: [0; 256],
             return_numbers: [0; 16],
             numbers_of_returns: [0; 16],
             flags: FlagCounts::default(),
