@@ -346,7 +346,17 @@ fn denoise_las_and_laz_keep_standard_fields() {
         let output = dir.path().join(out);
         let before = las_input(&input, &points);
         assert!(before.source_format().is_some());
-        let o = msdenoise(&[&"denoise", &input, &"-o", &output, &"-q"]);
+        // Classes 0-6 all selected (by default a classified input has only
+        // its surface classes denoised; tests/lidar.rs checks that).
+        let o = msdenoise(&[
+            &"denoise",
+            &input,
+            &"-o",
+            &output,
+            &"-q",
+            &"--classes",
+            &"0,1,2,3,4,5,6",
+        ]);
         assert_ok(&o);
         let after = io::read(&output).unwrap();
         assert_eq!(
