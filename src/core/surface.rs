@@ -202,9 +202,19 @@ impl SurfaceTest {
         // than the neighbourhood's own reach (a point on a sharp edge lies
         // off its neighbours' best plane by a fraction of that reach,
         // however small the noise).
-        let (spread, offset) = trimmed_plane(positions, nb, positions[i]);
-        if spread <= self.volume_spread && offset.abs() > self.cap.max(self.typical_distance) {
-            return Status::Outlier;
+        if nb.len() >= 3 {
+            let far = self.cap.max(self.typical_distance);
+            let (spread, offset) = plane_of(positions, nb, positions[i]);
+            // A thick neighbourhood may be a surface with another outlier in
+            // it: fitted again without it (only then: the refit is a PCA).
+            let (spread, offset) = if offset.abs() > far && spread > self.volume_spread {
+                trimmed_plane(positions, nb, positions[i])
+            } else {
+                (spread, offset)
+            };
+            if spread <= self.volume_spread && offset.abs() > far {
+                return Status::Outlier;
+            }
         }
         if volume[i]
             || influence_spread(positions, normals[i], i, nb, regions.of(i)) > self.volume_spread
@@ -228,7 +238,13 @@ fn trimmed_plane(positions: &[Vec3], nb: &[u32], v: Vec3) -> (f64, f64) {
     if nb.len() < 3 {
         return (0.0, 0.0);
     }
-    let (spread, offset, offsets) = plane_of(positions, nb, v);
+    let (spread, offset) = plane_of(positions, nb, v);
+    let (r, _) = range::pca(positions, nb[0] as usize, &nb[1..]);
+    let c = centroid(positions, nb, v);
+    let offsets: Vec<f64> = nb
+        .iter()
+        .map(|&j| geom::dot(geom::sub(geom::sub(positions[j as usize], v), c), r.n))
+        .collect();
     let mut sorted: Vec<f64> = offsets.iter().map(|o| o.abs()).collect();
     let mid = sorted.len() / 2;
     let (_, &mut median, _) = sorted.select_nth_unstable_by(mid, f64::total_cmp);
@@ -241,8 +257,7 @@ fn trimmed_plane(positions: &[Vec3], nb: &[u32], v: Vec3) -> (f64, f64) {
     if kept.len() == nb.len() || kept.len() < 3 {
         return (spread, offset);
     }
-    let (spread, offset, _) = plane_of(positions, &kept, v);
-    (spread, offset)
+    plane_of(positions, &kept, v)
 }
 
 /// Neighbours farther off their first plane than this many times the
@@ -250,23 +265,25 @@ fn trimmed_plane(positions: &[Vec3], nb: &[u32], v: Vec3) -> (f64, f64) {
 /// the median is 0.67 σ: 4 times it leaves out 1 point in 100.
 const TRIM: f64 = 4.0;
 
-/// One least-squares fit of [`trimmed_plane`]: the spread, `v`'s offset and every
-/// neighbour's offset.
-fn plane_of(positions: &[Vec3], nb: &[u32], v: Vec3) -> (f64, f64, Vec<f64>) {
+/// One least-squares fit to the neighbours `nb` (at least three): their RMS
+/// distance from the plane and `v`'s signed distance from it.
+fn plane_of(positions: &[Vec3], nb: &[u32], v: Vec3) -> (f64, f64) {
     // PCA of the neighbours alone: the first is the centre of the set.
     let (r, ev) = range::pca(positions, nb[0] as usize, &nb[1..]);
-    let k = nb.len() as f64;
-    // The centroid, relative to v (exact enough far from the origin).
+    let c = centroid(positions, nb, v);
+    (
+        (ev[0].max(0.0) / nb.len() as f64).sqrt(),
+        -geom::dot(c, r.n),
+    )
+}
+
+/// The centroid of `nb`, relative to `v` (exact enough far from the origin).
+fn centroid(positions: &[Vec3], nb: &[u32], v: Vec3) -> Vec3 {
     let mut c = [0.0; 3];
     for &j in nb {
         c = geom::add(c, geom::sub(positions[j as usize], v));
     }
-    let c = geom::scale(c, 1.0 / k);
-    let offsets = nb
-        .iter()
-        .map(|&j| geom::dot(geom::sub(geom::sub(positions[j as usize], v), c), r.n))
-        .collect();
-    ((ev[0].max(0.0) / k).sqrt(), -geom::dot(c, r.n), offsets)
+    geom::scale(c, 1.0 / nb.len() as f64)
 }
 
 /// The standard deviation of the offsets `<n, v_q - v_i>` over the
