@@ -111,3 +111,28 @@ os.replace(tmp, page)
 PY
     echo "wrote the $name section of docs/benchmarks.md" >&2
 }
+
+# Builds tools/pcl/pcl_mls.cpp (PCL's moving least squares) into the target
+# directory when it is missing or older than the source, and prints its
+# path. Needs g++, pkg-config and PCL (Debian: apt-get install libpcl-dev).
+# $1: the repository root.
+build_pcl_mls() {
+    local root="$1" target mls cflags
+    target="$(target_dir "$root")"
+    mls="$target/pcl_mls"
+    command -v g++ >/dev/null || { echo "g++ is required to build tools/pcl/pcl_mls.cpp" >&2; return 1; }
+    command -v pkg-config >/dev/null || { echo "pkg-config is required to find PCL" >&2; return 1; }
+    cflags="$(pkg-config --cflags pcl_surface eigen3 2>/dev/null)" || {
+        echo "PCL not found by pkg-config (pcl_surface, eigen3): install it, e.g. 'apt-get install libpcl-dev'" >&2
+        return 1
+    }
+    if [[ ! -x "$mls" || "$root/tools/pcl/pcl_mls.cpp" -nt "$mls" ]]; then
+        echo "building $mls" >&2
+        # shellcheck disable=SC2086 # pkg-config's flags are words
+        g++ -O2 -std=c++17 -fopenmp $cflags "$root/tools/pcl/pcl_mls.cpp" -o "$mls.tmp" \
+            -lpcl_surface -lpcl_search -lpcl_kdtree -lpcl_common 2>"$target/pcl_mls.log" \
+            || { cat "$target/pcl_mls.log" >&2; echo "building tools/pcl/pcl_mls.cpp failed" >&2; return 1; }
+        mv "$mls.tmp" "$mls"
+    fi
+    echo "$mls"
+}

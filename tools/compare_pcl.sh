@@ -41,24 +41,11 @@ if ! [[ "$radius" =~ ^([0-9]+\.?[0-9]*|\.[0-9]+)([eE][-+]?[0-9]+)?$ ]] \
     || ! python3 -c 'import sys; sys.exit(float(sys.argv[1]) <= 0)' "$radius"; then
     die "--radius must be a positive number, got '$radius'"
 fi
-command -v g++ >/dev/null || die "g++ is required to build tools/pcl/pcl_mls.cpp"
-command -v pkg-config >/dev/null || die "pkg-config is required to find PCL"
-cflags="$(pkg-config --cflags pcl_surface eigen3 2>/dev/null)" \
-    || die "PCL not found by pkg-config (pcl_surface, eigen3): install it, e.g. 'apt-get install libpcl-dev'"
-
 cd "$root"
 cargo build --release --workspace --quiet
 target="$(target_dir "$root")"
 bin="$target/release"
-mls="$target/pcl_mls"
-if [[ ! -x "$mls" || tools/pcl/pcl_mls.cpp -nt "$mls" ]]; then
-    echo "building $mls" >&2
-    # shellcheck disable=SC2086 # pkg-config's flags are words
-    g++ -O2 -std=c++17 -fopenmp $cflags tools/pcl/pcl_mls.cpp -o "$mls.tmp" \
-        -lpcl_surface -lpcl_search -lpcl_kdtree -lpcl_common 2>"$target/pcl_mls.log" \
-        || { cat "$target/pcl_mls.log" >&2; die "building tools/pcl/pcl_mls.cpp failed"; }
-    mv "$mls.tmp" "$mls"
-fi
+mls="$(build_pcl_mls "$root")" || die "no PCL MLS binary"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 
