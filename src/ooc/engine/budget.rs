@@ -23,11 +23,16 @@
 //! - the rest, about a seventh: the label union-find and what the
 //!   figures below round away.
 //!
-//! The in-memory path's cost is measured ([`in_memory_bytes_per_point`]);
-//! a tiled region's ([`bytes_per_point`]) is conservative, not measured to
-//! the byte: a region in flight holds its graph several times.
+//! Both costs are measured: the in-memory path's
+//! ([`in_memory_bytes_per_point`]) and a tiled region's
+//! ([`bytes_per_point`]). A tile's size follows from its halo, which is
+//! a band of fixed width around the interior (the reach of [`HOPS`] hops),
+//! so the halo's share shrinks as tiles grow: the planner takes the
+//! largest tile whose regions in flight, halos included, fit
+//! ([`tile_points_for_reach`]).
 
 use super::bin::RECORD;
+use super::HOPS;
 use crate::core::noise;
 
 /// Bytes a point of a region costs whatever k is: the per-point arrays of
@@ -38,12 +43,13 @@ use crate::core::noise;
 /// flag), rounded up.
 pub const FIXED_BYTES: u64 = 240;
 
-/// Bytes a point costs per neighbour: the k-NN graph holds k `u32` indices
-/// a point, and while a region is in flight they exist several times (the
-/// rows as queried, the graph in region order, its permuted copy, the copy
-/// handed to the state writer, the encoded state), plus one
-/// influence-region flag per neighbour slot; rounded up.
-pub const BYTES_PER_NEIGHBOUR: u64 = 24;
+/// Bytes a point costs per neighbour: the graph's `u32` row and the
+/// influence-region flags, with the copies that overlap in time. Measured:
+/// peak anonymous memory over the points of the regions in flight was
+/// 945 bytes a point at k = 128 (1 M fandisk points, σ = 3 spacings, tiles
+/// of 150 000 points, 3 in flight, halo 0.72) and 290 at k = 24 (1 M-point
+/// LiDAR scene, tiles of 300 000): `240 + 6 k` bounds both (1 008 and 384).
+pub const BYTES_PER_NEIGHBOUR: u64 = 6;
 
 /// Regions in memory at once: one being loaded, one queued, one computing.
 pub const IN_FLIGHT: u64 = 3;
@@ -77,13 +83,44 @@ pub fn fits_in_memory(points: u64, memory: u64, k: Option<usize>) -> bool {
     points.saturating_mul(in_memory_bytes_per_point(planned_k(k))) <= memory
 }
 
-/// Interior points per tile for a budget of `memory` bytes; `k` `None`: not
-/// known yet (automatic). The [`IN_FLIGHT`] regions get two thirds of the
-/// budget, and each region's halo may add up to half its interior; at
-/// least 1000 points, so that a tiny budget still makes progress.
+/// Interior points per tile for a budget of `memory` bytes before the
+/// spacing is known (the bins' plan); `k` `None`: not known yet
+/// (automatic). The [`IN_FLIGHT`] regions get two thirds of the budget, and
+/// each region's halo is taken as large as its interior; at least 1000
+/// points, so that a tiny budget still makes progress.
 pub fn tile_points(memory: u64, k: Option<usize>) -> u64 {
     let per_region = memory.saturating_mul(2) / 3 / IN_FLIGHT;
-    (per_region / bytes_per_point(planned_k(k)) * 2 / 3).max(1000)
+    (per_region / bytes_per_point(planned_k(k)) / 2).max(1000)
+}
+
+/// The reach of a region's kept halo, in point spacings: [`HOPS`] hops of
+/// queries and the ring of their neighbours, a k-NN radius each
+/// (`√(k/π)` spacings on a surface).
+pub fn halo_reach(k: usize) -> f64 {
+    (HOPS + 2) as f64 * (k.max(1) as f64 / std::f64::consts::PI).sqrt()
+}
+
+/// Interior points per tile once k and the spacing are known: the largest
+/// `n` whose [`IN_FLIGHT`] regions fit two thirds of `memory`, each region
+/// its interior and a halo band `reach` spacings wide. On a surface an
+/// interior of `n` points is a patch `√n` spacings across, and its halo
+/// `(√n + 2·reach)² − n` points; taken twice, since the tiles are boxes
+/// of a surface that crosses them more than once (fandisk: the halo was
+/// 1.75 times the interior where the flat band gives 0.83). So
+/// `n + 2((√n + 2r)² − n) = n + 8r√n + 8r² ≤ C`, with `C` the points one
+/// region may hold. `None` when not even a one-point tile fits: the budget
+/// is too small for this k.
+pub fn tile_points_for_reach(memory: u64, k: usize, reach: f64) -> Option<u64> {
+    let c = region_points(memory, k) as f64;
+    let r = reach.max(0.0);
+    // x = √n solves x² + 8 r x + 8 r² − C = 0.
+    let x = -4.0 * r + (8.0 * r * r + c).sqrt();
+    (x >= 1.0).then(|| (x * x) as u64)
+}
+
+/// The points one region in flight may hold (interior and halo).
+pub fn region_points(memory: u64, k: usize) -> u64 {
+    memory.saturating_mul(2) / 3 / IN_FLIGHT / bytes_per_point(k)
 }
 
 /// Bytes of each bin's write buffer: the buffers of all `bins` together get
@@ -120,10 +157,37 @@ mod tests {
         for memory in [64 << 20, 1 << 30, 16 << 30] {
             for k in [8, 24, 64, 128] {
                 let interior = tile_points(memory, Some(k));
-                // Interior and a halo of half of it, for each region in flight.
-                let held = IN_FLIGHT * interior * 3 / 2 * bytes_per_point(k);
+                // Interior and a halo as large, for each region in flight.
+                let held = IN_FLIGHT * interior * 2 * bytes_per_point(k);
                 assert!(held <= memory * 2 / 3, "memory {memory}, k {k}");
             }
         }
+    }
+
+    #[test]
+    fn tiles_with_their_halo_bands_fit_the_budget() {
+        for memory in [64u64 << 20, 1 << 30, 16 << 30] {
+            for k in [8, 24, 64, 128] {
+                let r = halo_reach(k);
+                let Some(n) = tile_points_for_reach(memory, k, r) else {
+                    continue;
+                };
+                let x = (n as f64).sqrt();
+                let held = n as f64 + 2.0 * ((x + 2.0 * r).powi(2) - n as f64);
+                assert!(
+                    held <= region_points(memory, k) as f64 * 1.000001,
+                    "{memory} {k}"
+                );
+                // And one more point would not.
+                let x = ((n + 1) as f64).sqrt();
+                let more = (n + 1) as f64 + 2.0 * ((x + 2.0 * r).powi(2) - (n + 1) as f64);
+                assert!(more > region_points(memory, k) as f64 * 0.999999);
+            }
+        }
+        // 1 GiB at k = 128: tiles of about 80 000 points (halo band 38 spacings).
+        let n = tile_points_for_reach(1 << 30, 128, halo_reach(128)).unwrap();
+        assert!((60_000..120_000).contains(&n), "{n}");
+        // 64 MiB is too small for k = 128 on a surface.
+        assert!(tile_points_for_reach(64 << 20, 128, halo_reach(128)).is_none_or(|n| n < 100));
     }
 }

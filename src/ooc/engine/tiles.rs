@@ -30,42 +30,35 @@ pub(super) fn cell_relation(a: &Tile, b: &Tile) -> CellRelation {
     }
 }
 
-/// A guess of the point spacing around each tile, from the grid: for the
-/// finest power-of-two coarsening of the grid in which the coarse cell at
-/// the tile's centre holds at least 16 points, `cell / sqrt(points)` (a
-/// surface crossing the cell). Only the first halo width comes from it;
-/// completeness is measured, not trusted.
+/// A guess of the point spacing in each tile, from the grid: the tile's
+/// points spread over its occupied cells, `cell · sqrt(occupied / points)`
+/// (a surface crossing each occupied cell over about one cell's area; a
+/// noisy surface thicker than a cell occupies more cells, and the guess
+/// errs towards a wider halo). Measured over the whole tile, not at its
+/// centre: the centre of a large tile over a closed model is often empty,
+/// and a guess from the coarse cells around it came out several times too
+/// small (fandisk, 1 M points, σ = 3 spacings, tiles of 150 000 points:
+/// 683 fallback regions, halo 5.6 times the interior). Only the first halo
+/// width comes from it; completeness is measured, not trusted.
 pub(super) fn spacing_guesses(scan: &Scan, plan: &Plan) -> Vec<f64> {
     let g = &scan.grid;
-    // Pyramid of counts: level l has cells 2^l grid cells wide.
-    let mut levels: Vec<([usize; 3], Vec<u64>)> =
-        vec![(g.dims, g.counts.iter().map(|&c| c as u64).collect())];
-    while levels.last().is_some_and(|(d, _)| d.iter().any(|&x| x > 1)) {
-        let (d, c) = levels.last().expect("non-empty");
-        let nd = d.map(|x| x.div_ceil(2));
-        let mut nc = vec![0u64; nd[0] * nd[1] * nd[2]];
-        for z in 0..d[2] {
-            for y in 0..d[1] {
-                for x in 0..d[0] {
-                    nc[x / 2 + nd[0] * (y / 2 + nd[1] * (z / 2))] += c[x + d[0] * (y + d[1] * z)];
-                }
-            }
-        }
-        levels.push((nd, nc));
-    }
     plan.tiles
         .iter()
         .map(|tile| {
-            let centre = [0, 1, 2].map(|a| (tile.lo[a] + tile.hi[a]) / 2);
-            for (l, (d, c)) in levels.iter().enumerate() {
-                let cc = centre.map(|x| x >> l);
-                let n = c[cc[0].min(d[0] - 1)
-                    + d[0] * (cc[1].min(d[1] - 1) + d[1] * cc[2].min(d[2] - 1))];
-                if n >= 16 || l + 1 == levels.len() {
-                    return g.cell * (1u64 << l) as f64 / (n.max(1) as f64).sqrt();
+            let (mut occupied, mut points) = (0u64, 0u64);
+            for z in tile.lo[2]..tile.hi[2] {
+                for y in tile.lo[1]..tile.hi[1] {
+                    for x in tile.lo[0]..tile.hi[0] {
+                        let c = u64::from(g.counts[x + g.dims[0] * (y + g.dims[1] * z)]);
+                        occupied += u64::from(c > 0);
+                        points += c;
+                    }
                 }
             }
-            g.cell
+            if points == 0 {
+                return g.cell;
+            }
+            g.cell * (occupied as f64 / points as f64).sqrt()
         })
         .collect()
 }
@@ -77,7 +70,13 @@ impl Engine<'_> {
     pub(super) fn plan_tiles(&mut self, settings: &Settings) {
         if self.options.tile_points.is_none() {
             let k = self.k_eff(settings.k).max(1);
-            let target = budget::tile_points(self.options.memory, Some(k));
+            // As large as the budget allows with the halo band of this k
+            // (at least 100 points: a tiny budget at a large k makes slow
+            // progress in small tiles, still within the budget's reach).
+            let target =
+                budget::tile_points_for_reach(self.options.memory, k, budget::halo_reach(k))
+                    .unwrap_or(0)
+                    .max(100);
             self.plan = Plan::new(&self.scan.grid, target);
             self.tile_spacing = spacing_guesses(&self.scan, &self.plan);
         }
