@@ -330,19 +330,36 @@ impl Engine<'_> {
                 .expect("non-empty");
             let src = source.covering(&all)?;
             let cap = reach * 2f64.powi(round);
-            let built: Vec<_> = pending
-                .into_par_iter()
-                .map(|(group, shape)| {
-                    let mut pts = Points::default();
-                    for f in &group {
-                        pts.push(f.id, f.pos);
-                    }
-                    let skip: HashSet<u64> = pts.ids.iter().copied().collect();
-                    src.gather_into(&shape, &skip, &mut pts);
-                    let region = self.region_from(&pts, group.len(), &shape, k_eff, cap);
-                    (group, shape, pts.len(), region)
-                })
-                .collect();
+            // As many groups at once as there are threads: each holds its
+            // loaded points and k-NN work while it is built, and a tile
+            // with hundreds of groups built all at once went past the
+            // budget (1.3 GB at 1 GiB, fandisk at k = 128 with too narrow
+            // a halo). Each group's own work is parallel too.
+            let mut built = Vec::with_capacity(pending.len());
+            let batch = rayon::current_num_threads().max(1);
+            let mut rest = pending.into_iter();
+            loop {
+                let chunk: Vec<(Vec<Failed>, Shape)> = rest.by_ref().take(batch).collect();
+                if chunk.is_empty() {
+                    break;
+                }
+                built.extend(
+                    chunk
+                        .into_par_iter()
+                        .map(|(group, shape)| {
+                            let mut pts = Points::default();
+                            for f in &group {
+                                pts.push(f.id, f.pos);
+                            }
+                            let skip: HashSet<u64> = pts.ids.iter().copied().collect();
+                            src.gather_into(&shape, &skip, &mut pts);
+                            let region = self.region_from(&pts, group.len(), &shape, k_eff, cap);
+                            // The loaded points go; only the region stays.
+                            (group, shape, pts.len(), region)
+                        })
+                        .collect::<Vec<_>>(),
+                );
+            }
             let mut next = Vec::new();
             for (group, shape, n_loaded, region) in built {
                 out.stats.fallback_regions += 1;
