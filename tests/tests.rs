@@ -17,6 +17,7 @@ mod io_roundtrip;
 mod isa;
 mod lidar;
 mod look;
+mod memory_limit;
 mod ooc_cli;
 mod ooc_identity;
 mod ooc_io;

@@ -13,6 +13,7 @@
 //! The library reports progress through [`crate::progress::Progress`] and
 //! prints nothing: the terminal belongs to the caller.
 
+pub mod limits;
 pub mod report;
 pub mod select;
 pub mod source;
@@ -171,6 +172,13 @@ pub struct Results<'a> {
 pub fn run(job: &Job, progress: &dyn Progress) -> Result<Report> {
     job.validate()?;
     let start = Instant::now();
+    // A budget above what the system lets the process have would end in a
+    // failed allocation: lowered to fit.
+    let (memory, limit) = limits::fit_budget(job.memory);
+    let job = &Job {
+        memory,
+        ..job.clone()
+    };
     // The engine samples its own stages; the read and write stages here
     // have peaks of their own.
     let sampler = ooc::engine::RssSampler::start(std::time::Duration::from_millis(20));
@@ -179,6 +187,7 @@ pub fn run(job: &Job, progress: &dyn Progress) -> Result<Report> {
     } else {
         run_in_memory(job, progress)?
     };
+    report.memory_limit = limit;
     report.seconds.wall = start.elapsed().as_secs_f64();
     report.memory.observe(sampler.finish());
     Ok(report)

@@ -20,7 +20,11 @@ pub struct Report {
     /// `in-memory writer`.
     pub output_written_by: &'static str,
     pub threads: usize,
+    /// The budget used: `--memory`, or lower to fit `memory_limit`.
     pub memory_budget_bytes: u64,
+    /// The system's limit on the process's memory, when it lowered the
+    /// budget.
+    pub memory_limit: Option<super::limits::Limit>,
     pub points: u64,
     /// Points with a non-finite coordinate, left where they were.
     pub non_finite: u64,
@@ -127,6 +131,7 @@ impl Report {
             output_written_by: written_by,
             threads: rayon::current_num_threads(),
             memory_budget_bytes: job.memory,
+            memory_limit: None,
             points: 0,
             non_finite: 0,
             taking_part: 0,

@@ -50,6 +50,15 @@ fn denoise(args: &DenoiseArgs) -> Result<()> {
     }
     let job = args.job();
     let report = msdenoise::job::run(&job, &terminal::Bars::new(args.quiet))?;
+    if let Some(l) = &report.memory_limit {
+        // Said even with --quiet: the run did not have the budget asked for.
+        eprintln!(
+            "msdenoise: note: memory budget lowered to {} MiB to fit {} of {} MiB",
+            l.budget >> 20,
+            l.source,
+            l.bytes >> 20
+        );
+    }
     if !args.quiet {
         terminal::summary(&report);
     }
