@@ -35,6 +35,9 @@ impl PointSource for Slice<'_> {
     }
 }
 
+/// Receives consecutive chunks: (start, positions, takes part).
+pub type TakingPartSink<'f> = dyn FnMut(u64, &[Vec3], &[bool]) -> Result<()> + 'f;
+
 /// The engine's input: a source and which of its points take part — the
 /// finite ones, of those selected (`selected[i] != 0`; `None`: all
 /// selected). A point that takes no part keeps its position and is in no
@@ -69,7 +72,7 @@ impl<'a> Input<'a> {
     /// point order; `takes_part[j]` says whether `positions[j]` does.
     pub fn for_each_chunk(
         &self,
-        f: &mut dyn FnMut(u64, &[Vec3], &[bool]) -> Result<()>,
+        f: &mut TakingPartSink<'_>,
     ) -> Result<()> {
         let mut takes = Vec::with_capacity(CHUNK);
         self.points.for_each_chunk(&mut |start, chunk| {

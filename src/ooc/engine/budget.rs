@@ -115,7 +115,7 @@ pub fn tile_points_for_reach(memory: u64, k: usize, reach: f64) -> Option<u64> {
     let r = reach.max(0.0);
     // x = √n solves x² + 8 r x + 8 r² − C = 0.
     let x = -4.0 * r + (8.0 * r * r + c).sqrt();
-    (x >= 1.0).then(|| (x * x) as u64)
+    (x >= 1.0).then_some((x * x) as u64)
 }
 
 /// The points one region in flight may hold (interior and halo).
