@@ -83,3 +83,44 @@ fn a_data_limit_lowers_the_budget_and_the_run_fits_it() {
         "the limited run wrote other bytes"
     );
 }
+
+/// With an automatic k the in-memory path's cost is not known until the
+/// noise estimate: a cloud that fits the budget at the k its data selects
+/// runs in memory, one that does not goes to the tiled engine, and both
+/// write what a run with a budget to spare writes.
+#[test]
+fn the_path_follows_the_k_the_data_selects() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    // 20 000 points: 12 MiB holds them at k = 24 (544 bytes a point), not
+    // at k near 64 (796).
+    for (name, cloud, engine) in [
+        ("light", common::sphere(20_000, 0.002, 7).noisy, "in-memory"),
+        ("dense", common::sphere(20_000, 0.033, 7).noisy, "tiled"),
+    ] {
+        let input = d(&format!("{name}.ply"));
+        common::write_cloud(&input, &cloud);
+        let run = |out: &str, memory: &str| {
+            let o = Command::new(env!("CARGO_BIN_EXE_msdenoise"))
+                .args(["denoise", "-q", "--memory", memory])
+                .arg(&input)
+                .arg("-o")
+                .arg(d(out))
+                .arg("--report")
+                .arg(d("r.json"))
+                .env("RAYON_NUM_THREADS", "2")
+                .output()
+                .unwrap();
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            report(&d("r.json"))
+        };
+        let r = run("small.ply", "12M");
+        assert_eq!(r["engine"], engine, "{name}: k = {}", r["settings"]["k"]);
+        let big = run("big.ply", "4G");
+        assert_eq!(big["engine"], "in-memory");
+        assert!(
+            std::fs::read(d("small.ply")).unwrap() == std::fs::read(d("big.ply")).unwrap(),
+            "{name}"
+        );
+    }
+}

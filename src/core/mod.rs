@@ -608,6 +608,21 @@ pub fn denoise_selected(
     params: &Params,
     progress: &dyn Progress,
 ) -> crate::Result<Denoised> {
+    let go_on = |_: &Settings, _: usize| true;
+    denoise_if(input, selected, params, progress, &go_on).map(|d| d.expect("always goes on"))
+}
+
+/// [`denoise_selected`], asking `go_on(settings, points taking part)` once
+/// the settings are known (the noise estimate made, before the k-NN graph):
+/// `None` when it says no. A caller whose memory depends on k (the job's
+/// choice of path) decides there, without a second noise estimate.
+pub fn denoise_if(
+    input: &[Vec3],
+    selected: Option<&[u8]>,
+    params: &Params,
+    progress: &dyn Progress,
+    go_on: &dyn Fn(&Settings, usize) -> bool,
+) -> crate::Result<Option<Denoised>> {
     params.validate()?;
     if let Some(sel) = selected {
         if sel.len() != input.len() {
@@ -626,7 +641,7 @@ pub fn denoise_selected(
         .collect();
     let bounds = Aabb::of(finite.iter().map(|&i| input[i]));
     let Some(bounds) = bounds else {
-        return Ok(Denoised {
+        return Ok(Some(Denoised {
             positions: input.to_vec(),
             normals: vec![[0.0; 3]; input.len()],
             labels: (params.method == Method::MeanShift).then(|| vec![u64::MAX; input.len()]),
@@ -646,7 +661,7 @@ pub fn denoise_selected(
                 passes: Vec::new(),
                 seconds_total: start.elapsed().as_secs_f64(),
             },
-        });
+        }));
     };
     // Local coordinates relative to the cloud's lower corner, points in
     // Morton order (a locality order for the tree; results do not depend
@@ -668,6 +683,10 @@ pub fn denoise_selected(
     let index = NeighborIndex::new(&local, &ids);
     let settings = resolve(params, &local, &ids, &index, local.len() as u64);
     let seconds_noise_estimate = t.elapsed().as_secs_f64();
+    if !go_on(&settings, local.len()) {
+        progress.end("neighbours");
+        return Ok(None);
+    }
     let t = Instant::now();
     let graph = index.graph(settings.k);
     drop(index);
@@ -730,7 +749,7 @@ pub fn denoise_selected(
             })
             .collect()
     });
-    Ok(Denoised {
+    Ok(Some(Denoised {
         positions: out_pos,
         normals: out_n,
         labels,
@@ -745,7 +764,7 @@ pub fn denoise_selected(
             passes,
             seconds_total: start.elapsed().as_secs_f64(),
         },
-    })
+    }))
 }
 
 /// Estimates the noise level and spacing of a whole cloud (for `info`);

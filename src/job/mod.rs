@@ -30,6 +30,18 @@ use crate::{Error, Result};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// The engine a job takes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Route {
+    InMemory,
+    Tiled,
+    /// In memory if the cloud fits at the k its noise estimate selects,
+    /// else tiled: decided once the in-memory path has made the estimate
+    /// (an automatic k may be anything from 24 to 128, and the in-memory
+    /// cost grows with it).
+    ByK,
+}
+
 /// Which engine runs a job.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Tiling {
@@ -131,11 +143,24 @@ impl Job {
         }
     }
 
-    /// Whether this job runs in tiles.
-    pub fn tiled(&self) -> Result<bool> {
+    /// Which engine runs this job, as far as it can be told before the
+    /// noise estimate.
+    pub fn route(&self) -> Result<Route> {
+        use crate::ooc::engine::budget::fits_in_memory;
         Ok(match self.tiling {
-            Tiling::Always | Tiling::TilePoints(_) => true,
-            Tiling::Auto => source::needs_tiling(&self.input, self.memory, self.params.k)?,
+            Tiling::Always | Tiling::TilePoints(_) => Route::Tiled,
+            Tiling::Auto => {
+                let n = io::point_count_estimate(&self.input)?;
+                if fits_in_memory(n, self.memory, self.params.k) {
+                    Route::InMemory
+                } else if self.params.k.is_none()
+                    && fits_in_memory(n, self.memory, Some(core::noise::MIN_AUTO_K))
+                {
+                    Route::ByK
+                } else {
+                    Route::Tiled
+                }
+            }
         })
     }
 
@@ -182,10 +207,13 @@ pub fn run(job: &Job, progress: &dyn Progress) -> Result<Report> {
     // The engine samples its own stages; the read and write stages here
     // have peaks of their own.
     let sampler = ooc::engine::RssSampler::start(std::time::Duration::from_millis(20));
-    let mut report = if job.tiled()? {
-        run_tiled(job, progress)?
-    } else {
-        run_in_memory(job, progress)?
+    let mut report = match job.route()? {
+        Route::Tiled => run_tiled(job, progress)?,
+        Route::InMemory => run_in_memory(job, progress, false)?.ok_or_else(unexpected)?,
+        Route::ByK => match run_in_memory(job, progress, true)? {
+            Some(r) => r,
+            None => run_tiled(job, progress)?,
+        },
     };
     report.memory_limit = limit;
     report.seconds.wall = start.elapsed().as_secs_f64();
@@ -193,7 +221,14 @@ pub fn run(job: &Job, progress: &dyn Progress) -> Result<Report> {
     Ok(report)
 }
 
-fn run_in_memory(job: &Job, progress: &dyn Progress) -> Result<Report> {
+/// An in-memory run that stopped when it was not asked to.
+fn unexpected() -> Error {
+    Error::Incompatible("internal: the in-memory path stopped before its graph".into())
+}
+
+/// The in-memory path; with `by_k`, `None` (nothing written) when the
+/// cloud does not fit the budget at the k its noise estimate selects.
+fn run_in_memory(job: &Job, progress: &dyn Progress, by_k: bool) -> Result<Option<Report>> {
     let t = Instant::now();
     let set = io::read(&job.input)?;
     let classes = io::classes_of(&set);
@@ -218,7 +253,19 @@ fn run_in_memory(job: &Job, progress: &dyn Progress) -> Result<Report> {
     drop(classes);
     let seconds_read = t.elapsed().as_secs_f64();
     let selected = marks.selected.as_ref().map(|s| s.as_slice());
-    let out = core::denoise_selected(set.positions(), selected, &job.engine_params(), progress)?;
+    let fits = |s: &core::Settings, n: usize| {
+        !by_k || crate::ooc::engine::budget::fits_in_memory(n as u64, job.memory, Some(s.k))
+    };
+    let out = core::denoise_if(
+        set.positions(),
+        selected,
+        &job.engine_params(),
+        progress,
+        &fits,
+    )?;
+    let Some(out) = out else {
+        return Ok(None);
+    };
     let t = Instant::now();
     let status: Vec<u8> = out.status.iter().map(|&s| s as u8).collect();
     let mut marks = marks;
@@ -239,7 +286,7 @@ fn run_in_memory(job: &Job, progress: &dyn Progress) -> Result<Report> {
     report.surface = report::SurfaceCounts::of(&status, out.report.settings.surface.is_some());
     report.seconds.read = seconds_read;
     report.seconds.write = t.elapsed().as_secs_f64();
-    Ok(report)
+    Ok(Some(report))
 }
 
 fn run_tiled(job: &Job, progress: &dyn Progress) -> Result<Report> {

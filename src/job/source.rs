@@ -102,13 +102,6 @@ impl FileSource {
 /// Whether the in-memory path would exceed `memory` on this input, by the
 /// memory model ([`crate::ooc::engine::budget`]; `k` `None`: the largest
 /// automatic k).
-pub fn needs_tiling(path: &Path, memory: u64, k: Option<usize>) -> Result<bool> {
-    Ok(!crate::ooc::engine::budget::fits_in_memory(
-        crate::io::point_count_estimate(path)?,
-        memory,
-        k,
-    ))
-}
 
 /// A binary PLY file, memory-mapped, as a [`PointSource`]: positions
 /// decoded straight from the vertex records, the mapped pages released

@@ -70,10 +70,7 @@ impl<'a> Input<'a> {
 
     /// Calls `f(start, positions, takes_part)` for consecutive chunks, in
     /// point order; `takes_part[j]` says whether `positions[j]` does.
-    pub fn for_each_chunk(
-        &self,
-        f: &mut TakingPartSink<'_>,
-    ) -> Result<()> {
+    pub fn for_each_chunk(&self, f: &mut TakingPartSink<'_>) -> Result<()> {
         let mut takes = Vec::with_capacity(CHUNK);
         self.points.for_each_chunk(&mut |start, chunk| {
             takes.clear();

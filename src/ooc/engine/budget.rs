@@ -2,7 +2,7 @@
 //! whether a cloud fits the budget in memory, and how many interior points
 //! a tile may have. One model for both decisions that need it: the CLI's
 //! choice between the in-memory path and the tiled engine
-//! ([`fits_in_memory`], behind [`crate::job::source::needs_tiling`]) and the
+//! ([`fits_in_memory`], behind [`crate::job::Job::route`]) and the
 //! tile planner ([`tile_points`]).
 //!
 //! The in-memory path is the whole cloud as one region; a tile is a region
