@@ -99,10 +99,6 @@ impl FileSource {
     }
 }
 
-/// Whether the in-memory path would exceed `memory` on this input, by the
-/// memory model ([`crate::ooc::engine::budget`]; `k` `None`: the largest
-/// automatic k).
-
 /// A binary PLY file, memory-mapped, as a [`PointSource`]: positions
 /// decoded straight from the vertex records, the mapped pages released
 /// behind the cursor ([`crate::io::ply::PlyMap`]).
