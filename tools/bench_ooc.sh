@@ -11,20 +11,32 @@
 #
 # Usage: tools/bench_ooc.sh [WORKDIR] [SIZES...]   (default: /tmp/msdenoise-bench 1000000 10000000 100000000)
 # Env:   MEMORY=1G (budget)  MARGIN_MB=256 (prlimit margin)  INMEM=1 (also run in memory up to 10 M)
+#        DENSE=1: dense scans instead of LiDAR, fandisk sampled at noise 0.5 % of its
+#        diagonal (msdenoise-gen; at 1 M points about 3 spacings, automatic k = 128),
+#        PLY, into a section of their own.
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 # shellcheck source=tools/common.sh
 . "$here/tools/common.sh"
-cmdline="$(command_line "$0" MEMORY MARGIN_MB INMEM -- "$@")"
+cmdline="$(command_line "$0" MEMORY MARGIN_MB INMEM DENSE -- "$@")"
 work="${1:-/tmp/msdenoise-bench}"; shift || true
 sizes=("${@:-1000000 10000000 100000000}")
 read -r -a sizes <<<"${sizes[*]}"
 memory="${MEMORY:-1G}"
 margin_mb="${MARGIN_MB:-256}"
 mkdir -p "$work"
-(cd "$here" && cargo build --release -q --bin msdenoise && cargo build --release -q -p msdenoise-tools --bin msdenoise-lidar)
+(cd "$here" && cargo build --release -q --bin msdenoise && cargo build --release -q -p msdenoise-tools --bin msdenoise-lidar --bin msdenoise-gen)
 bin="$here/target/release/msdenoise"
-gen="$here/target/release/msdenoise-lidar"
+dense="${DENSE:-0}"
+if [ "$dense" = 1 ]; then ext=ply; else ext=las; fi
+generate() { # N OUT
+  if [ "$dense" = 1 ]; then
+    "$here/target/release/msdenoise-gen" --mesh "$here/tools/data/fandisk.off" --points "$1" \
+      --noise 0.005 --seed 1 -o "$2" >/dev/null
+  else
+    "$here/target/release/msdenoise-lidar" --points "$1" -o "$2" >/dev/null
+  fi
+}
 
 bytes() { # 1G / 512M / 1024K / N -> bytes
   local v="${1^^}"; case "$v" in
@@ -38,9 +50,9 @@ rows="$work/section-rows.md"
 : >"$rows"
 printf '%-10s %10s %12s %10s %10s %10s %10s %8s %s\n' points seconds points/s anonMiB fileMiB hwmMiB tempMiB halo% notes
 for n in "${sizes[@]}"; do
-  in="$work/scene-$n.las"
-  [ -s "$in" ] || "$gen" --points "$n" -o "$in"
-  out="$work/out-$n.las"; rep="$work/report-$n.json"; tv="$work/time-$n.txt"
+  in="$work/scene-$dense-$n.$ext"
+  [ -s "$in" ] || generate "$n" "$in"
+  out="$work/out-$n.$ext"; rep="$work/report-$n.json"; tv="$work/time-$n.txt"
   if ! prlimit --data="$limit" /usr/bin/time -v "$bin" denoise "$in" -o "$out" --out-of-core \
       --memory "$memory" -q --report "$rep" 2>"$tv"; then
     echo "$n points: FAILED under prlimit --data=$limit (budget $memory + ${margin_mb} MiB); see $tv" >&2
@@ -57,12 +69,12 @@ for n in "${sizes[@]}"; do
     "tiles=$(field "$rep" "r['tiled']['tiles']") reprocessed=$(field "$rep" "r['tiled']['reprocessed_points']")"
   ratio="—"; same="—"
   if [ "${INMEM:-0}" = 1 ] && [ "$n" -le 10000000 ]; then
-    /usr/bin/time -v "$bin" denoise "$in" -o "$work/mem-$n.las" -q --memory 64G --report "$work/mem-$n.json" 2>"$work/time-mem-$n.txt"
+    /usr/bin/time -v "$bin" denoise "$in" -o "$work/mem-$n.$ext" -q --memory 64G --report "$work/mem-$n.json" 2>"$work/time-mem-$n.txt"
     ms=$(field "$work/mem-$n.json" "r['seconds']['wall']")
-    same=$(cmp -s "$out" "$work/mem-$n.las" && echo identical || echo DIFFERENT)
+    same=$(cmp -s "$out" "$work/mem-$n.$ext" && echo identical || echo DIFFERENT)
     printf '%-10s %10.1f %12.0f %10s %10s %10.0f %10s %8s %s\n' "$n" "$ms" "$(python3 -c "print($n/$ms)")" - - \
       "$(awk '/Maximum resident/ {print $6/1024}' "$work/time-mem-$n.txt")" - - "in memory; output $same"
-    rm -f "$work/mem-$n.las"
+    rm -f "$work/mem-$n.$ext"
     # Throughput out of core over throughput in memory = the inverse ratio of the wall times.
     ratio="$(python3 -c "print(f'{$ms / $secs:.2f}×')")"
   fi
@@ -83,9 +95,15 @@ done
 echo "every out-of-core run above ran under prlimit --data=$limit (budget $memory + ${margin_mb} MiB)"
 
 {
+  if [ "$dense" = 1 ]; then
+    echo "Dense scans: fandisk sampled by \`msdenoise-gen --noise 0.005\` (noise 0.5 % of the diagonal), PLY," \
+      "automatic settings ($settings at the largest size)," \
+      "\`msdenoise denoise --out-of-core --memory $memory\` under \`prlimit --data=\` the budget plus $margin_mb MiB."
+  else
   echo "Synthetic airborne scenes (\`msdenoise-lidar\`, LAS 1.4 point format 6), automatic settings ($settings" \
     "at the largest size), \`msdenoise denoise --out-of-core --memory $memory\` under" \
     "\`prlimit --data=\` the budget plus $margin_mb MiB, so each run shows that the budget holds."
+  fi
   echo "The in-memory path, run on the same input with \`INMEM=1\` (up to 10 M points), gives the"
   echo "throughput ratio and the output to compare byte for byte. Anonymous RSS is the program's own"
   echo "memory; file-backed RSS is page cache (the mapped input and the per-point arrays), which the"
@@ -95,6 +113,8 @@ echo "every out-of-core run above ran under prlimit --data=$limit (budget $memor
   echo "| ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |"
   cat "$rows"
 } >"$work/section.md"
-bench_section "$here" bench_ooc.sh "Out of core: airborne LiDAR scenes" "$cmdline" "$work/section.md" \
+if [ "$dense" = 1 ]; then name=bench_ooc.sh-dense title="Out of core: dense scans"
+else name=bench_ooc.sh title="Out of core: airborne LiDAR scenes"; fi
+bench_section "$here" "$name" "$title" "$cmdline" "$work/section.md" \
   "$(revision "$here" src tools/src Cargo.toml Cargo.lock)"
 rm -f "$rows" "$work/section.md"
