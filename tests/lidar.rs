@@ -15,7 +15,7 @@ type Vec3 = [f64; 3];
 
 /// What a point of the tile is.
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
-enum Kind {
+pub(crate) enum Kind {
     Ground,
     Roof,
     Crown,
@@ -23,15 +23,15 @@ enum Kind {
     Withheld,
 }
 
-struct Tile {
-    points: Vec<Vec3>,
-    kinds: Vec<Kind>,
+pub(crate) struct Tile {
+    pub points: Vec<Vec3>,
+    pub kinds: Vec<Kind>,
 }
 
 const SIGMA: f64 = 0.05;
 
 /// The tile: ~`n` points on 60 m × 60 m, `crown_share` of them in crowns.
-fn tile(n: usize, crown_share: f64, seed: u64) -> Tile {
+pub(crate) fn tile(n: usize, crown_share: f64, seed: u64) -> Tile {
     let mut rng = Rng::new(seed);
     let (mut points, mut kinds) = (Vec::new(), Vec::new());
     let crowns: Vec<Vec3> = (0..8)
@@ -70,7 +70,7 @@ fn tile(n: usize, crown_share: f64, seed: u64) -> Tile {
 
 /// Writes the tile as LAS 1.4 point format 6 (or LAZ by the extension),
 /// with ASPRS classes, or every point class 1 when `classified` is false.
-fn write_las(path: &Path, t: &Tile, classified: bool) {
+pub(crate) fn write_las(path: &Path, t: &Tile, classified: bool) {
     let mut b = las::Builder::from((1, 4));
     b.point_format = las::point::Format::new(6).unwrap();
     b.point_format.is_compressed = path.extension().is_some_and(|e| e == "laz");
@@ -121,7 +121,7 @@ fn assert_ok(o: &Output) {
 }
 
 /// The point records of an uncompressed LAS file.
-fn records(path: &Path) -> Vec<Vec<u8>> {
+pub(crate) fn records(path: &Path) -> Vec<Vec<u8>> {
     let b = std::fs::read(path).unwrap();
     let offset = u32::from_le_bytes(b[96..100].try_into().unwrap()) as usize;
     let len = u16::from_le_bytes(b[105..107].try_into().unwrap()) as usize;

@@ -9,6 +9,7 @@
 
 mod common;
 
+mod catalog;
 mod cli;
 mod core_invariants;
 mod core_quality;

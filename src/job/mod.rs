@@ -13,12 +13,14 @@
 //! The library reports progress through [`crate::progress::Progress`] and
 //! prints nothing: the terminal belongs to the caller.
 
+pub mod catalog;
 pub mod limits;
 pub mod report;
 pub mod select;
 pub mod source;
 pub mod write;
 
+pub use catalog::run_catalog;
 pub use report::Report;
 
 use crate::core::geom::Vec3;
@@ -358,6 +360,12 @@ fn flag_noise<'a>(
         }
     }
     Some(classes.as_slice())
+}
+
+/// Whether two outputs are the same file: the same path, or the same
+/// existing file.
+fn same_target(a: &Path, b: &Path) -> bool {
+    a == b || same_file(a, b)
 }
 
 /// Whether two paths name the same existing file.

@@ -78,11 +78,27 @@ impl LookArgs {
 
 #[derive(Args)]
 pub struct DenoiseArgs {
-    /// Input file (.ply, .xyz, .txt, .las, .laz).
-    pub input: PathBuf,
-    /// Output file; its extension chooses the format.
-    #[arg(short, long)]
-    pub output: PathBuf,
+    /// Input files (.ply, .xyz, .txt, .las, .laz), or directories of them.
+    /// Several are denoised as one scan (a catalog of tiles): every point's
+    /// neighbourhood reaches across file borders; one output per input in
+    /// --out-dir.
+    #[arg(required = true, num_args = 1..)]
+    pub inputs: Vec<PathBuf>,
+    /// Output file (one input); its extension chooses the format.
+    #[arg(
+        short,
+        long,
+        required_unless_present = "out_dir",
+        conflicts_with = "out_dir"
+    )]
+    pub output: Option<PathBuf>,
+    /// Directory for the outputs of several inputs: each the input's file
+    /// name (with --suffix before the extension), in the input's format.
+    #[arg(long, value_name = "DIR")]
+    pub out_dir: Option<PathBuf>,
+    /// Added to each output's file stem in --out-dir, e.g. _clean.
+    #[arg(long, value_name = "TEXT", default_value = "", requires = "out_dir")]
+    pub suffix: String,
     /// Filter: the paper's method or one of its comparisons.
     #[arg(long, value_enum, default_value = "meanshift")]
     pub method: Method,
@@ -211,11 +227,61 @@ fn parse_threshold(s: &str) -> Result<Threshold, String> {
 }
 
 impl DenoiseArgs {
-    /// The library's job for these flags.
-    pub fn job(&self) -> Job {
+    /// The library's jobs for these flags: one with -o, one per input file
+    /// with --out-dir (directories expanded to their point files, by name).
+    pub fn jobs(&self) -> anyhow::Result<Vec<Job>> {
+        use anyhow::Context;
+        let mut inputs = Vec::new();
+        for p in &self.inputs {
+            if p.is_dir() {
+                let mut files: Vec<PathBuf> = std::fs::read_dir(p)
+                    .with_context(|| format!("{}: cannot read the directory", p.display()))?
+                    .filter_map(|e| e.ok().map(|e| e.path()))
+                    .filter(|f| f.is_file() && msdenoise::io::Format::from_path(f).is_ok())
+                    .collect();
+                files.sort();
+                anyhow::ensure!(
+                    !files.is_empty(),
+                    "{}: no point files (.las, .laz, .ply, .xyz, .txt) in it",
+                    p.display()
+                );
+                inputs.extend(files);
+            } else {
+                inputs.push(p.clone());
+            }
+        }
+        match (&self.output, &self.out_dir) {
+            (Some(o), _) => {
+                anyhow::ensure!(
+                    inputs.len() == 1,
+                    "-o names one output, for one input; {} inputs need --out-dir DIR",
+                    inputs.len()
+                );
+                Ok(vec![self.job(&inputs[0], o)])
+            }
+            (None, Some(dir)) => inputs
+                .iter()
+                .map(|i| {
+                    let stem = i
+                        .file_stem()
+                        .map(|s| s.to_string_lossy().into_owned())
+                        .unwrap_or_default();
+                    let ext = i
+                        .extension()
+                        .map(|e| format!(".{}", e.to_string_lossy()))
+                        .unwrap_or_default();
+                    Ok(self.job(i, &dir.join(format!("{stem}{}{ext}", self.suffix))))
+                })
+                .collect(),
+            (None, None) => anyhow::bail!("give -o OUTPUT (one input) or --out-dir DIR"),
+        }
+    }
+
+    /// The library's job for one input and output.
+    fn job(&self, input: &std::path::Path, output: &std::path::Path) -> Job {
         Job {
-            input: self.input.clone(),
-            output: self.output.clone(),
+            input: input.to_path_buf(),
+            output: output.to_path_buf(),
             params: Params {
                 method: self.method,
                 k: self.k,

@@ -41,6 +41,46 @@ fn main() {
     }
 }
 
+/// Several inputs as one scan, one output each; the report is the list of
+/// the files' reports.
+fn catalog(args: &DenoiseArgs, jobs: &[msdenoise::job::Job]) -> Result<()> {
+    if let Some(dir) = &args.out_dir {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create the output directory", dir.display()))?;
+    }
+    let reports = msdenoise::job::run_catalog(jobs, &terminal::Bars::new(args.quiet))?;
+    if let Some(l) = reports.first().and_then(|r| r.memory_limit.as_ref()) {
+        eprintln!(
+            "msdenoise: note: memory budget lowered to {} MiB to fit {} of {} MiB",
+            l.budget >> 20,
+            l.source,
+            l.bytes >> 20
+        );
+    }
+    if !args.quiet {
+        for r in &reports {
+            eprintln!(
+                "msdenoise: {} -> {}: {} points",
+                r.input.display(),
+                r.output.display(),
+                r.points
+            );
+        }
+        // The run's figures, over the whole catalog.
+        if let Some(r) = reports.last() {
+            let mut all = r.clone();
+            all.points = reports.iter().map(|r| r.points).sum();
+            terminal::summary(&all);
+        }
+    }
+    if let Some(path) = &args.report {
+        let text = serde_json::to_string_pretty(&reports)?;
+        std::fs::write(path, text)
+            .with_context(|| format!("{}: could not write the report", path.display()))?;
+    }
+    Ok(())
+}
+
 fn denoise(args: &DenoiseArgs) -> Result<()> {
     if let Some(t) = args.threads {
         rayon::ThreadPoolBuilder::new()
@@ -48,8 +88,12 @@ fn denoise(args: &DenoiseArgs) -> Result<()> {
             .build_global()
             .context("could not start the thread pool")?;
     }
-    let job = args.job();
-    let report = msdenoise::job::run(&job, &terminal::Bars::new(args.quiet))?;
+    let jobs = args.jobs()?;
+    if jobs.len() > 1 || args.out_dir.is_some() {
+        return catalog(args, &jobs);
+    }
+    let job = &jobs[0];
+    let report = msdenoise::job::run(job, &terminal::Bars::new(args.quiet))?;
     if let Some(l) = &report.memory_limit {
         // Said even with --quiet: the run did not have the budget asked for.
         eprintln!(

@@ -1,0 +1,205 @@
+//! Many files as one scan: a catalog of tiles (or flight lines, or the
+//! parts of a large survey) denoised together, one output per input.
+//!
+//! The files are the parts of one [`PointSource`], in the order given, a
+//! file's points numbered after the previous file's: the tiled engine runs
+//! once over them all, so every point's neighbourhood reaches across file
+//! borders wherever it must, and the outputs are, point for point, the
+//! result of denoising the concatenation of the inputs as one scan and
+//! splitting it back (the engine's guarantee: the in-memory result of the
+//! whole). Files may overlap and differ in format, scale and offset: the
+//! engine works on positions. One noise estimate, k, pass count and set of
+//! bandwidths hold for the whole catalog; the selection's default rule is
+//! decided on the whole catalog's classes (a file without classes counts
+//! as class 0). Memory is the one budget of the tiled engine.
+
+use super::report::{Report, SurfaceCounts};
+use super::source::FileSource;
+use super::{flag_noise, limits, select, write, Job, Results};
+use crate::core::geom::Vec3;
+use crate::io::PointClass;
+use crate::ooc::source::{Input, PointSource};
+use crate::ooc::{self, spill::TempDir};
+use crate::progress::Progress;
+use crate::{Error, Result};
+use std::time::Instant;
+
+/// Files read one after another as one source; file `i`'s point `j` is
+/// point `starts[i] + j`.
+struct Concat<'a> {
+    parts: Vec<&'a dyn PointSource>,
+    starts: Vec<u64>,
+    len: u64,
+}
+
+impl<'a> Concat<'a> {
+    fn new(parts: Vec<&'a dyn PointSource>) -> Concat<'a> {
+        let mut starts = Vec::with_capacity(parts.len());
+        let mut len = 0;
+        for p in &parts {
+            starts.push(len);
+            len += p.len();
+        }
+        Concat { parts, starts, len }
+    }
+}
+
+impl PointSource for Concat<'_> {
+    fn len(&self) -> u64 {
+        self.len
+    }
+
+    fn for_each_chunk(&self, f: &mut dyn FnMut(u64, &[Vec3]) -> Result<()>) -> Result<()> {
+        for (p, &s) in self.parts.iter().zip(&self.starts) {
+            p.for_each_chunk(&mut |start, chunk| f(s + start, chunk))?;
+        }
+        Ok(())
+    }
+}
+
+/// Denoises the catalog `jobs` (one per input, with its output; the first
+/// job's parameters, selection, fields, budget and temp directory hold for
+/// all) as one scan; one report per file, in order.
+pub fn run_catalog(jobs: &[Job], progress: &dyn Progress) -> Result<Vec<Report>> {
+    let Some(first) = jobs.first() else {
+        return Ok(Vec::new());
+    };
+    for j in jobs {
+        j.validate()?;
+    }
+    for (a, j) in jobs.iter().enumerate() {
+        if let Some(b) = jobs[..a]
+            .iter()
+            .position(|o| super::same_target(&o.output, &j.output))
+        {
+            return Err(Error::Incompatible(format!(
+                "{} and {} would both be written to {}",
+                jobs[b].input.display(),
+                j.input.display(),
+                j.output.display()
+            )));
+        }
+    }
+    let start = Instant::now();
+    let (memory, limit) = limits::fit_budget(first.memory);
+    let first = &Job {
+        memory,
+        ..first.clone()
+    };
+    let options = first.options();
+    let t = Instant::now();
+    let sources: Vec<FileSource> = jobs
+        .iter()
+        .map(|j| FileSource::open(&j.input, options.spill_dir.as_deref()))
+        .collect::<Result<_>>()?;
+    let concat = Concat::new(sources.iter().map(|s| s.points()).collect());
+    let marks_dir = match &options.spill_dir {
+        Some(d) => Some(TempDir::new(d)?),
+        None => None,
+    };
+    // The catalog's classes, file after file; a file without them counts as
+    // class 0 (when another file has them).
+    let has: Vec<bool> = jobs
+        .iter()
+        .zip(&sources)
+        .map(|(j, s)| s.for_each_class_chunk(&j.input, &mut |_, _| Ok(())))
+        .collect::<Result<_>>()?;
+    let each = |f: &mut dyn FnMut(u64, &[PointClass]) -> Result<()>| -> Result<bool> {
+        if !has.iter().any(|&h| h) {
+            return Ok(false);
+        }
+        for ((j, s), (&off, &h)) in jobs
+            .iter()
+            .zip(&sources)
+            .zip(concat.starts.iter().zip(&has))
+        {
+            if h {
+                s.for_each_class_chunk(&j.input, &mut |start, cs| f(off + start, cs))?;
+            } else {
+                let none = vec![
+                    PointClass {
+                        class: 0,
+                        return_number: 1,
+                        number_of_returns: 1,
+                        withheld: false
+                    };
+                    ooc::source::CHUNK
+                ];
+                let n = s.points().len();
+                let mut at = 0;
+                while at < n {
+                    let m = (n - at).min(ooc::source::CHUNK as u64) as usize;
+                    f(off + at, &none[..m])?;
+                    at += m as u64;
+                }
+            }
+        }
+        Ok(true)
+    };
+    let keep_classes = first.noise_class.is_some();
+    let dir = marks_dir.as_ref().map(|d| d.path());
+    let mut marks = select::mark(
+        &first.select,
+        &first.input,
+        concat.len(),
+        &each,
+        dir,
+        keep_classes,
+    )?;
+    let seconds_read = t.elapsed().as_secs_f64();
+    let input = Input {
+        points: &concat,
+        selected: marks.selected.as_ref().map(|s| s.as_slice()),
+    };
+    let mut outcome = ooc::engine::run_selected(input, &first.engine_params(), &options, progress)?;
+    if first.classify_only {
+        let out = outcome.positions.as_mut_slice();
+        concat.for_each_chunk(&mut |s, chunk| {
+            out[s as usize..s as usize + chunk.len()].copy_from_slice(chunk);
+            Ok(())
+        })?;
+    }
+    let starts = concat.starts.clone();
+    drop(concat);
+    let status = outcome.status.as_ref().map(|s| s.as_slice());
+    let classification = flag_noise(
+        first.noise_class,
+        status.unwrap_or(&[]),
+        marks.classes.as_mut(),
+    );
+    let mut reports = Vec::with_capacity(jobs.len());
+    for ((j, source), &s) in jobs.iter().zip(sources).zip(&starts) {
+        let t = Instant::now();
+        let n = source.points().len() as usize;
+        let range = s as usize..s as usize + n;
+        let results = Results {
+            positions: &outcome.positions.as_slice()[range.clone()],
+            normals: &outcome.normals.as_slice()[range.clone()],
+            labels: outcome
+                .labels
+                .as_ref()
+                .map(|l| &l.as_slice()[range.clone()]),
+            classification: classification.map(|c| &c[range.clone()]),
+        };
+        let cache_bytes = source.cache_bytes();
+        let job = Job {
+            input: j.input.clone(),
+            output: j.output.clone(),
+            ..first.clone()
+        };
+        let written_by = write::tiled(&job, source, &results)?;
+        let mut r = Report::tiled(&job, &outcome, written_by, cache_bytes);
+        r.points = n as u64;
+        r.surface = SurfaceCounts::of(
+            status.map_or(&[][..], |st| &st[range.clone()]),
+            status.is_some(),
+        );
+        r.selection = marks.counts.clone();
+        r.memory_limit = limit.clone();
+        r.seconds.read = seconds_read;
+        r.seconds.write = t.elapsed().as_secs_f64();
+        r.seconds.wall = start.elapsed().as_secs_f64();
+        reports.push(r);
+    }
+    Ok(reports)
+}

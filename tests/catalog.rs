@@ -1,0 +1,173 @@
+//! Catalogs: several files denoised as one scan, one output per input. The
+//! outputs are, record for record, the output of the files' concatenation
+//! denoised as one file, whatever the tiling and thread count; errors name
+//! the inputs.
+
+use crate::lidar::{records, tile, write_las, Tile};
+use std::ffi::OsStr;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn msdenoise(args: &[&dyn AsRef<OsStr>], threads: usize) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_msdenoise"));
+    c.arg("denoise")
+        .arg("-q")
+        .env("RAYON_NUM_THREADS", threads.to_string());
+    for a in args {
+        c.arg(a);
+    }
+    c.output().expect("could not run msdenoise")
+}
+
+fn assert_ok(o: &Output) {
+    assert!(
+        o.status.success(),
+        "msdenoise failed ({:?}):\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// The points of `t` where `keep` holds, in order.
+fn part(t: &Tile, keep: impl Fn(&[f64; 3]) -> bool) -> Tile {
+    let idx: Vec<usize> = (0..t.points.len())
+        .filter(|&i| keep(&t.points[i]))
+        .collect();
+    Tile {
+        points: idx.iter().map(|&i| t.points[i]).collect(),
+        kinds: idx.iter().map(|&i| t.kinds[i]).collect(),
+    }
+}
+
+#[test]
+fn a_catalog_gives_the_records_of_its_concatenation() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    let t = tile(12_000, 0.2, 9);
+    // Three tiles side by side (the middle one overlapping the first by a
+    // metre, as flight lines do), and their concatenation as one file.
+    let parts = [
+        part(&t, |p| p[0] < 21.0),
+        part(&t, |p| (20.0..40.0).contains(&p[0])),
+        part(&t, |p| p[0] >= 40.0),
+    ];
+    let names = ["a.las", "b.las", "c.las"];
+    let mut all = Tile {
+        points: Vec::new(),
+        kinds: Vec::new(),
+    };
+    for (p, n) in parts.iter().zip(names) {
+        write_las(&d(n), p, true);
+        all.points.extend_from_slice(&p.points);
+        all.kinds.extend_from_slice(&p.kinds);
+    }
+    write_las(&d("all.las"), &all, true);
+    assert_ok(&msdenoise(
+        &[&d("all.las"), &"-o", &d("all-out.las"), &"--classify-noise"],
+        2,
+    ));
+    let whole: Vec<Vec<u8>> = records(&d("all-out.las"));
+    assert!(
+        whole != records(&d("all.las")),
+        "the whole tile did not change"
+    );
+
+    for (out, extra, threads) in [
+        ("out1", &[][..], 2),
+        ("out2", &["--out-of-core", "--tile-points", "1500"][..], 1),
+    ] {
+        let inputs: Vec<std::path::PathBuf> = names.iter().map(|n| d(n)).collect();
+        let mut args: Vec<&dyn AsRef<OsStr>> =
+            inputs.iter().map(|p| p as &dyn AsRef<OsStr>).collect();
+        let out_dir = d(out);
+        args.extend([
+            &"--out-dir" as &dyn AsRef<OsStr>,
+            &out_dir,
+            &"--classify-noise",
+        ]);
+        args.extend(extra.iter().map(|a| a as &dyn AsRef<OsStr>));
+        assert_ok(&msdenoise(&args, threads));
+        let mut got = Vec::new();
+        for n in names {
+            got.extend(records(&out_dir.join(n)));
+        }
+        assert_eq!(got.len(), whole.len());
+        // X, Y, Z and the class (the test files number intensity and GPS
+        // time within each file, so those differ by construction).
+        for (i, (a, b)) in got.iter().zip(&whole).enumerate() {
+            assert!(
+                a[..12] == b[..12] && a[16] == b[16],
+                "{out}: point {i} differs from the concatenation's"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_directory_is_its_point_files_and_outputs_take_a_suffix() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    std::fs::create_dir(d("in")).unwrap();
+    let t = tile(4_000, 0.1, 2);
+    write_las(&d("in/x1.las"), &part(&t, |p| p[0] < 30.0), true);
+    write_las(&d("in/x2.las"), &part(&t, |p| p[0] >= 30.0), true);
+    std::fs::write(d("in/notes.md"), "not a point file").unwrap();
+    assert_ok(&msdenoise(
+        &[&d("in"), &"--out-dir", &d("out"), &"--suffix", &"_clean"],
+        2,
+    ));
+    let mut made: Vec<String> = std::fs::read_dir(d("out"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    made.sort();
+    assert_eq!(made, ["x1_clean.las", "x2_clean.las"]);
+}
+
+#[test]
+fn catalog_mistakes_are_errors_that_name_the_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    let t = tile(2_000, 0.1, 3);
+    std::fs::create_dir(d("one")).unwrap();
+    std::fs::create_dir(d("two")).unwrap();
+    write_las(&d("one/t.las"), &t, true);
+    write_las(&d("two/t.las"), &t, true);
+    let err = |o: &Output| {
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    // Two inputs and -o.
+    let e = err(&msdenoise(
+        &[&d("one/t.las"), &d("two/t.las"), &"-o", &d("x.las")],
+        2,
+    ));
+    assert!(e.contains("--out-dir"), "{e}");
+    // Two inputs of the same name into one directory.
+    let e = err(&msdenoise(
+        &[&d("one/t.las"), &d("two/t.las"), &"--out-dir", &d("out")],
+        2,
+    ));
+    assert!(e.contains("one/t.las") && e.contains("two/t.las"), "{e}");
+    // A damaged input: named, and no output left.
+    std::fs::write(d("bad.las"), b"LASF but not really").unwrap();
+    let e = err(&msdenoise(
+        &[&d("one/t.las"), &d("bad.las"), &"--out-dir", &d("out2")],
+        2,
+    ));
+    assert!(e.contains("bad.las"), "{e}");
+    let left: Vec<_> = std::fs::read_dir(d("out2"))
+        .map(|r| r.count())
+        .into_iter()
+        .collect();
+    assert!(
+        left.iter().all(|&n| n == 0),
+        "outputs left behind: {left:?}"
+    );
+    assert!(Path::new(&d("one/t.las")).exists());
+}
