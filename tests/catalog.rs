@@ -3,7 +3,7 @@
 //! denoised as one file, whatever the tiling and thread count; errors name
 //! the inputs.
 
-use crate::lidar::{records, tile, write_las, Tile};
+use crate::lidar::{records, tile, write_las, write_las_crs, Tile};
 use std::ffi::OsStr;
 use std::path::Path;
 use std::process::{Command, Output};
@@ -170,4 +170,31 @@ fn catalog_mistakes_are_errors_that_name_the_files() {
         "outputs left behind: {left:?}"
     );
     assert!(Path::new(&d("one/t.las")).exists());
+}
+
+#[test]
+fn files_in_different_coordinate_systems_are_refused_naming_both() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    let t = tile(2_000, 0.1, 4);
+    let utm = |zone: u32| {
+        format!(
+            "PROJCS[\"WGS 84 / UTM zone {zone}N\",GEOGCS[\"WGS 84\"],UNIT[\"metre\",1],AUTHORITY[\"EPSG\",\"326{zone}\"]]"
+        )
+    };
+    write_las_crs(&d("z32.las"), &t, true, Some(&utm(32)));
+    write_las_crs(&d("z33.las"), &t, true, Some(&utm(33)));
+    write_las_crs(&d("z32b.las"), &t, true, Some(&utm(32)));
+    let o = msdenoise(&[&d("z32.las"), &d("z33.las"), &"--out-dir", &d("out")], 2);
+    assert_eq!(o.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("z32.las") && e.contains("z33.las") && e.contains("coordinate"),
+        "{e}"
+    );
+    // The same CRS twice is one catalog.
+    assert_ok(&msdenoise(
+        &[&d("z32.las"), &d("z32b.las"), &"--out-dir", &d("out2")],
+        2,
+    ));
 }

@@ -71,7 +71,20 @@ pub(crate) fn tile(n: usize, crown_share: f64, seed: u64) -> Tile {
 /// Writes the tile as LAS 1.4 point format 6 (or LAZ by the extension),
 /// with ASPRS classes, or every point class 1 when `classified` is false.
 pub(crate) fn write_las(path: &Path, t: &Tile, classified: bool) {
+    write_las_crs(path, t, classified, None);
+}
+
+/// [`write_las`] with a WKT CRS VLR, when given.
+pub(crate) fn write_las_crs(path: &Path, t: &Tile, classified: bool, wkt: Option<&str>) {
     let mut b = las::Builder::from((1, 4));
+    if let Some(w) = wkt {
+        b.vlrs.push(las::Vlr {
+            user_id: "LASF_Projection".into(),
+            record_id: 2112,
+            description: "OGC WKT".into(),
+            data: w.as_bytes().to_vec(),
+        });
+    }
     b.point_format = las::point::Format::new(6).unwrap();
     b.point_format.is_compressed = path.extension().is_some_and(|e| e == "laz");
     b.transforms = crate::common::las_transforms([0.001; 3], 500_000.0, 5_400_000.0);

@@ -314,6 +314,12 @@ fn present<const N: usize>(counts: &[u64; N]) -> Vec<(u8, u64)> {
         .collect()
 }
 
+/// The CRS a LAS/LAZ file declares, from its header and (E)VLRs alone.
+pub fn header_crs(path: &Path) -> Result<Crs> {
+    let o = open(path)?;
+    crs_of(path, &o.reader, &o.vlrs)
+}
+
 /// Describes a LAS/LAZ file, streaming its points.
 pub fn describe(path: &Path, format: Format) -> Result<FileInfo> {
     let Opened {

@@ -80,6 +80,7 @@ pub fn run_catalog(jobs: &[Job], progress: &dyn Progress) -> Result<Vec<Report>>
             )));
         }
     }
+    check_crs(jobs)?;
     let start = Instant::now();
     let (memory, limit) = limits::fit_budget(first.memory);
     let first = &Job {
@@ -202,4 +203,52 @@ pub fn run_catalog(jobs: &[Job], progress: &dyn Progress) -> Result<Vec<Report>>
         reports.push(r);
     }
     Ok(reports)
+}
+
+/// Refuses a catalog whose LAS/LAZ files declare different coordinate
+/// systems (a file that declares none is taken to share the others'): their
+/// points could not be neighbours.
+fn check_crs(jobs: &[Job]) -> Result<()> {
+    use crate::info::las::{header_crs, Crs};
+    use crate::io::Format;
+    let mut seen: Option<(&Job, Crs)> = None;
+    for j in jobs {
+        if !matches!(Format::from_path(&j.input)?, Format::Las | Format::Laz) {
+            continue;
+        }
+        let crs = header_crs(&j.input)?;
+        if crs == Crs::None {
+            continue;
+        }
+        match &seen {
+            None => seen = Some((j, crs)),
+            Some((first, c)) if *c != crs => {
+                return Err(Error::Incompatible(format!(
+                    "{} and {} declare different coordinate systems ({} against {}); a catalog needs one",
+                    first.input.display(),
+                    j.input.display(),
+                    describe(c),
+                    describe(&crs)
+                )))
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+/// A CRS in a few words, for an error.
+fn describe(c: &crate::info::las::Crs) -> String {
+    use crate::info::las::Crs;
+    match c {
+        Crs::None => "none".into(),
+        Crs::Wkt(w) => match c.epsg() {
+            Some(e) => format!("WKT, EPSG:{e}"),
+            None => format!("WKT {}", w.chars().take(40).collect::<String>()),
+        },
+        Crs::GeoTiff { epsg, .. } => match epsg {
+            Some(e) => format!("GeoTIFF keys, EPSG:{e}"),
+            None => "GeoTIFF keys without an EPSG code".into(),
+        },
+    }
 }
