@@ -457,3 +457,64 @@ proptest::proptest! {
         proptest::prop_assert!(tiled.positions == mem.positions, "tiled and in-memory positions differ");
     }
 }
+
+/// A PLY with a class property (as PDAL and CloudCompare write it) is
+/// selected by class like a LAS file: the vertices not selected keep every
+/// byte, in memory and in tiles.
+#[test]
+fn a_ply_with_classes_keeps_the_unselected_vertices_byte_for_byte() {
+    use msdenoise::io::{self, ExtraFields, PointSet};
+    let dir = tempfile::tempdir().unwrap();
+    let t = tile(8_000, 0.2, 6);
+    let input = dir.path().join("tile.ply");
+    let mut set = PointSet::from_positions(t.points.clone());
+    let class = |k: &Kind| match k {
+        Kind::Crown => 5.0,
+        Kind::Roof => 6.0,
+        _ => 2.0,
+    };
+    set.set_scalar("classification", t.kinds.iter().map(class).collect())
+        .unwrap();
+    io::write(&input, &set, &t.points, &ExtraFields::default()).unwrap();
+    let bytes_in = std::fs::read(&input).unwrap();
+    let body = |b: &[u8]| {
+        let at = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        b[at..].to_vec()
+    };
+    let rec_in = body(&bytes_in);
+    let rl = rec_in.len() / t.points.len();
+    for extra in [&[][..], &["--out-of-core", "--tile-points", "2000"][..]] {
+        let out = dir.path().join("out.ply");
+        // The surface test off: only the selection keeps the crowns still.
+        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> = vec![
+            &input,
+            &"-o",
+            &out,
+            &"--volume-threshold",
+            &"off",
+            &"--max-displacement",
+            &"none",
+        ];
+        args.extend(extra.iter().map(|a| a as &dyn AsRef<std::ffi::OsStr>));
+        assert_ok(&msdenoise(&args, 2));
+        let rec_out = body(&std::fs::read(&out).unwrap());
+        assert_eq!(rec_out.len(), rec_in.len());
+        let (mut kept, mut moved) = (0, 0);
+        for (i, k) in t.kinds.iter().enumerate() {
+            let (a, b) = (
+                &rec_in[i * rl..(i + 1) * rl],
+                &rec_out[i * rl..(i + 1) * rl],
+            );
+            if *k == Kind::Crown {
+                assert!(a == b, "{extra:?}: crown vertex {i} changed");
+                kept += 1;
+            } else {
+                moved += usize::from(a != b);
+            }
+        }
+        assert!(
+            kept > 1000 && moved > t.points.len() / 2,
+            "{extra:?}: kept {kept}, moved {moved}"
+        );
+    }
+}
