@@ -3,30 +3,10 @@
 //! denoised as one file, whatever the tiling and thread count; errors name
 //! the inputs.
 
-use crate::lidar::{records, tile, write_las, write_las_crs, Tile};
+use crate::lidar::{assert_ok, msdenoise, records, tile, write_las, write_las_crs, Tile};
 use std::ffi::OsStr;
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn msdenoise(args: &[&dyn AsRef<OsStr>], threads: usize) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_msdenoise"));
-    c.arg("denoise")
-        .arg("-q")
-        .env("RAYON_NUM_THREADS", threads.to_string());
-    for a in args {
-        c.arg(a);
-    }
-    c.output().expect("could not run msdenoise")
-}
-
-fn assert_ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "msdenoise failed ({:?}):\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
+use std::process::Output;
 
 /// The points of `t` where `keep` holds, in order.
 fn part(t: &Tile, keep: impl Fn(&[f64; 3]) -> bool) -> Tile {

@@ -113,7 +113,7 @@ pub(crate) fn write_las_crs(path: &Path, t: &Tile, classified: bool, wkt: Option
     w.close().unwrap();
 }
 
-fn msdenoise(args: &[&dyn AsRef<std::ffi::OsStr>], threads: usize) -> Output {
+pub(crate) fn msdenoise(args: &[&dyn AsRef<std::ffi::OsStr>], threads: usize) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_msdenoise"));
     c.arg("denoise")
         .arg("-q")
@@ -124,7 +124,7 @@ fn msdenoise(args: &[&dyn AsRef<std::ffi::OsStr>], threads: usize) -> Output {
     c.output().expect("could not run msdenoise")
 }
 
-fn assert_ok(o: &Output) {
+pub(crate) fn assert_ok(o: &Output) {
     assert!(
         o.status.success(),
         "msdenoise failed ({:?}):\n{}",

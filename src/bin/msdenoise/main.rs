@@ -41,6 +41,16 @@ fn main() {
     }
 }
 
+/// Said even with --quiet: the run did not have the budget asked for.
+fn note_limit(l: &msdenoise::job::limits::Limit) {
+    eprintln!(
+        "msdenoise: note: memory budget lowered to {} MiB to fit {} of {} MiB",
+        l.budget >> 20,
+        l.source,
+        l.bytes >> 20
+    );
+}
+
 /// Several inputs as one scan, one output each; the report is the list of
 /// the files' reports.
 fn catalog(args: &DenoiseArgs, jobs: &[msdenoise::job::Job]) -> Result<()> {
@@ -50,12 +60,7 @@ fn catalog(args: &DenoiseArgs, jobs: &[msdenoise::job::Job]) -> Result<()> {
     }
     let reports = msdenoise::job::run_catalog(jobs, &terminal::Bars::new(args.quiet))?;
     if let Some(l) = reports.first().and_then(|r| r.memory_limit.as_ref()) {
-        eprintln!(
-            "msdenoise: note: memory budget lowered to {} MiB to fit {} of {} MiB",
-            l.budget >> 20,
-            l.source,
-            l.bytes >> 20
-        );
+        note_limit(l);
     }
     if !args.quiet {
         for r in &reports {
@@ -95,13 +100,7 @@ fn denoise(args: &DenoiseArgs) -> Result<()> {
     let job = &jobs[0];
     let report = msdenoise::job::run(job, &terminal::Bars::new(args.quiet))?;
     if let Some(l) = &report.memory_limit {
-        // Said even with --quiet: the run did not have the budget asked for.
-        eprintln!(
-            "msdenoise: note: memory budget lowered to {} MiB to fit {} of {} MiB",
-            l.budget >> 20,
-            l.source,
-            l.bytes >> 20
-        );
+        note_limit(l);
     }
     if !args.quiet {
         terminal::summary(&report);
