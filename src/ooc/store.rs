@@ -114,11 +114,33 @@ impl<T: Plain> Store<T> {
     /// written back), reading them again is correct, only slower. A no-op
     /// for anonymous maps, whose pages would be lost.
     pub fn release(&self, file_backed: bool) {
+        // (See also [`release_pages`], for a slice borrowed from a store.)
         if file_backed {
             let _ = self.map.flush_async();
             // SAFETY: on a shared file mapping MADV_DONTNEED unmaps the pages
             // from this process only; the data stays in the page cache/file.
             let _ = unsafe { self.map.unchecked_advise(UncheckedAdvice::DontNeed) };
         }
+    }
+}
+
+/// [`Store::release`] for a slice of a file-backed store, while it is
+/// borrowed: its whole pages are written back (asynchronously) and unmapped
+/// from this process; they stay in the page cache and read back the same.
+/// Only for slices of file-backed stores: on anonymous memory the pages
+/// would be lost.
+pub fn release_pages<T>(s: &[T]) {
+    let page = 4096usize;
+    let start = s.as_ptr() as usize;
+    let end = start + std::mem::size_of_val(s);
+    let (a, b) = (start.div_ceil(page) * page, end / page * page);
+    if b <= a {
+        return;
+    }
+    // SAFETY: [a, b) lies inside the slice's mapping (whole pages of it);
+    // on a shared file mapping MS_ASYNC and MADV_DONTNEED keep the data.
+    unsafe {
+        libc::msync(a as *mut libc::c_void, b - a, libc::MS_ASYNC);
+        libc::madvise(a as *mut libc::c_void, b - a, libc::MADV_DONTNEED);
     }
 }

@@ -52,7 +52,7 @@ pub(super) struct PointArrays {
     /// Each point's [`Status`] as its region decided it ([`StatusByte`]):
     /// with a surface test, else empty.
     pub status: Store<u8>,
-    file_backed: bool,
+    pub file_backed: bool,
 }
 
 /// A point's status as stored: the low nibble before the first pass

@@ -12,6 +12,7 @@
 //! on them incomplete.
 
 use super::super::spill::Blocks;
+use super::super::store::release_pages;
 use super::arrays::PointArrays;
 use super::halo::{Points, Shape, Skip, RADIUS_SLACK};
 use super::prefetch::prefetch;
@@ -151,6 +152,8 @@ impl Engine<'_> {
             let ranges = arrays.ranges_cur.as_mut_slice();
             let normals = arrays.normals.as_mut_slice();
             let status = arrays.status.as_mut_slice();
+            let file_backed = arrays.file_backed;
+            let mut since_release = 0u64;
             let states = &mut states;
             let (stats, terms) = (&mut stats, &mut terms);
             // States are encoded, compressed and written by their own
@@ -189,8 +192,17 @@ impl Engine<'_> {
                                 continue;
                             }
                             tx.send(st.stored_copy()).map_err(|_| writer_gone())?;
+                            since_release += st.ids.len() as u64;
                             let mut r = st.into_region(pos0);
                             *terms = terms.merge(first_terms(&mut r, settings, ranges, status)?);
+                        }
+                        // The arrays' pages, as the sweeps release them.
+                        if file_backed && since_release >= super::sweep::RELEASE_EVERY {
+                            release_pages(cur);
+                            release_pages(ranges);
+                            release_pages(normals);
+                            release_pages(status);
+                            since_release = 0;
                         }
                         Ok(())
                     },

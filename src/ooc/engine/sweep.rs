@@ -10,6 +10,7 @@
 //! in the last pass, the next pass's ranges and bandwidth terms, and in the
 //! last pass the normals, labels and the label pairs of its halo.
 
+use super::super::store::release_pages;
 use super::arrays::{pack_range, unpack_range, PointArrays, StatusByte};
 use super::labels::{LabelPairs, PairWriter};
 use super::prefetch::prefetch;
@@ -95,6 +96,36 @@ struct SweepArrays<'s> {
     labels: Option<&'s mut [u64]>,
     /// Read for every point of a region, written for its interior.
     status: &'s mut [u8],
+    /// Whether the arrays are file-backed maps (their pages can be released
+    /// during the sweep, see [`SweepArrays::release`]).
+    file_backed: bool,
+}
+
+/// Points a sweep processes (regions' points, halos included) between two
+/// releases of the arrays' pages: about 150 MB of the arrays a time.
+pub(super) const RELEASE_EVERY: u64 = 1 << 20;
+
+impl SweepArrays<'_> {
+    /// Releases the mapped pages of the per-point arrays (file-backed only:
+    /// they stay in the page cache, written back, and are read back the
+    /// same), so that the sweep's file-backed resident memory stays near
+    /// what a few regions touch, not the whole arrays (at 100 M points the
+    /// page cache held 10 GiB of them, which a container's memory limit
+    /// counts).
+    fn release(&self) {
+        if !self.file_backed {
+            return;
+        }
+        release_pages(self.cur);
+        release_pages(self.ranges);
+        release_pages(self.next);
+        release_pages(self.ranges_next);
+        release_pages(self.normals);
+        if let Some(l) = &self.labels {
+            release_pages(l);
+        }
+        release_pages(self.status);
+    }
 }
 
 /// One sweep: the pass's settings, bandwidth, its index (from 0) and
@@ -124,8 +155,10 @@ impl Sweep<'_> {
             normals: arrays.normals.as_mut_slice(),
             labels: arrays.labels.as_mut().map(|l| l.as_mut_slice()),
             status: arrays.status.as_mut_slice(),
+            file_backed: arrays.file_backed,
         };
         let mut next_terms = BandwidthSum::default();
+        let mut since_release = 0u64;
         prefetch(
             states.keys(),
             |i| {
@@ -138,8 +171,13 @@ impl Sweep<'_> {
             },
             |_, st| {
                 let n_interior = st.n_interior as u64;
+                since_release += st.ids.len() as u64;
                 if let Some(terms) = self.region(st, &mut a, pairs)? {
                     next_terms = next_terms.merge(terms);
+                }
+                if since_release >= RELEASE_EVERY {
+                    a.release();
+                    since_release = 0;
                 }
                 progress.advance(n_interior);
                 Ok(())
