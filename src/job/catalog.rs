@@ -103,7 +103,12 @@ pub fn run_catalog(jobs: &[Job], progress: &dyn Progress) -> Result<Vec<Report>>
     let has: Vec<bool> = jobs
         .iter()
         .zip(&sources)
-        .map(|(j, s)| s.for_each_class_chunk(&j.input, &mut |_, _| Ok(())))
+        .map(|(j, s)| match crate::io::Format::from_path(&j.input)? {
+            // Every LAS record has a class; a PLY may have a class property.
+            crate::io::Format::Las | crate::io::Format::Laz => Ok(true),
+            crate::io::Format::Xyz => Ok(false),
+            crate::io::Format::Ply => s.for_each_class_chunk(&j.input, &mut |_, _| Ok(())),
+        })
         .collect::<Result<_>>()?;
     let each = |f: &mut dyn FnMut(u64, &[PointClass]) -> Result<()>| -> Result<bool> {
         if !has.iter().any(|&h| h) {
