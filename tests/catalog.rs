@@ -178,3 +178,58 @@ fn files_in_different_coordinate_systems_are_refused_naming_both() {
         2,
     ));
 }
+
+/// With --keep-going a damaged input is left out of the scan: the others
+/// are written (the result of their own concatenation), the report lists
+/// the failure, and the exit code says that some input failed.
+#[test]
+fn keep_going_leaves_out_a_damaged_input_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    let t = tile(4_000, 0.1, 5);
+    let (a, c) = (part(&t, |p| p[0] < 30.0), part(&t, |p| p[0] >= 30.0));
+    write_las(&d("a.las"), &a, true);
+    std::fs::write(d("b.las"), b"LASF but not really").unwrap();
+    write_las(&d("c.las"), &c, true);
+    let o = msdenoise(
+        &[
+            &d("a.las"),
+            &d("b.las"),
+            &d("c.las"),
+            &"--out-dir",
+            &d("out"),
+            &"--keep-going",
+            &"--report",
+            &d("r.json"),
+        ],
+        2,
+    );
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("b.las") && e.contains("1 of 3 inputs failed"),
+        "{e}"
+    );
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d("r.json")).unwrap()).unwrap();
+    assert_eq!(r["files"].as_array().unwrap().len(), 2);
+    assert!(r["failed"][0]["input"].as_str().unwrap().ends_with("b.las"));
+    // a and c as a catalog of their own.
+    assert_ok(&msdenoise(
+        &[&d("a.las"), &d("c.las"), &"--out-dir", &d("two")],
+        2,
+    ));
+    for n in ["a.las", "c.las"] {
+        assert_eq!(
+            records(&d("out").join(n)),
+            records(&d("two").join(n)),
+            "{n}"
+        );
+    }
+    assert!(!d("out/b.las").exists());
+}

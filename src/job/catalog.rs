@@ -57,42 +57,79 @@ impl PointSource for Concat<'_> {
     }
 }
 
+/// What a catalog run did: a report per file written, in order, and the
+/// files that failed (with `keep_going`).
+#[derive(Debug, Default)]
+pub struct Catalog {
+    pub reports: Vec<Report>,
+    pub failed: Vec<Failure>,
+}
+
+/// An input that could not be read or written, and why.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Failure {
+    pub input: std::path::PathBuf,
+    pub error: String,
+}
+
 /// Denoises the catalog `jobs` (one per input, with its output; the first
 /// job's parameters, selection, fields, budget and temp directory hold for
-/// all) as one scan; one report per file, in order.
-pub fn run_catalog(jobs: &[Job], progress: &dyn Progress) -> Result<Vec<Report>> {
-    let Some(first) = jobs.first() else {
-        return Ok(Vec::new());
-    };
-    for j in jobs {
+/// all) as one scan; one report per file, in order. With `keep_going`, an
+/// input that cannot be read is left out of the scan (the others are then
+/// the result of their own concatenation) and one whose output cannot be
+/// written is skipped; both are listed in [`Catalog::failed`]. Without it,
+/// the first such error ends the run.
+pub fn run_catalog(all_jobs: &[Job], keep_going: bool, progress: &dyn Progress) -> Result<Catalog> {
+    if all_jobs.is_empty() {
+        return Ok(Catalog::default());
+    }
+    for j in all_jobs {
         j.validate()?;
     }
-    for (a, j) in jobs.iter().enumerate() {
-        if let Some(b) = jobs[..a]
+    let mut failed = Vec::new();
+    for (a, j) in all_jobs.iter().enumerate() {
+        if let Some(b) = all_jobs[..a]
             .iter()
             .position(|o| super::same_target(&o.output, &j.output))
         {
             return Err(Error::Incompatible(format!(
                 "{} and {} would both be written to {}",
-                jobs[b].input.display(),
+                all_jobs[b].input.display(),
                 j.input.display(),
                 j.output.display()
             )));
         }
     }
-    check_crs(jobs)?;
     let start = Instant::now();
-    let (memory, limit) = limits::fit_budget(first.memory);
+    let (memory, limit) = limits::fit_budget(all_jobs[0].memory);
     let first = &Job {
         memory,
-        ..first.clone()
+        ..all_jobs[0].clone()
     };
     let options = first.options();
     let t = Instant::now();
-    let sources: Vec<FileSource> = jobs
-        .iter()
-        .map(|j| FileSource::open(&j.input, options.spill_dir.as_deref()))
-        .collect::<Result<_>>()?;
+    let mut jobs: Vec<&Job> = Vec::new();
+    let mut sources: Vec<FileSource> = Vec::new();
+    for j in all_jobs {
+        match FileSource::open(&j.input, options.spill_dir.as_deref()) {
+            Ok(s) => {
+                jobs.push(j);
+                sources.push(s);
+            }
+            Err(e) if keep_going => failed.push(Failure {
+                input: j.input.clone(),
+                error: e.to_string(),
+            }),
+            Err(e) => return Err(e),
+        }
+    }
+    if jobs.is_empty() {
+        return Ok(Catalog {
+            reports: Vec::new(),
+            failed,
+        });
+    }
+    check_crs(&jobs)?;
     let concat = Concat::new(sources.iter().map(|s| s.points()).collect());
     let marks_dir = match &options.spill_dir {
         Some(d) => Some(TempDir::new(d)?),
@@ -193,7 +230,17 @@ pub fn run_catalog(jobs: &[Job], progress: &dyn Progress) -> Result<Vec<Report>>
             output: j.output.clone(),
             ..first.clone()
         };
-        let written_by = write::tiled(&job, source, &results)?;
+        let written_by = match write::tiled(&job, source, &results) {
+            Ok(w) => w,
+            Err(e) if keep_going => {
+                failed.push(Failure {
+                    input: j.input.clone(),
+                    error: e.to_string(),
+                });
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
         let mut r = Report::tiled(&job, &outcome, written_by, cache_bytes);
         r.points = n as u64;
         r.surface = SurfaceCounts::of(
@@ -207,17 +254,17 @@ pub fn run_catalog(jobs: &[Job], progress: &dyn Progress) -> Result<Vec<Report>>
         r.seconds.wall = start.elapsed().as_secs_f64();
         reports.push(r);
     }
-    Ok(reports)
+    Ok(Catalog { reports, failed })
 }
 
 /// Refuses a catalog whose LAS/LAZ files declare different coordinate
 /// systems (a file that declares none is taken to share the others'): their
 /// points could not be neighbours.
-fn check_crs(jobs: &[Job]) -> Result<()> {
+fn check_crs(jobs: &[&Job]) -> Result<()> {
     use crate::info::las::{header_crs, Crs};
     use crate::io::Format;
     let mut seen: Option<(&Job, Crs)> = None;
-    for j in jobs {
+    for &j in jobs {
         if !matches!(Format::from_path(&j.input)?, Format::Las | Format::Laz) {
             continue;
         }

@@ -96,6 +96,11 @@ pub struct DenoiseArgs {
     /// name (with --suffix before the extension), in the input's format.
     #[arg(long, value_name = "DIR")]
     pub out_dir: Option<PathBuf>,
+    /// With several inputs: leave out an input that cannot be read (the
+    /// others are denoised together) or whose output cannot be written,
+    /// finish the rest, and exit 1 listing them.
+    #[arg(long, requires = "out_dir")]
+    pub keep_going: bool,
     /// Added to each output's file stem in --out-dir, e.g. _clean.
     #[arg(long, value_name = "TEXT", default_value = "", requires = "out_dir")]
     pub suffix: String,

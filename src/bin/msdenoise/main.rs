@@ -58,12 +58,14 @@ fn catalog(args: &DenoiseArgs, jobs: &[msdenoise::job::Job]) -> Result<()> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create the output directory", dir.display()))?;
     }
-    let reports = msdenoise::job::run_catalog(jobs, &terminal::Bars::new(args.quiet))?;
+    let catalog =
+        msdenoise::job::run_catalog(jobs, args.keep_going, &terminal::Bars::new(args.quiet))?;
+    let reports = &catalog.reports;
     if let Some(l) = reports.first().and_then(|r| r.memory_limit.as_ref()) {
         note_limit(l);
     }
     if !args.quiet {
-        for r in &reports {
+        for r in reports {
             eprintln!(
                 "msdenoise: {} -> {}: {} points",
                 r.input.display(),
@@ -79,10 +81,22 @@ fn catalog(args: &DenoiseArgs, jobs: &[msdenoise::job::Job]) -> Result<()> {
         }
     }
     if let Some(path) = &args.report {
-        let text = serde_json::to_string_pretty(&reports)?;
+        let text = serde_json::to_string_pretty(&serde_json::json!({
+            "files": reports,
+            "failed": catalog.failed,
+        }))?;
         std::fs::write(path, text)
             .with_context(|| format!("{}: could not write the report", path.display()))?;
     }
+    for f in &catalog.failed {
+        eprintln!("msdenoise: failed: {}: {}", f.input.display(), f.error);
+    }
+    anyhow::ensure!(
+        catalog.failed.is_empty(),
+        "{} of {} inputs failed (the others were written, denoised together)",
+        catalog.failed.len(),
+        jobs.len()
+    );
     Ok(())
 }
 
