@@ -518,3 +518,35 @@ fn a_ply_with_classes_keeps_the_unselected_vertices_byte_for_byte() {
         );
     }
 }
+
+/// A LAS 1.4 point-format-6 file whose legacy point counts are zero (as a
+/// LAS 1.4 writer may leave them): every writer keeps the input's header
+/// but for the bounds, in memory and in tiles.
+#[test]
+fn the_header_is_the_input_s_but_for_the_bounds() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = tile(5_000, 0.2, 8);
+    let input = dir.path().join("tile.las");
+    write_las(&input, &t, true);
+    let mut bytes = std::fs::read(&input).unwrap();
+    bytes[107..131].fill(0);
+    std::fs::write(&input, &bytes).unwrap();
+    let header_len = u16::from_le_bytes([bytes[94], bytes[95]]) as usize;
+    // Max and min X, Y, Z: six doubles from byte 179.
+    let bounds = 179..227;
+    for extra in [&[][..], &["--out-of-core", "--tile-points", "1500"][..]] {
+        let out = dir.path().join("out.las");
+        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> =
+            vec![&input, &"-o", &out, &"--classify-noise"];
+        args.extend(extra.iter().map(|a| a as &dyn AsRef<std::ffi::OsStr>));
+        assert_ok(&msdenoise(&args, 2));
+        let got = std::fs::read(&out).unwrap();
+        let differ: Vec<usize> = (0..header_len)
+            .filter(|&i| got[i] != bytes[i] && !bounds.contains(&i))
+            .collect();
+        assert!(
+            differ.is_empty(),
+            "{extra:?}: header bytes {differ:?} changed"
+        );
+    }
+}

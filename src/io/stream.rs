@@ -307,7 +307,8 @@ fn las_streamed(
     check_lengths(n, positions.len(), fields)?;
     let native = |name: &str| las::header_has_field(&header, name);
     let shape = shape_fields(fields, &native)?;
-    let mut w = las::SameWriter::new(file, output, &header, &shape, positions, compress)?;
+    let legacy = las::LegacyCounts::of(input)?;
+    let mut w = las::SameWriter::new(file, output, &header, &shape, positions, compress, legacy)?;
     let mut old = Vec::new();
     let mut disp = Vec::new();
     let mut at = 0usize;

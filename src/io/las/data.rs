@@ -13,6 +13,8 @@ pub(crate) struct LasData {
     pub(super) points: PointData,
     pub(super) std: Vec<StdField>,
     pub(super) dims: Vec<ExtraDim>,
+    /// The input header's legacy point counts, kept by same-format writes.
+    pub(super) legacy: super::header::LegacyCounts,
 }
 
 impl LasData {

@@ -67,6 +67,43 @@ pub(super) fn raw_point_count(raw: &::las::raw::Header) -> u64 {
 
 /// Opens `path` and reads its raw header: the file (positioned somewhere
 /// after the header), its length, the header.
+/// The legacy point counts of a LAS header (the total and by return, bytes
+/// 107–130): what a same-format output keeps, whatever the `las` crate
+/// would compute (it fills them for point formats 6–10 too, where a
+/// LAS 1.4 writer may leave them zero), so that every writer gives the
+/// input's header but for the bounds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(crate) struct LegacyCounts {
+    pub total: u32,
+    pub by_return: [u32; 5],
+}
+
+impl LegacyCounts {
+    /// Byte offset of the fields in every LAS version's header.
+    const AT: u64 = 107;
+
+    /// The counts in `path`'s header.
+    pub(crate) fn of(path: &Path) -> Result<LegacyCounts> {
+        let (_, _, raw) = open_raw(path)?;
+        Ok(LegacyCounts {
+            total: raw.number_of_point_records,
+            by_return: raw.number_of_points_by_return,
+        })
+    }
+
+    /// Writes the counts into the header of the written file `file`.
+    pub(crate) fn write_into(&self, file: &File, path: &Path) -> Result<()> {
+        use std::os::unix::fs::FileExt;
+        let mut b = Vec::with_capacity(24);
+        b.extend_from_slice(&self.total.to_le_bytes());
+        for c in self.by_return {
+            b.extend_from_slice(&c.to_le_bytes());
+        }
+        file.write_all_at(&b, Self::AT)
+            .map_err(|e| Error::io(path, e))
+    }
+}
+
 pub(super) fn open_raw(path: &Path) -> Result<(File, u64, ::las::raw::Header)> {
     let mut file = File::open(path).map_err(|e| Error::io(path, e))?;
     let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();

@@ -67,6 +67,7 @@ pub(crate) use classes::record_classes;
 pub(crate) use coords::record_positions;
 pub(crate) use data::LasData;
 pub(crate) use fields::header_has_field;
+pub(crate) use header::LegacyCounts;
 pub use map::{write_patched, LasMap};
 pub use read::{for_each_position_batch, point_count};
 pub(crate) use read::{for_each_record_batch, read, PointStream};

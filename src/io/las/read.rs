@@ -445,6 +445,7 @@ pub(crate) fn read(path: &Path) -> Result<(Vec<[f64; 3]>, LasData)> {
         dims: parse_extra_dims(&header),
         header,
         points,
+        legacy: super::header::LegacyCounts::of(path)?,
     };
     Ok((positions, data))
 }

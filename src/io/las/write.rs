@@ -242,7 +242,7 @@ pub(crate) fn write_same(
     check_positions(path, positions, &lay.t)?;
     let old_len = lay.old_len;
     let src = data.points.raw_bytes();
-    write_records(file, path, header, positions.len(), |rows, buf| {
+    let file = write_records(file, path, header, positions.len(), |rows, buf| {
         lay.fill(
             path,
             &src[rows.start * old_len..rows.end * old_len],
@@ -252,7 +252,9 @@ pub(crate) fn write_same(
             0,
             buf,
         )
-    })
+    })?;
+    data.legacy.write_into(&file, path)?;
+    Ok(file)
 }
 
 /// A same-format LAS/LAZ write fed with the input's records chunk by chunk,
@@ -262,6 +264,7 @@ pub(crate) struct SameWriter {
     lay: SameLayout,
     w: RecordWriter,
     done: usize,
+    legacy: super::header::LegacyCounts,
 }
 
 impl SameWriter {
@@ -277,6 +280,7 @@ impl SameWriter {
         shape: &NewFields<'_>,
         positions: &[[f64; 3]],
         compress: bool,
+        legacy: super::header::LegacyCounts,
     ) -> Result<SameWriter> {
         let (header, lay) = same_layout(path, input, appended_types(shape), compress)?;
         check_positions(path, positions, &lay.t)?;
@@ -284,6 +288,7 @@ impl SameWriter {
             w: RecordWriter::new(file, path, header)?,
             lay,
             done: 0,
+            legacy,
         })
     }
 
@@ -314,7 +319,9 @@ impl SameWriter {
 
     /// Closes the output.
     pub(crate) fn finish(self, path: &Path) -> Result<File> {
-        self.w.finish(path)
+        let file = self.w.finish(path)?;
+        self.legacy.write_into(&file, path)?;
+        Ok(file)
     }
 }
 
