@@ -3,7 +3,9 @@
 //! denoised as one file, whatever the tiling and thread count; errors name
 //! the inputs.
 
-use crate::lidar::{assert_ok, msdenoise, records, tile, write_las, write_las_crs, Tile};
+use crate::lidar::{
+    assert_ok, msdenoise, msdenoise_with, records, tile, write_las, write_las_crs, Tile,
+};
 use std::ffi::OsStr;
 use std::path::Path;
 use std::process::Output;
@@ -65,8 +67,7 @@ fn a_catalog_gives_the_records_of_its_concatenation() {
             &out_dir,
             &"--classify-noise",
         ]);
-        args.extend(extra.iter().map(|a| a as &dyn AsRef<OsStr>));
-        assert_ok(&msdenoise(&args, threads));
+        assert_ok(&msdenoise_with(&args, extra, threads));
         let mut got = Vec::new();
         for n in names {
             got.extend(records(&out_dir.join(n)));

@@ -124,6 +124,17 @@ pub(crate) fn msdenoise(args: &[&dyn AsRef<std::ffi::OsStr>], threads: usize) ->
     c.output().expect("could not run msdenoise")
 }
 
+/// [`msdenoise`] with `args` and then `extra` (the path's flags).
+pub(crate) fn msdenoise_with(
+    args: &[&dyn AsRef<std::ffi::OsStr>],
+    extra: &[&str],
+    threads: usize,
+) -> Output {
+    let mut all = args.to_vec();
+    all.extend(extra.iter().map(|a| a as &dyn AsRef<std::ffi::OsStr>));
+    msdenoise(&all, threads)
+}
+
 pub(crate) fn assert_ok(o: &Output) {
     assert!(
         o.status.success(),
@@ -174,10 +185,11 @@ fn unselected_points_keep_every_byte_and_selected_ones_change_only_xyz() {
         ),
     ] {
         let out = dir.path().join(name);
-        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> =
-            vec![&input, &"-o", &out, &"--classify-noise"];
-        args.extend(extra.iter().map(|a| a as &dyn AsRef<std::ffi::OsStr>));
-        assert_ok(&msdenoise(&args, threads));
+        assert_ok(&msdenoise_with(
+            &[&input, &"-o", &out, &"--classify-noise"],
+            extra,
+            threads,
+        ));
         outputs.push(std::fs::read(&out).unwrap());
         let recs_out = records(&out);
         let (mut moved, mut flagged) = (0, 0);
@@ -315,10 +327,11 @@ fn unclassified_vegetation_is_not_moved_and_outliers_are_flagged() {
     let recs_in = records(&input);
     for extra in [&[][..], &["--out-of-core", "--tile-points", "3000"][..]] {
         let out = dir.path().join("out.las");
-        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> =
-            vec![&input, &"-o", &out, &"--classify-noise", &"18"];
-        args.extend(extra.iter().map(|a| a as &dyn AsRef<std::ffi::OsStr>));
-        assert_ok(&msdenoise(&args, 2));
+        assert_ok(&msdenoise_with(
+            &[&input, &"-o", &out, &"--classify-noise", &"18"],
+            extra,
+            2,
+        ));
         let recs_out = records(&out);
         let count = |kind: Kind, f: &dyn Fn(&[u8], &[u8]) -> bool| {
             (0..recs_in.len())
@@ -536,10 +549,11 @@ fn the_header_is_the_input_s_but_for_the_bounds() {
     let bounds = 179..227;
     for extra in [&[][..], &["--out-of-core", "--tile-points", "1500"][..]] {
         let out = dir.path().join("out.las");
-        let mut args: Vec<&dyn AsRef<std::ffi::OsStr>> =
-            vec![&input, &"-o", &out, &"--classify-noise"];
-        args.extend(extra.iter().map(|a| a as &dyn AsRef<std::ffi::OsStr>));
-        assert_ok(&msdenoise(&args, 2));
+        assert_ok(&msdenoise_with(
+            &[&input, &"-o", &out, &"--classify-noise"],
+            extra,
+            2,
+        ));
         let got = std::fs::read(&out).unwrap();
         let differ: Vec<usize> = (0..header_len)
             .filter(|&i| got[i] != bytes[i] && !bounds.contains(&i))

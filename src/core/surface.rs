@@ -347,6 +347,22 @@ mod tests {
         }
     }
 
+    /// Both steps of the test on a cloud whose normals are all vertical and
+    /// whose influence regions are the whole neighbourhoods.
+    fn sort(t: &SurfaceTest, pts: &[Vec3], g: &KnnGraph) -> Vec<Status> {
+        let volume = t.volumes(pts, g);
+        let normals = vec![[0.0, 0.0, 1.0]; pts.len()];
+        let spacing = range::mean_neighbor_distance(pts, g);
+        t.classify(
+            pts,
+            &normals,
+            g,
+            &InfluenceRegions::all(g),
+            &spacing,
+            &volume,
+        )
+    }
+
     #[test]
     fn a_plane_is_a_surface_and_a_point_above_it_an_outlier() {
         // 5 m up: beyond the plane points' own neighbourhoods (k = 16 on a
@@ -354,18 +370,8 @@ mod tests {
         let pts = plane(40, 0.05, &[[20.0, 20.0, 5.0]]);
         let g = graph(&pts, 16);
         let t = test(0.05, 16);
-        let volume = t.volumes(&pts, &g);
-        assert!(volume.iter().all(|&v| !v));
-        let normals = vec![[0.0, 0.0, 1.0]; pts.len()];
-        let spacing = range::mean_neighbor_distance(&pts, &g);
-        let st = t.classify(
-            &pts,
-            &normals,
-            &g,
-            &InfluenceRegions::all(&g),
-            &spacing,
-            &volume,
-        );
+        assert!(t.volumes(&pts, &g).iter().all(|&v| !v));
+        let st = sort(&t, &pts, &g);
         assert_eq!(st[pts.len() - 1], Status::Outlier);
 
         let surface = st.iter().filter(|&&s| s == Status::Surface).count();
@@ -398,17 +404,7 @@ mod tests {
         let pts = plane(40, 0.05, &birds);
         let g = graph(&pts, 16);
         let t = test(0.05, 16);
-        let volume = t.volumes(&pts, &g);
-        let normals = vec![[0.0, 0.0, 1.0]; pts.len()];
-        let spacing = range::mean_neighbor_distance(&pts, &g);
-        let st = t.classify(
-            &pts,
-            &normals,
-            &g,
-            &InfluenceRegions::all(&g),
-            &spacing,
-            &volume,
-        );
+        let st = sort(&t, &pts, &g);
         assert!(
             st[1600..].iter().all(|&s| s == Status::Outlier),
             "{:?}",

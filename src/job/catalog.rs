@@ -196,11 +196,7 @@ pub fn run_catalog(all_jobs: &[Job], keep_going: bool, progress: &dyn Progress) 
     };
     let mut outcome = ooc::engine::run_selected(input, &first.engine_params(), &options, progress)?;
     if first.classify_only {
-        let out = outcome.positions.as_mut_slice();
-        concat.for_each_chunk(&mut |s, chunk| {
-            out[s as usize..s as usize + chunk.len()].copy_from_slice(chunk);
-            Ok(())
-        })?;
+        concat.copy_into(outcome.positions.as_mut_slice())?;
     }
     let starts = concat.starts.clone();
     drop(concat);

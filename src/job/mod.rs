@@ -316,11 +316,7 @@ fn run_tiled(job: &Job, progress: &dyn Progress) -> Result<Report> {
         ooc::engine::run_selected(engine_input, &job.engine_params(), &options, progress)?;
     let t = Instant::now();
     if job.classify_only {
-        let out = outcome.positions.as_mut_slice();
-        input.points().for_each_chunk(&mut |start, chunk| {
-            out[start as usize..start as usize + chunk.len()].copy_from_slice(chunk);
-            Ok(())
-        })?;
+        input.points().copy_into(outcome.positions.as_mut_slice())?;
     }
     let status = outcome.status.as_ref().map(|s| s.as_slice());
     let classification = flag_noise(

@@ -18,6 +18,13 @@ pub trait PointSource: Sync {
     }
     /// Calls `f(start, positions)` for consecutive chunks, in point order.
     fn for_each_chunk(&self, f: &mut dyn FnMut(u64, &[Vec3]) -> Result<()>) -> Result<()>;
+    /// Every position into `out` (at least [`PointSource::len`] long).
+    fn copy_into(&self, out: &mut [Vec3]) -> Result<()> {
+        self.for_each_chunk(&mut |start, chunk| {
+            out[start as usize..start as usize + chunk.len()].copy_from_slice(chunk);
+            Ok(())
+        })
+    }
 }
 
 /// Points already in memory.
