@@ -438,16 +438,13 @@ impl Region {
         // Beyond the paper: which points are surface samples, from the
         // first pass's influence regions (complete where they are).
         if let (0, Some(test), true) = (pass, &s.surface, s.sorts_points()) {
-            let volume: Vec<bool> = (0..self.len())
-                .map(|i| self.status.get(i) == Some(&Status::Volume))
-                .collect();
             self.status = test.classify(
                 &self.positions,
                 &normals,
                 &self.graph,
                 &regions,
                 &self.spacing,
-                &volume,
+                &self.status,
             );
         }
 

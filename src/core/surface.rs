@@ -150,8 +150,8 @@ impl SurfaceTest {
 
     /// Steps 2 and 3 of the module docs, for every point: `normals` are the
     /// filtered normals `n_i*`, `regions` the influence regions `Q_i`,
-    /// `spacing` each point's mean neighbour distance and `volume` step 1's
-    /// flags.
+    /// `spacing` each point's mean neighbour distance and `before` the
+    /// statuses step 1 gave (volume or surface; empty: all surface).
     pub fn classify(
         &self,
         positions: &[Vec3],
@@ -159,13 +159,13 @@ impl SurfaceTest {
         graph: &KnnGraph,
         regions: &InfluenceRegions,
         spacing: &[f64],
-        volume: &[bool],
+        before: &[Status],
     ) -> Vec<Status> {
         (0..positions.len())
             .into_par_iter()
             .map_init(Vec::new, |scratch, i| {
                 self.status(
-                    positions, normals, graph, regions, spacing, volume, i, scratch,
+                    positions, normals, graph, regions, spacing, before, i, scratch,
                 )
             })
             .collect()
@@ -179,7 +179,7 @@ impl SurfaceTest {
         graph: &KnnGraph,
         regions: &InfluenceRegions,
         spacing: &[f64],
-        volume: &[bool],
+        before: &[Status],
         i: usize,
         scratch: &mut Vec<f64>,
     ) -> Status {
@@ -216,7 +216,7 @@ impl SurfaceTest {
                 return Status::Outlier;
             }
         }
-        if volume[i]
+        if before.get(i) == Some(&Status::Volume)
             || influence_spread(positions, normals[i], i, nb, regions.of(i)) > self.volume_spread
         {
             return Status::Volume;
@@ -350,7 +350,11 @@ mod tests {
     /// Both steps of the test on a cloud whose normals are all vertical and
     /// whose influence regions are the whole neighbourhoods.
     fn sort(t: &SurfaceTest, pts: &[Vec3], g: &KnnGraph) -> Vec<Status> {
-        let volume = t.volumes(pts, g);
+        let before: Vec<Status> = t
+            .volumes(pts, g)
+            .into_iter()
+            .map(|v| if v { Status::Volume } else { Status::Surface })
+            .collect();
         let normals = vec![[0.0, 0.0, 1.0]; pts.len()];
         let spacing = range::mean_neighbor_distance(pts, g);
         t.classify(
@@ -359,7 +363,7 @@ mod tests {
             g,
             &InfluenceRegions::all(g),
             &spacing,
-            &volume,
+            &before,
         )
     }
 
