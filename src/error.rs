@@ -45,6 +45,11 @@ pub enum Error {
     #[error("{0}")]
     Incompatible(String),
 
+    /// A part of a catalog whose halo was too narrow for some of its own
+    /// points (the caller widens it and runs again).
+    #[error("internal: a catalog part's halo was too narrow")]
+    HaloTooNarrow,
+
     /// Two files that must hold the same points do not (a denoised file
     /// given with another input).
     #[error("{path}: {what}")]

@@ -102,7 +102,16 @@ fn a_directory_is_its_point_files_and_outputs_take_a_suffix() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     made.sort();
-    assert_eq!(made, ["x1_clean.las", "x2_clean.las"]);
+    // Each output with its completion record (for --resume).
+    assert_eq!(
+        made,
+        [
+            ".x1_clean.las.msdenoise.json",
+            ".x2_clean.las.msdenoise.json",
+            "x1_clean.las",
+            "x2_clean.las"
+        ]
+    );
 }
 
 #[test]
@@ -233,4 +242,226 @@ fn keep_going_leaves_out_a_damaged_input_and_says_so() {
         );
     }
     assert!(!d("out/b.las").exists());
+}
+
+/// Three tiles side by side (the middle one overlapping the first by a
+/// metre), written to `dir`; their paths.
+fn three_tiles(dir: &Path, points: usize) -> Vec<std::path::PathBuf> {
+    let t = tile(points, 0.2, 9);
+    let parts = [
+        part(&t, |p| p[0] < 21.0),
+        part(&t, |p| (20.0..40.0).contains(&p[0])),
+        part(&t, |p| p[0] >= 40.0),
+    ];
+    ["a.las", "b.las", "c.las"]
+        .iter()
+        .zip(&parts)
+        .map(|(n, p)| {
+            write_las(&dir.join(n), p, true);
+            dir.join(n)
+        })
+        .collect()
+}
+
+/// `msdenoise denoise INPUTS --out-dir OUT` and `extra`.
+fn catalog_run(inputs: &[std::path::PathBuf], out: &Path, extra: &[&str]) -> Output {
+    let mut args: Vec<&dyn AsRef<OsStr>> = inputs.iter().map(|p| p as &dyn AsRef<OsStr>).collect();
+    args.extend([&"--out-dir" as &dyn AsRef<OsStr>, &out]);
+    msdenoise_with(&args, extra, 2)
+}
+
+/// Every output of `a` equals `b`'s, byte for byte.
+fn assert_same_bytes(a: &Path, b: &Path, inputs: &[std::path::PathBuf]) {
+    for i in inputs {
+        let n = i.file_name().unwrap();
+        let (x, y) = (std::fs::read(a.join(n)), std::fs::read(b.join(n)));
+        assert!(
+            x.as_ref().ok() == y.as_ref().ok() && x.is_ok(),
+            "{}: {} and {} differ",
+            n.to_string_lossy(),
+            a.display(),
+            b.display()
+        );
+    }
+}
+
+/// GNU parallel, installed from Debian's packages when the machine lacks it.
+fn gnu_parallel() -> &'static str {
+    let has = |c: &str| {
+        std::process::Command::new("sh")
+            .args(["-c", &format!("command -v {c}")])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if !has("parallel") {
+        let ok = std::process::Command::new("sh")
+            .args([
+                "-c",
+                "(apt-get install -y -q parallel || (apt-get update -q && apt-get install -y -q parallel)) >/dev/null 2>&1",
+            ])
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(
+            ok && has("parallel"),
+            "GNU parallel is needed and could not be installed (apt-get install parallel)"
+        );
+    }
+    "parallel"
+}
+
+/// The shards of a catalog, run one by one (each making the plan itself)
+/// and together under GNU parallel (from one plan), write the bytes of one
+/// run over the whole catalog; so does a run resumed after an output was
+/// lost, which leaves the complete outputs alone.
+#[test]
+fn shards_a_plan_and_a_resumed_run_give_the_bytes_of_one_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    let inputs = three_tiles(dir.path(), 12_000);
+    assert_ok(&catalog_run(&inputs, &d("whole"), &["--classify-noise"]));
+
+    for i in 1..=3 {
+        let shard = format!("{i}/3");
+        assert_ok(&catalog_run(
+            &inputs,
+            &d("shards"),
+            &["--classify-noise", "--shard", &shard],
+        ));
+    }
+    assert_same_bytes(&d("whole"), &d("shards"), &inputs);
+
+    let plan = d("plan.json");
+    let plan_s = plan.to_string_lossy().into_owned();
+    assert_ok(&catalog_run(
+        &inputs,
+        &d("unused"),
+        &["--classify-noise", "--write-plan", &plan_s],
+    ));
+    assert!(!d("unused/a.las").exists(), "--write-plan denoised");
+    let ins: Vec<String> = inputs
+        .iter()
+        .map(|p| p.to_string_lossy().into_owned())
+        .collect();
+    let o = std::process::Command::new(gnu_parallel())
+        .arg("--halt")
+        .arg("now,fail=1")
+        .arg(env!("CARGO_BIN_EXE_msdenoise"))
+        .args(["denoise", "-q"])
+        .args(&ins)
+        .arg("--out-dir")
+        .arg(d("parallel"))
+        .args([
+            "--classify-noise",
+            "--plan",
+            &plan_s,
+            "--shard",
+            "{}/3",
+            ":::",
+            "1",
+            "2",
+            "3",
+        ])
+        .output()
+        .unwrap();
+    assert_ok(&o);
+    assert_same_bytes(&d("whole"), &d("parallel"), &inputs);
+
+    // The Slurm job-array script, its tasks run as Slurm would number them.
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/slurm_shards.sh");
+    for i in 1..=3 {
+        // The tiles' directory: its point files are the catalog, in name order.
+        let o = std::process::Command::new(&script)
+            .arg(dir.path())
+            .arg(d("slurm"))
+            .arg(&plan)
+            .arg("--classify-noise")
+            .env("MSDENOISE", env!("CARGO_BIN_EXE_msdenoise"))
+            .env("SLURM_ARRAY_TASK_ID", i.to_string())
+            .env("SLURM_ARRAY_TASK_COUNT", "3")
+            .output()
+            .unwrap();
+        assert_ok(&o);
+    }
+    assert_same_bytes(&d("whole"), &d("slurm"), &inputs);
+
+    // A lost output is computed again; the complete ones are not touched.
+    std::fs::remove_file(d("shards/b.las")).unwrap();
+    let mtime = |p: &Path| std::fs::metadata(p).unwrap().modified().unwrap();
+    let (a0, c0) = (mtime(&d("shards/a.las")), mtime(&d("shards/c.las")));
+    let o = catalog_run(
+        &inputs,
+        &d("shards"),
+        &[
+            "--classify-noise",
+            "--resume",
+            "--report",
+            &d("r.json").to_string_lossy(),
+        ],
+    );
+    assert_ok(&o);
+    assert_same_bytes(&d("whole"), &d("shards"), &inputs);
+    assert_eq!(
+        (mtime(&d("shards/a.las")), mtime(&d("shards/c.las"))),
+        (a0, c0)
+    );
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d("r.json")).unwrap()).unwrap();
+    assert_eq!(r["skipped"].as_array().unwrap().len(), 2, "{r}");
+    assert_eq!(r["files"].as_array().unwrap().len(), 1, "{r}");
+
+    // Other parameters: the records no longer match, everything is redone,
+    // and a plan made with the old ones is refused.
+    let o = catalog_run(
+        &inputs,
+        &d("shards"),
+        &["--resume", "--k", "20", "--plan", &plan_s],
+    );
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("other parameters"), "{e}");
+}
+
+/// A catalog run stopped by SIGTERM part of the way leaves only complete
+/// outputs (each with its record), and `--resume` then gives the bytes of
+/// an uninterrupted run.
+#[test]
+fn a_stopped_catalog_run_resumes_to_the_same_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    let inputs = three_tiles(dir.path(), 30_000);
+    let slow = ["--out-of-core", "--tile-points", "2000"];
+    assert_ok(&catalog_run(&inputs, &d("whole"), &slow));
+    let out = d("stopped");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_msdenoise"))
+        .args(["denoise", "-q"])
+        .args(&inputs)
+        .arg("--out-dir")
+        .arg(&out)
+        .args(slow)
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(400));
+    let _ = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let status = child.wait().unwrap();
+    let left: Vec<String> = std::fs::read_dir(&out)
+        .map(|r| {
+            r.map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    for n in &left {
+        assert!(
+            n.ends_with(".las") && left.contains(&format!(".{n}.msdenoise.json"))
+                || n.ends_with(".msdenoise.json"),
+            "left behind: {n} (exit {status:?}, all: {left:?})"
+        );
+    }
+    assert_ok(&catalog_run(
+        &inputs,
+        &out,
+        &["--resume", "--out-of-core", "--tile-points", "2000"],
+    ));
+    assert_same_bytes(&d("whole"), &out, &inputs);
 }

@@ -36,6 +36,7 @@ pub mod neighbors;
 pub mod noise;
 pub mod params;
 pub mod range;
+pub mod sample;
 pub mod simd;
 pub mod surface;
 
@@ -97,6 +98,14 @@ impl Aabb {
             }
         }
         b
+    }
+
+    /// The smallest box holding `a` and `b`.
+    pub fn union(a: Aabb, b: Aabb) -> Aabb {
+        Aabb {
+            min: [0, 1, 2].map(|i| a.min[i].min(b.min[i])),
+            max: [0, 1, 2].map(|i| a.max[i].max(b.max[i])),
+        }
     }
 
     /// Whether the ball of radius `r` around `p` lies inside the box.
@@ -219,6 +228,9 @@ pub struct Region {
     /// What each point is ([`surface`]); empty: every point a surface
     /// sample. Only surface points take part in the bandwidths and move.
     status: Vec<Status>,
+    /// Whether each point is in the bandwidth sample ([`sample`]); empty:
+    /// every point is.
+    in_sample: Vec<bool>,
     passes: usize,
 }
 
@@ -270,6 +282,7 @@ impl Region {
             normals: Vec::new(),
             labels: None,
             status: Vec::new(),
+            in_sample: Vec::new(),
             passes: 0,
         }
     }
@@ -340,19 +353,32 @@ impl Region {
         self.status = status;
     }
 
+    /// Which points are in the bandwidth sample (decided on the input
+    /// positions, [`sample::members`]); empty: every point.
+    pub fn set_sample(&mut self, in_sample: Vec<bool>) {
+        assert!(in_sample.is_empty() || in_sample.len() == self.positions.len());
+        self.in_sample = in_sample;
+    }
+
+    /// Whether point `i` is in the bandwidth sample.
+    pub fn sampled(&self, i: usize) -> bool {
+        self.in_sample.get(i).is_none_or(|&s| s)
+    }
+
     fn is_surface(&self, i: usize) -> bool {
         self.status.get(i).is_none_or(|&s| s == Status::Surface)
     }
 
     /// This region's part of the automatic bandwidth: the exact sum of
-    /// `L∞^i` over its interior surface points (those whose terms are
-    /// complete). A volume's random normals would widen the bandwidths
-    /// until the mean shift no longer told the faces of an edge apart.
+    /// `L∞^i` over its interior surface points in the sample (those whose
+    /// terms are complete). A volume's random normals would widen the
+    /// bandwidths until the mean shift no longer told the faces of an edge
+    /// apart.
     pub fn bandwidth_terms(&self) -> BandwidthSum {
         let complete = hop(&self.range_valid, &self.graph);
         let selected = (0..self.n_interior)
             .into_par_iter()
-            .filter(move |&i| complete[i] && self.is_surface(i));
+            .filter(move |&i| complete[i] && self.is_surface(i) && self.sampled(i));
         BandwidthSum::accumulate(&self.ranges, &self.graph, selected)
     }
 
@@ -691,7 +717,13 @@ pub fn denoise_if(
     let seconds_neighbors = t.elapsed().as_secs_f64();
 
     let n = local.len();
+    let sample = sample::BandwidthSample::choose(&sample::DensityGrid::counted(
+        geom::sub(bounds.max, origin),
+        &local,
+    ));
+    let in_sample = sample::members(sample.as_ref(), &local);
     let mut region = Region::with_graph(local, ids, n, None, graph);
+    region.set_sample(in_sample);
     let mut passes = Vec::new();
     for pass in 0..settings.iterations {
         let t = Instant::now();

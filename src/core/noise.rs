@@ -25,7 +25,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 /// Noise level and spacing of a cloud, in its length unit.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct NoiseEstimate {
     /// Standard deviation of the noise along the surface normal.
     pub sigma: f64,

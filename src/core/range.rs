@@ -33,7 +33,7 @@ pub struct Range {
 }
 
 /// Range bandwidths `h^r = (h_n, h_H)`.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Bandwidth {
     /// For normals: differences `|n_a - n_b|` are divided by this.
     pub normal: f64,

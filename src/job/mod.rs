@@ -20,7 +20,7 @@ pub mod select;
 pub mod source;
 pub mod write;
 
-pub use catalog::run_catalog;
+pub use catalog::{run_catalog, run_catalog_part};
 pub use report::Report;
 
 use crate::core::geom::Vec3;
@@ -182,6 +182,7 @@ impl Job {
                 _ => None,
             },
             spill_dir: Some(spill),
+            part: None,
         }
     }
 }
@@ -251,6 +252,7 @@ fn run_in_memory(job: &Job, progress: &dyn Progress, by_k: bool) -> Result<Optio
         &each,
         None,
         keep_classes,
+        None,
     )?;
     drop(classes);
     let seconds_read = t.elapsed().as_secs_f64();
@@ -306,7 +308,7 @@ fn run_tiled(job: &Job, progress: &dyn Progress) -> Result<Report> {
     };
     let n = input.points().len();
     let dir = marks_dir.as_ref().map(|d| d.path());
-    let mut marks = select::mark(&job.select, &job.input, n, &each, dir, keep_classes)?;
+    let mut marks = select::mark(&job.select, &job.input, n, &each, dir, keep_classes, None)?;
     let seconds_read = t.elapsed().as_secs_f64();
     let engine_input = ooc::source::Input {
         points: input.points(),
@@ -331,7 +333,8 @@ fn run_tiled(job: &Job, progress: &dyn Progress) -> Result<Report> {
         classification,
     };
     let cache_bytes = input.cache_bytes();
-    let written_by = write::tiled(job, input, &results)?;
+    let written_by = write::tiled(job, &input, &results)?;
+    drop(input);
     let mut report = Report::tiled(job, &outcome, written_by, cache_bytes);
     report.selection = marks.counts;
     report.surface = report::SurfaceCounts::of(status.unwrap_or(&[]), outcome.status.is_some());

@@ -42,6 +42,19 @@ pub struct Report {
     pub memory: Memory,
     /// The tiled engine's own figures: plan, regions, halo, bins.
     pub tiled: Option<OocReport>,
+    /// A catalog part's halo: how it was run.
+    pub part: Option<PartFigures>,
+}
+
+/// How a part of a catalog was run (see `job::catalog`).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct PartFigures {
+    /// The halo margin that left every own point clean.
+    pub margin: f64,
+    /// Runs it took (the margin doubles after each tainted one).
+    pub attempts: usize,
+    /// Points in the run: the part's files and their halo.
+    pub points_in_run: u64,
 }
 
 /// Points the surface test held back or flagged (see `core::surface`).
@@ -142,6 +155,7 @@ impl Report {
             seconds: Seconds::default(),
             memory: Memory::default(),
             tiled: None,
+            part: None,
         }
     }
 

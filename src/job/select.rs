@@ -44,7 +44,11 @@ impl Selection {
     /// The rule for an input whose points have classes `counts` (points per
     /// class): `classified` when any point has a class other than 0 and 1.
     pub fn rule(&self, counts: &[u64; 256]) -> Rule {
-        let classified = counts.iter().enumerate().any(|(c, &n)| c > 1 && n > 0);
+        self.rule_for(is_classified(counts))
+    }
+
+    /// The rule for an input that is `classified` or not.
+    pub fn rule_for(&self, classified: bool) -> Rule {
         let mut class = [false; 256];
         let description = match &self.classes {
             Some(list) => {
@@ -138,6 +142,12 @@ impl ClassCounts {
     }
 }
 
+/// Whether an input whose points have classes `counts` is classified: any
+/// point has a class other than 0 and 1.
+pub fn is_classified(counts: &[u64; 256]) -> bool {
+    counts.iter().enumerate().any(|(c, &n)| c > 1 && n > 0)
+}
+
 /// Calls its argument for consecutive chunks of the input's point classes
 /// (start, classes), in point order; `false` when the input has none.
 pub type ClassChunks<'a> =
@@ -157,7 +167,9 @@ pub struct Marks {
 /// (twice: the counts decide the rule, then the rule marks the points).
 /// The per-point bytes are files in `dir` (a large input's marks stay out
 /// of memory), else anonymous memory; `keep_classes` keeps each point's
-/// class for the output.
+/// class for the output. `classified`: whether the whole scan this input is
+/// part of is classified (the rule is the whole scan's); `None`: this
+/// input's own classes decide.
 pub fn mark(
     sel: &Selection,
     input: &Path,
@@ -165,6 +177,7 @@ pub fn mark(
     chunks: &ClassChunks<'_>,
     dir: Option<&Path>,
     keep_classes: bool,
+    classified: Option<bool>,
 ) -> Result<Marks> {
     let store = |name: &str| -> Result<Store<u8>> {
         match dir {
@@ -201,7 +214,7 @@ pub fn mark(
             },
         });
     }
-    let rule = sel.rule(&points);
+    let rule = sel.rule_for(classified.unwrap_or_else(|| is_classified(&points)));
     let mut selected = store("selected")?;
     let mut classes = if keep_classes {
         Some(store("classes")?)

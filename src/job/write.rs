@@ -44,9 +44,9 @@ pub(super) fn in_memory(job: &Job, set: &PointSet, results: &Results<'_>) -> Res
 
 /// Writes the output of a tiled run from its input file; says which
 /// writer did.
-pub(super) fn tiled(job: &Job, input: FileSource, results: &Results<'_>) -> Result<&'static str> {
+pub(super) fn tiled(job: &Job, input: &FileSource, results: &Results<'_>) -> Result<&'static str> {
     let out_format = Format::from_path(&job.output)?;
-    if let FileSource::Las(map) = &input {
+    if let FileSource::Las(map) = input {
         if out_format == Format::Las && !job.fields.any() {
             write_patched(map, &job.output, results.positions, results.classification)?;
             return Ok("mmap patch");
@@ -59,7 +59,7 @@ pub(super) fn tiled(job: &Job, input: FileSource, results: &Results<'_>) -> Resu
             displacement: job.fields.displacement,
             classification: results.classification,
         };
-        let cached = match &input {
+        let cached = match input {
             FileSource::Laz { laz, .. } => Some(laz.path.clone()),
             _ => None,
         };
@@ -67,14 +67,9 @@ pub(super) fn tiled(job: &Job, input: FileSource, results: &Results<'_>) -> Resu
             Some(path) => LasRecords::Cached(path),
             None => LasRecords::Decode,
         };
-        // A mapped PLY's pages are not needed by the output pass; a LAZ's
-        // decoded records are (its temp directory stays until the end).
-        let keep = (!matches!(input, FileSource::Ply(_))).then_some(input);
         stream::write_streamed(&job.input, &job.output, results.positions, &fields, records)?;
-        drop(keep);
         return Ok("streamed");
     }
-    drop(input);
     let set = io::read(&job.input)?;
     in_memory(job, &set, results)?;
     Ok("in-memory writer")

@@ -8,74 +8,10 @@
 
 use super::source::Input;
 use crate::core::geom::{self, Vec3};
+pub use crate::core::sample::DensityGrid;
 use crate::core::Aabb;
 use crate::Result;
 use serde::Serialize;
-
-/// Cells of the density grid, about (a power of two keeps it cheap to hold).
-const GRID_CELLS: f64 = (1u64 << 18) as f64;
-
-/// A coarse grid of point counts over the local bounds.
-#[derive(Clone, Debug, Serialize)]
-pub struct DensityGrid {
-    /// Cells per axis.
-    pub dims: [usize; 3],
-    /// Edge of a (cubic) cell, in local coordinates.
-    pub cell: f64,
-    /// Finite points per cell, x fastest.
-    #[serde(skip)]
-    pub counts: Vec<u32>,
-}
-
-impl DensityGrid {
-    fn new(local_max: Vec3) -> DensityGrid {
-        let ext_max = local_max.iter().cloned().fold(0.0f64, f64::max);
-        if ext_max <= 0.0 {
-            return DensityGrid {
-                dims: [1, 1, 1],
-                cell: 1.0,
-                counts: vec![0],
-            };
-        }
-        // Flat axes count as 1/256 of the longest, so terrain gets a 2-D grid.
-        let floor = ext_max / 256.0;
-        let volume: f64 = local_max.iter().map(|&e| e.max(floor)).product();
-        let mut cell = (volume / GRID_CELLS).cbrt();
-        let dims = loop {
-            let d = local_max.map(|e| ((e / cell).floor() as usize + 1).max(1));
-            if (d[0] * d[1] * d[2]) as f64 <= 2.0 * GRID_CELLS {
-                break d;
-            }
-            cell *= 1.25;
-        };
-        DensityGrid {
-            dims,
-            cell,
-            counts: vec![0; dims[0] * dims[1] * dims[2]],
-        }
-    }
-
-    /// The cell of a local position (clamped into the grid).
-    #[inline]
-    pub fn cell_of(&self, p: Vec3) -> [usize; 3] {
-        let mut c = [0usize; 3];
-        for a in 0..3 {
-            let q = (p[a] / self.cell).floor();
-            c[a] = if q > 0.0 {
-                (q as usize).min(self.dims[a] - 1)
-            } else {
-                0
-            };
-        }
-        c
-    }
-
-    /// Flat index of a cell.
-    #[inline]
-    pub fn index(&self, c: [usize; 3]) -> usize {
-        c[0] + self.dims[0] * (c[1] + self.dims[1] * c[2])
-    }
-}
 
 /// What the scan found.
 #[derive(Clone, Debug, Serialize)]
@@ -102,8 +38,10 @@ pub fn finite(p: &Vec3) -> bool {
 
 impl Scan {
     /// Two passes over `source`: bounds, then the grid, of the points that
-    /// take part. `None` when none does.
-    pub fn run(source: Input<'_>) -> Result<Option<Scan>> {
+    /// take part. `None` when none does. `origin`: the local origin of a
+    /// larger scan this source is part of (at or below its lower corner);
+    /// `None`: its own lower corner.
+    pub fn run(source: Input<'_>, origin: Option<Vec3>) -> Result<Option<Scan>> {
         let t = std::time::Instant::now();
         let mut points = 0u64;
         let mut bounds: Option<Aabb> = None;
@@ -111,20 +49,14 @@ impl Scan {
             points = points.max(start + chunk.len() as u64);
             let taking = chunk.iter().zip(takes).filter(|(_, &t)| t).map(|(p, _)| *p);
             if let Some(b) = Aabb::of(taking) {
-                bounds = Some(match bounds {
-                    None => b,
-                    Some(a) => Aabb {
-                        min: [0, 1, 2].map(|i| a.min[i].min(b.min[i])),
-                        max: [0, 1, 2].map(|i| a.max[i].max(b.max[i])),
-                    },
-                });
+                bounds = Some(bounds.map_or(b, |a| Aabb::union(a, b)));
             }
             Ok(())
         })?;
         let Some(bounds) = bounds else {
             return Ok(None);
         };
-        let origin = bounds.min;
+        let origin = origin.unwrap_or(bounds.min);
         // The local upper corner as the tiles will compute it, point by point.
         let mut local_max = [0.0f64; 3];
         let mut finite_count = 0u64;

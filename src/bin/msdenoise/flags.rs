@@ -101,6 +101,22 @@ pub struct DenoiseArgs {
     /// finish the rest, and exit 1 listing them.
     #[arg(long, requires = "out_dir")]
     pub keep_going: bool,
+    /// Do shard I of N (e.g. 2/8) of a catalog: about 1/N of its points,
+    /// whole files; the N shards' outputs are the bytes of one run. Each
+    /// shard makes the catalog's plan itself unless given --plan.
+    #[arg(long, value_name = "I/N", value_parser = parse_shard, requires = "out_dir")]
+    pub shard: Option<(usize, usize)>,
+    /// The catalog's plan, made once by --write-plan (for every shard).
+    #[arg(long, value_name = "FILE.json", requires = "out_dir")]
+    pub plan: Option<PathBuf>,
+    /// Make the catalog's plan (its noise estimate, bandwidths, file
+    /// bounds), write it here and stop; shards then take --plan.
+    #[arg(long, value_name = "FILE.json", requires = "out_dir", conflicts_with_all = ["plan", "shard"])]
+    pub write_plan: Option<PathBuf>,
+    /// Skip the inputs whose output is complete (a record beside each
+    /// output says from which input and parameters it came).
+    #[arg(long, requires = "out_dir")]
+    pub resume: bool,
     /// Added to each output's file stem in --out-dir, e.g. _clean.
     #[arg(long, value_name = "TEXT", default_value = "", requires = "out_dir")]
     pub suffix: String,
@@ -229,6 +245,20 @@ fn parse_threshold(s: &str) -> Result<Threshold, String> {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(Threshold(Some(v))),
         _ => Err(format!("{s:?} is not a positive number or off")),
     }
+}
+
+/// `I/N`, 1 ≤ I ≤ N, as (I - 1, N).
+fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("{s:?} is not I/N with 1 <= I <= N (e.g. 2/8)");
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (
+        i.trim().parse().map_err(|_| bad())?,
+        n.trim().parse().map_err(|_| bad())?,
+    );
+    if i == 0 || i > n {
+        return Err(bad());
+    }
+    Ok((i - 1, n))
 }
 
 impl DenoiseArgs {

@@ -58,8 +58,45 @@ fn catalog(args: &DenoiseArgs, jobs: &[msdenoise::job::Job]) -> Result<()> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create the output directory", dir.display()))?;
     }
-    let catalog =
-        msdenoise::job::run_catalog(jobs, args.keep_going, &terminal::Bars::new(args.quiet))?;
+    let bars = terminal::Bars::new(args.quiet);
+    if let Some(path) = &args.write_plan {
+        let plan = msdenoise::job::catalog::plan_catalog(jobs, &bars)?;
+        plan.write(path)?;
+        if !args.quiet {
+            eprintln!(
+                "msdenoise: plan of {} files, {} points taking part, written to {} ({:.1} s)",
+                plan.files.len(),
+                plan.taking_part,
+                path.display(),
+                plan.seconds
+            );
+        }
+        return Ok(());
+    }
+    let options = msdenoise::job::catalog::CatalogOptions {
+        shard: args.shard,
+        plan: match &args.plan {
+            Some(p) => Some(msdenoise::job::catalog::CatalogPlan::read(p)?),
+            None => None,
+        },
+        resume: args.resume,
+        keep_going: args.keep_going,
+    };
+    let run = msdenoise::job::catalog::run(jobs, &options, &bars)?;
+    if !args.quiet {
+        for s in &run.skipped {
+            eprintln!("msdenoise: {} is complete: skipped (--resume)", s.display());
+        }
+        if let Some((i, n)) = args.shard {
+            eprintln!(
+                "msdenoise: shard {}/{n}: {} of {} files",
+                i + 1,
+                run.files.len(),
+                jobs.len()
+            );
+        }
+    }
+    let catalog = run.catalog;
     let reports = &catalog.reports;
     if let Some(l) = reports.first().and_then(|r| r.memory_limit.as_ref()) {
         note_limit(l);
@@ -76,7 +113,11 @@ fn catalog(args: &DenoiseArgs, jobs: &[msdenoise::job::Job]) -> Result<()> {
         // The run's figures, over the whole catalog.
         if let Some(r) = reports.last() {
             let mut all = r.clone();
-            all.points = reports.iter().map(|r| r.points).sum();
+            // A part's counts are of its run: its files and their halo.
+            all.points = match r.part {
+                Some(p) => p.points_in_run,
+                None => reports.iter().map(|r| r.points).sum(),
+            };
             terminal::summary(&all);
         }
     }
@@ -84,6 +125,7 @@ fn catalog(args: &DenoiseArgs, jobs: &[msdenoise::job::Job]) -> Result<()> {
         let text = serde_json::to_string_pretty(&serde_json::json!({
             "files": reports,
             "failed": catalog.failed,
+            "skipped": run.skipped,
         }))?;
         std::fs::write(path, text)
             .with_context(|| format!("{}: could not write the report", path.display()))?;

@@ -52,6 +52,9 @@ pub(super) struct PointArrays {
     /// Each point's [`Status`] as its region decided it ([`StatusByte`]):
     /// with a surface test, else empty.
     pub status: Store<u8>,
+    /// Each point's sample and taint bits ([`super::part`]), written by its
+    /// own region: with a bandwidth sample or in a part run, else empty.
+    pub flags: Store<u8>,
     pub file_backed: bool,
 }
 
@@ -79,11 +82,18 @@ pub(super) struct Results {
     pub normals: Store<Vec3>,
     pub labels: Option<Store<u64>>,
     pub status: Store<u8>,
+    pub flags: Store<u8>,
 }
 
 impl PointArrays {
-    /// Arrays for `n` points: files in `temp`, else anonymous memory.
-    pub fn new(temp: Option<&TempDir>, n: usize, settings: &Settings) -> Result<PointArrays> {
+    /// Arrays for `n` points: files in `temp`, else anonymous memory; the
+    /// flags when `flagged`.
+    pub fn new(
+        temp: Option<&TempDir>,
+        n: usize,
+        settings: &Settings,
+        flagged: bool,
+    ) -> Result<PointArrays> {
         let dir = temp.map(|t| t.path());
         fn store<T: super::super::store::Plain>(
             dir: Option<&std::path::Path>,
@@ -123,6 +133,11 @@ impl PointArrays {
             } else {
                 Store::anon(0)?
             },
+            flags: if flagged {
+                store(dir, "flags", n)?
+            } else {
+                Store::anon(0)?
+            },
             file_backed: dir.is_some(),
         })
     }
@@ -145,6 +160,7 @@ impl PointArrays {
             normals: self.normals,
             labels: self.labels,
             status: self.status,
+            flags: self.flags,
         }
     }
 }

@@ -97,5 +97,7 @@ pub(super) fn none_taking_part(
         labels,
         status: None,
         temp,
+        tainted: 0,
+        sample_points: 0,
     })
 }

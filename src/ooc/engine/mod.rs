@@ -71,6 +71,7 @@ mod finalize;
 mod halo;
 mod labels;
 mod noise;
+mod part;
 mod prefetch;
 mod regions;
 pub mod report;
@@ -78,6 +79,7 @@ mod state;
 mod sweep;
 mod tiles;
 
+pub use part::{Needed, Part};
 pub use report::{rss, OocReport, RssSampler};
 
 use super::plan::Plan;
@@ -86,7 +88,8 @@ use super::source::{Input, PointSource};
 use super::spill::TempDir;
 use super::store::Store;
 use crate::core::geom::{self, Vec3};
-use crate::core::{Params, Settings};
+use crate::core::sample::BandwidthSample;
+use crate::core::{Aabb, Params, Settings};
 use crate::progress::Progress;
 use crate::Result;
 use arrays::PointArrays;
@@ -113,6 +116,9 @@ pub struct Options {
     /// Spill to a temp directory made inside this one; `None`: keep bins,
     /// region states and per-point arrays in memory.
     pub spill_dir: Option<PathBuf>,
+    /// A run over part of a larger scan, with that scan's global quantities
+    /// ([`Part`]); `None`: the source is the whole scan.
+    pub part: Option<Part>,
 }
 
 impl Default for Options {
@@ -121,6 +127,7 @@ impl Default for Options {
             memory: 1 << 30,
             tile_points: None,
             spill_dir: None,
+            part: None,
         }
     }
 }
@@ -141,6 +148,11 @@ pub struct Outcome {
     pub status: Option<Store<u8>>,
     /// The temp directory, alive as long as the file-backed arrays are.
     pub temp: Option<TempDir>,
+    /// A part run's needed points that are tainted (their results may
+    /// differ from the whole scan's: the trusted boxes were too narrow).
+    pub tainted: u64,
+    /// Bandwidth-sample points taking part in this run.
+    pub sample_points: u64,
 }
 
 /// Whether `MSDENOISE_DEBUG_OOC` asks for diagnostics on stderr.
@@ -163,6 +175,10 @@ struct Engine<'a> {
     /// Spacing estimate per tile from the grid, times the calibration.
     tile_spacing: Vec<f64>,
     bin_spacing: Vec<f64>,
+    /// The bandwidth sample (the whole scan's, for a part).
+    sample: Option<BandwidthSample>,
+    /// A part's trusted boxes in local coordinates (empty: the whole scan).
+    trusted: Vec<Aabb>,
 }
 
 /// Runs the tiled engine on every point of `source`.
@@ -188,7 +204,13 @@ pub fn run_selected(
         Some(d) => Some(TempDir::new(d)?),
         None => None,
     };
-    let Some(scan) = Scan::run(source)? else {
+    if options.part.is_some() && params.segment_labels {
+        return Err(crate::Error::Incompatible(
+            "segment labels are components of the whole scan: a part of it cannot number them"
+                .into(),
+        ));
+    }
+    let Some(scan) = Scan::run(source, options.part.as_ref().map(|p| p.origin))? else {
         return finalize::none_taking_part(source, params, temp);
     };
     let report = OocReport {
@@ -210,6 +232,48 @@ pub fn run_selected(
         out.report.add_rss_peaks(peaks);
         out
     })
+}
+
+/// A whole scan's global quantities, found without denoising it: what a
+/// plan fixes for the runs over its parts.
+#[derive(Clone, Debug)]
+pub struct Estimate {
+    /// The local origin (the taking-part points' lower corner).
+    pub origin: Vec3,
+    pub taking_part: u64,
+    /// The settings, with the noise estimate they came from.
+    pub settings: Settings,
+    pub sample: Option<BandwidthSample>,
+    /// The engine's report of the scan, bins and noise estimate.
+    pub report: OocReport,
+}
+
+/// The scan, bins and noise estimate of [`run_selected`], and no more;
+/// `None` when no point takes part.
+pub fn estimate(source: Input<'_>, params: &Params, options: &Options) -> Result<Option<Estimate>> {
+    params.validate()?;
+    let temp = match &options.spill_dir {
+        Some(d) => Some(TempDir::new(d)?),
+        None => None,
+    };
+    let Some(scan) = Scan::run(source, None)? else {
+        return Ok(None);
+    };
+    let report = OocReport {
+        points: source.len(),
+        taking_part: scan.taking_part,
+        non_finite: scan.non_finite,
+        ..Default::default()
+    };
+    let mut e = Engine::bin(source, params, options, scan, temp, report)?;
+    let settings = e.resolve()?;
+    Ok(Some(Estimate {
+        origin: e.scan.origin,
+        taking_part: e.scan.taking_part,
+        settings,
+        sample: e.sample.clone(),
+        report: e.report.clone(),
+    }))
 }
 
 impl<'a> Engine<'a> {
@@ -235,7 +299,13 @@ impl<'a> Engine<'a> {
         report.seconds_bin = t.elapsed().as_secs_f64();
         (report.bin_bytes_raw, report.bin_bytes_stored) = bins.bytes();
         let bin_spacing = tiles::spacing_guesses(&scan, &plan);
+        let (sample, trusted) = match &options.part {
+            Some(p) => (p.sample.clone(), p.local_trusted()),
+            None => (BandwidthSample::choose(&scan.grid), Vec::new()),
+        };
         Ok(Engine {
+            sample,
+            trusted,
             params,
             options,
             scan,
@@ -258,7 +328,8 @@ impl<'a> Engine<'a> {
         self.plan_tiles(&settings);
 
         let n = self.report.points as usize;
-        let mut arrays = PointArrays::new(self.temp.as_ref(), n, &settings)?;
+        let flagged = self.sample.is_some() || self.options.part.is_some();
+        let mut arrays = PointArrays::new(self.temp.as_ref(), n, &settings, flagged)?;
         let t = Instant::now();
         let regions = self.build_regions(&settings, &mut arrays, progress)?;
         self.report_regions(&regions, t);
@@ -277,6 +348,7 @@ impl<'a> Engine<'a> {
         let t = Instant::now();
         finalize::finalize(source, self.scan.origin, &settings, &mut results)?;
         let surface = settings.surface.is_some();
+        let (tainted, sample_points) = self.count_flags(&results.flags, settings.iterations);
         self.report.seconds_finalize = t.elapsed().as_secs_f64();
         self.sample_memory();
         Ok(Outcome {
@@ -287,7 +359,40 @@ impl<'a> Engine<'a> {
             labels: results.labels,
             status: surface.then_some(results.status),
             temp: self.temp,
+            tainted,
+            sample_points,
         })
+    }
+
+    /// The needed points still tainted after the last sweep (a part run),
+    /// and the sample points, from the per-point flags.
+    fn count_flags(&self, flags: &Store<u8>, iterations: usize) -> (u64, u64) {
+        let f = flags.as_slice();
+        let sample_points = if self.sample.is_some() {
+            f.iter().filter(|&&b| b & part::IN_SAMPLE != 0).count() as u64
+        } else {
+            self.scan.taking_part
+        };
+        let Some(p) = &self.options.part else {
+            return (0, sample_points);
+        };
+        let bit = part::taint_bit(iterations);
+        let tainted = match &p.needed {
+            Needed::Sample => f
+                .iter()
+                .filter(|&&b| b & part::IN_SAMPLE != 0 && b & bit != 0)
+                .count(),
+            Needed::Ranges(rs) => rs
+                .iter()
+                .map(|r| {
+                    f[r.start as usize..r.end as usize]
+                        .iter()
+                        .filter(|&&b| b & bit != 0)
+                        .count()
+                })
+                .sum(),
+        };
+        (tainted as u64, sample_points)
     }
 
     /// The regions stage's figures, for the report (`t`: its start).
@@ -310,7 +415,12 @@ impl<'a> Engine<'a> {
 
     /// The neighbourhood size a cloud of this many points taking part allows.
     fn k_eff(&self, k: usize) -> usize {
-        k.min(self.scan.taking_part.saturating_sub(1) as usize)
+        let n = self
+            .options
+            .part
+            .as_ref()
+            .map_or(self.scan.taking_part, |p| p.taking_part);
+        k.min(n.saturating_sub(1) as usize)
     }
 
     /// The diagonal of the cloud's bounds.

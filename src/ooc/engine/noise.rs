@@ -46,6 +46,9 @@ impl Engine<'_> {
     /// [`crate::core::resolve`] over tiles: the noise estimate where an
     /// automatic choice needs it, then the settings.
     pub(super) fn resolve(&mut self) -> Result<Settings> {
+        if let Some(p) = &self.options.part {
+            return Ok(Settings::from_estimate(self.params, p.noise));
+        }
         let noise = if self.params.needs_noise_estimate() && self.scan.taking_part > 1 {
             Some(self.noise_estimate()?)
         } else {

@@ -15,6 +15,7 @@ use super::super::spill::Blocks;
 use super::super::store::release_pages;
 use super::arrays::PointArrays;
 use super::halo::{Points, Shape, Skip, RADIUS_SLACK};
+use super::part;
 use super::prefetch::prefetch;
 use super::state::RegionState;
 use super::sweep::first_terms;
@@ -152,6 +153,7 @@ impl Engine<'_> {
             let ranges = arrays.ranges_cur.as_mut_slice();
             let normals = arrays.normals.as_mut_slice();
             let status = arrays.status.as_mut_slice();
+            let flags = arrays.flags.as_mut_slice();
             let file_backed = arrays.file_backed;
             let mut since_release = 0u64;
             let states = &mut states;
@@ -183,6 +185,7 @@ impl Engine<'_> {
                                 cur[st.ids[i] as usize] = pos0[i];
                             }
                             progress.advance(st.n_interior as u64);
+                            let in_sample = self.first_flags(&st, &pos0, flags);
                             if settings.iterations == 0 {
                                 let r = range::estimate(&pos0, &st.graph);
                                 for i in 0..st.n_interior {
@@ -194,6 +197,7 @@ impl Engine<'_> {
                             tx.send(st.stored_copy()).map_err(|_| writer_gone())?;
                             since_release += st.ids.len() as u64;
                             let mut r = st.into_region(pos0);
+                            r.set_sample(in_sample);
                             *terms = terms.merge(first_terms(&mut r, settings, ranges, status)?);
                         }
                         // The arrays' pages, as the sweeps release them.
@@ -202,6 +206,7 @@ impl Engine<'_> {
                             release_pages(ranges);
                             release_pages(normals);
                             release_pages(status);
+                            release_pages(flags);
                             since_release = 0;
                         }
                         Ok(())
@@ -220,6 +225,31 @@ impl Engine<'_> {
             terms,
             stats,
         })
+    }
+
+    /// Sweep 0's flags of a region's interior (at the input positions
+    /// `pos0`) to `flags`: in the sample, and, in a part run, tainted; which
+    /// of all its points are in the sample (empty: every point).
+    fn first_flags(&self, st: &RegionState, pos0: &[Vec3], flags: &mut [u8]) -> Vec<bool> {
+        let in_sample = crate::core::sample::members(self.sample.as_ref(), pos0);
+        if flags.is_empty() {
+            return in_sample;
+        }
+        let taint = match self.options.part {
+            Some(_) => part::first_taint(&self.trusted, pos0, &st.graph),
+            None => Vec::new(),
+        };
+        for i in 0..st.n_interior {
+            let mut b = 0;
+            if in_sample.get(i) == Some(&true) {
+                b |= part::IN_SAMPLE;
+            }
+            if taint.get(i) == Some(&true) {
+                b |= part::taint_bit(0);
+            }
+            flags[st.ids[i] as usize] = b;
+        }
+        in_sample
     }
 
     /// The regions of processing tile `t` at neighbourhood size `k`: its

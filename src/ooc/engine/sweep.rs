@@ -13,6 +13,7 @@
 use super::super::store::release_pages;
 use super::arrays::{pack_range, unpack_range, PointArrays, StatusByte};
 use super::labels::{LabelPairs, PairWriter};
+use super::part;
 use super::prefetch::prefetch;
 use super::regions::Regions;
 use super::state::RegionState;
@@ -31,7 +32,7 @@ use std::time::Instant;
 fn check_terms(terms: &BandwidthSum, r: &Region) -> Result<()> {
     let status = r.status();
     let giving = (0..r.n_interior)
-        .filter(|&i| status.get(i).is_none_or(|&s| s == Status::Surface))
+        .filter(|&i| status.get(i).is_none_or(|&s| s == Status::Surface) && r.sampled(i))
         .count() as u64;
     if terms.count() == giving {
         return Ok(());
@@ -96,6 +97,8 @@ struct SweepArrays<'s> {
     labels: Option<&'s mut [u64]>,
     /// Read for every point of a region, written for its interior.
     status: &'s mut [u8],
+    /// Sample and taint bits, likewise (empty: none).
+    flags: &'s mut [u8],
     /// Whether the arrays are file-backed maps (their pages can be released
     /// during the sweep, see [`SweepArrays::release`]).
     file_backed: bool,
@@ -125,6 +128,7 @@ impl SweepArrays<'_> {
             release_pages(l);
         }
         release_pages(self.status);
+        release_pages(self.flags);
     }
 }
 
@@ -135,6 +139,8 @@ struct Sweep<'a> {
     bandwidth: Bandwidth,
     pass: usize,
     last: bool,
+    /// Whether taint is spread (a part run).
+    part: bool,
 }
 
 impl Sweep<'_> {
@@ -155,6 +161,7 @@ impl Sweep<'_> {
             normals: arrays.normals.as_mut_slice(),
             labels: arrays.labels.as_mut().map(|l| l.as_mut_slice()),
             status: arrays.status.as_mut_slice(),
+            flags: arrays.flags.as_mut_slice(),
             file_backed: arrays.file_backed,
         };
         let mut next_terms = BandwidthSum::default();
@@ -186,6 +193,22 @@ impl Sweep<'_> {
         Ok(next_terms)
     }
 
+    /// A part run's taint of this sweep, from the last sweep's for every
+    /// point of the region: its interior's written, [`HOPS`] hops on.
+    fn spread_taint(&self, r: &Region, flags: &mut [u8]) {
+        let (read, write) = (part::taint_bit(self.pass), part::taint_bit(self.pass + 1));
+        let t = r
+            .ids
+            .iter()
+            .map(|&id| flags[id as usize] & read != 0)
+            .collect();
+        let t = part::spread(t, r.graph());
+        for i in 0..r.n_interior {
+            let id = r.ids[i] as usize;
+            flags[id] = (flags[id] & !write) | if t[i] { write } else { 0 };
+        }
+    }
+
     /// The pass on one region; its next pass's terms, but in the last pass.
     fn region(
         &self,
@@ -211,6 +234,18 @@ impl Sweep<'_> {
             .collect();
         let mut r = st.into_region(positions);
         r.set_ranges(ranges);
+        if !a.flags.is_empty() {
+            let flags = &a.flags;
+            r.set_sample(
+                r.ids
+                    .iter()
+                    .map(|&id| flags[id as usize] & part::IN_SAMPLE != 0)
+                    .collect(),
+            );
+        }
+        if self.part {
+            self.spread_taint(&r, a.flags);
+        }
         let sorted = self.settings.sorts_points();
         if sorted {
             let ids = &r.ids;
@@ -272,14 +307,29 @@ impl Engine<'_> {
         progress: &dyn Progress,
     ) -> Result<()> {
         let iterations = settings.iterations;
+        let given = self
+            .options
+            .part
+            .as_ref()
+            .and_then(|p| p.bandwidths.as_ref());
+        if given.is_some_and(|b| b.len() != iterations) {
+            return Err(Error::Incompatible(format!(
+                "the plan has bandwidths for {} passes, the run makes {iterations}",
+                given.map_or(0, |b| b.len())
+            )));
+        }
         let mut terms = regions.terms;
         for pass in 0..iterations {
             let t = Instant::now();
             let sweep = Sweep {
                 settings,
-                bandwidth: settings.bandwidth(terms.bandwidth(settings.k)),
+                bandwidth: match given {
+                    Some(b) => b[pass],
+                    None => settings.bandwidth(terms.bandwidth(settings.k)),
+                },
                 pass,
                 last: pass + 1 == iterations,
+                part: self.options.part.is_some(),
             };
             self.report.bandwidths.push(sweep.bandwidth);
             progress.begin(
