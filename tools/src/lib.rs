@@ -17,6 +17,7 @@
 //! - [`eigen`]: a Jacobi eigen solver for symmetric 3×3 matrices, PCA normals.
 //! - [`metrics`]: the figures `msdenoise-eval` reports.
 //! - [`scene`]: a synthetic airborne LiDAR scene with ground truth per point.
+//! - [`tiles`]: a LAS/LAZ file split into a grid of tiles (catalog tests).
 
 pub mod bvh;
 pub mod eigen;
@@ -28,3 +29,4 @@ pub mod rng;
 pub mod sample;
 pub mod scene;
 pub mod shapes;
+pub mod tiles;
