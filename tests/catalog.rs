@@ -234,3 +234,192 @@ fn keep_going_leaves_out_a_damaged_input_and_says_so() {
     }
     assert!(!d("out/b.las").exists());
 }
+
+// Catalogs cut by the tile splitter (tools/src/tiles.rs, `msdenoise-tiles`)
+// the way LiDAR is delivered: a 3×3 grid, overlapping tiles, tiles of mixed
+// point formats and scales. Each against the single-file run, point for
+// point.
+
+/// The splitter's options for a 3×3 grid.
+fn grid3(overlap: f64, format_mix: bool) -> msdenoise_tools::tiles::Options {
+    msdenoise_tools::tiles::Options {
+        grid: msdenoise_tools::tiles::Grid { rows: 3, cols: 3 },
+        overlap,
+        format_mix,
+        assign_by: None,
+    }
+}
+
+/// Splits `input` into `dir` by `o`, checks the split and returns the
+/// tiles, row by row.
+fn split_checked(
+    input: &Path,
+    dir: &Path,
+    o: &msdenoise_tools::tiles::Options,
+) -> Vec<std::path::PathBuf> {
+    use msdenoise_tools::tiles;
+    let written = tiles::split(input, dir, o).unwrap();
+    assert!(
+        written.iter().all(|w| w.points > 0),
+        "an empty tile: {written:?}"
+    );
+    tiles::check(input, dir, o).unwrap();
+    written.into_iter().map(|w| w.path).collect()
+}
+
+/// The catalog `tiles` denoised into `out` (the flags of
+/// [`msdenoise_with`] after `--classify-noise`); the outputs, in order.
+fn denoise_catalog(
+    tiles: &[std::path::PathBuf],
+    out: &Path,
+    extra: &[&str],
+) -> Vec<std::path::PathBuf> {
+    let mut args: Vec<&dyn AsRef<OsStr>> = tiles.iter().map(|p| p as &dyn AsRef<OsStr>).collect();
+    args.extend([&"--out-dir" as &dyn AsRef<OsStr>, &out, &"--classify-noise"]);
+    assert_ok(&msdenoise_with(&args, extra, 2));
+    tiles
+        .iter()
+        .map(|t| out.join(t.file_name().unwrap()))
+        .collect()
+}
+
+/// `tiles` (LAS files of one format and scale) as one LAS file, their
+/// records one after another, with the first one's header.
+fn concatenate(tiles: &[std::path::PathBuf], to: &Path) {
+    let first = las::Reader::from_path(&tiles[0]).unwrap();
+    let mut w = las::Writer::from_path(to, first.header().clone()).unwrap();
+    for t in tiles {
+        w.write_points(&las::Reader::from_path(t).unwrap().read_all().unwrap())
+            .unwrap();
+    }
+    w.close().unwrap();
+}
+
+/// The points of a LAS file, decoded.
+fn las_points(path: &Path) -> Vec<las::Point> {
+    let data = las::Reader::from_path(path).unwrap().read_all().unwrap();
+    data.points().map(|p| p.unwrap()).collect()
+}
+
+/// The engine's flags for the two paths: the whole catalog in one region,
+/// and regions of 1 500 points, so that halos cross the files' borders.
+const PATHS: [&[&str]; 2] = [&[], &["--out-of-core", "--tile-points", "1500"]];
+
+#[test]
+fn a_scene_cut_into_3x3_tiles_gives_the_single_file_output_cut_the_same_way() {
+    use msdenoise_tools::tiles::{self, Options};
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    write_las(&d("scene.las"), &tile(12_000, 0.2, 21), true);
+    let cut = split_checked(&d("scene.las"), &d("tiles"), &grid3(0.0, false));
+    assert_ok(&msdenoise(
+        &[
+            &d("scene.las"),
+            &"-o",
+            &d("single.las"),
+            &"--classify-noise",
+        ],
+        2,
+    ));
+    assert!(records(&d("single.las")) != records(&d("scene.las")));
+    // The single file's output, cut as its input was.
+    let by_input = Options {
+        assign_by: Some(d("scene.las")),
+        ..grid3(0.0, false)
+    };
+    tiles::split(&d("single.las"), &d("single-cut"), &by_input).unwrap();
+    for (i, extra) in PATHS.iter().enumerate() {
+        let outs = denoise_catalog(&cut, &d(&format!("out{i}")), extra);
+        for o in &outs {
+            let name = o.file_name().unwrap().to_str().unwrap();
+            assert!(
+                records(o) == records(&d("single-cut").join(name)),
+                "{extra:?}: {name} is not the single file's output cut the same way"
+            );
+        }
+    }
+}
+
+#[test]
+fn overlapping_tiles_give_the_output_of_their_concatenation() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    write_las(&d("scene.las"), &tile(12_000, 0.2, 22), true);
+    // 1.5 m of overlap on 20 m tiles: the points near a border, and near a
+    // corner, are in two and in four tiles.
+    let cut = split_checked(&d("scene.las"), &d("tiles"), &grid3(1.5, false));
+    let counts: Vec<usize> = cut.iter().map(|t| records(t).len()).collect();
+    assert!(counts.iter().sum::<usize>() > 12_000 + 1_000, "{counts:?}");
+    concatenate(&cut, &d("all.las"));
+    assert_ok(&msdenoise(
+        &[&d("all.las"), &"-o", &d("all-out.las"), &"--classify-noise"],
+        2,
+    ));
+    let whole = records(&d("all-out.las"));
+    for (i, extra) in PATHS.iter().enumerate() {
+        let outs = denoise_catalog(&cut, &d(&format!("out{i}")), extra);
+        let mut at = 0;
+        for (o, n) in outs.iter().zip(&counts) {
+            assert!(
+                records(o) == whole[at..at + n],
+                "{extra:?}: {} is not its part of the concatenation's output",
+                o.display()
+            );
+            at += n;
+        }
+    }
+}
+
+#[test]
+fn tiles_of_mixed_point_formats_and_scales_give_the_single_file_positions() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    write_las(&d("scene.las"), &tile(12_000, 0.2, 23), true);
+    let plain = split_checked(&d("scene.las"), &d("plain"), &grid3(0.0, false));
+    let mixed = split_checked(&d("scene.las"), &d("mixed"), &grid3(0.0, true));
+    let formats: Vec<u8> = mixed
+        .iter()
+        .map(|t| {
+            let r = las::Reader::from_path(t).unwrap();
+            r.header().point_format().to_u8().unwrap()
+        })
+        .collect();
+    assert_eq!(formats, [6, 1, 6, 1, 6, 1, 6, 1, 6]);
+    // The single-file run on the tiles' concatenation, its positions as
+    // doubles (PLY), so that each tile's own scale can be applied.
+    concatenate(&plain, &d("all.las"));
+    assert_ok(&msdenoise(
+        &[&d("all.las"), &"-o", &d("all-out.ply"), &"--classify-noise"],
+        2,
+    ));
+    let whole = msdenoise::io::read(&d("all-out.ply")).unwrap();
+    let whole = whole.positions();
+    for (i, extra) in PATHS.iter().enumerate() {
+        let plain_out = denoise_catalog(&plain, &d(&format!("plain-out{i}")), extra);
+        let mixed_out = denoise_catalog(&mixed, &d(&format!("mixed-out{i}")), extra);
+        let mut at = 0;
+        for (m, p) in mixed_out.iter().zip(&plain_out) {
+            let t = *las::Reader::from_path(m).unwrap().header().transforms();
+            let (got, want) = (las_points(m), las_points(p));
+            assert_eq!(got.len(), want.len());
+            for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+                let s = whole[at + k];
+                // The single file's position in this tile's scale and offset.
+                let q = |v: f64, t: &las::Transform| t.direct(t.inverse(v).unwrap());
+                assert!(
+                    [g.x, g.y, g.z] == [q(s[0], &t.x), q(s[1], &t.y), q(s[2], &t.z)],
+                    "{extra:?}: {} point {k} is not the single file's",
+                    m.display()
+                );
+                assert_eq!(
+                    (g.classification, g.return_number, g.number_of_returns),
+                    (w.classification, w.return_number, w.number_of_returns),
+                    "{extra:?}: {} point {k}",
+                    m.display()
+                );
+            }
+            at += got.len();
+        }
+        assert_eq!(at, whole.len());
+    }
+}
