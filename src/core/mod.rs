@@ -579,12 +579,11 @@ pub struct Report {
 pub fn resolve(
     params: &Params,
     positions: &[Vec3],
-    ids: &[u64],
     index: &NeighborIndex,
     n_total: u64,
 ) -> Settings {
     let noise = (params.needs_noise_estimate() && positions.len() > 1)
-        .then(|| noise::estimate(positions, ids, index, n_total));
+        .then(|| noise::estimate(positions, index, n_total));
     Settings::from_estimate(params, noise)
 }
 
@@ -704,7 +703,7 @@ pub fn denoise_if(
     let t = Instant::now();
     progress.begin("neighbours", local.len() as u64);
     let index = NeighborIndex::new(&local, &ids);
-    let settings = resolve(params, &local, &ids, &index, local.len() as u64);
+    let settings = resolve(params, &local, &index, local.len() as u64);
     let seconds_noise_estimate = t.elapsed().as_secs_f64();
     if !go_on(&settings, local.len()) {
         progress.end("neighbours");
@@ -811,5 +810,5 @@ pub fn estimate_noise(input: &[Vec3]) -> Option<NoiseEstimate> {
         .map(|&i| geom::sub(input[i as usize], bounds.min))
         .collect();
     let index = NeighborIndex::new(&local, &ids);
-    Some(noise::estimate(&local, &ids, &index, input.len() as u64))
+    Some(noise::estimate(&local, &index, input.len() as u64))
 }

@@ -90,13 +90,24 @@ impl NoiseEstimate {
     }
 }
 
-/// The sample is every `stride`-th point by global index; its size is about
-/// this many points whatever the cloud's size.
+/// The sample is one point in `stride`, chosen by a hash of its input
+/// position; its size is about this many points whatever the cloud's size.
 pub const SAMPLE_TARGET: u64 = 4_096;
 
-/// Stride of the index-defined sample of a cloud of `n_total` points.
+/// Stride of the sample of a cloud of `n_total` points.
 pub fn sample_stride(n_total: u64) -> u64 {
     n_total.div_ceil(SAMPLE_TARGET).max(1)
+}
+
+/// Whether the point at local input position `p` is in the noise sample
+/// of stride `stride`: by a hash of its coordinates' bits, not its index,
+/// so that the sample — and every result — is the same whatever order the
+/// points come in (a scan cut into tiles and concatenated tile by tile
+/// gives the scan's own result).
+pub fn in_sample(p: Vec3, stride: u64) -> bool {
+    use super::sample::mix;
+    let h = mix(p[0].to_bits() ^ mix(p[1].to_bits() ^ mix(p[2].to_bits())));
+    h.is_multiple_of(stride)
 }
 
 /// One sample point's contribution: `(σ_i, s_i)`.
@@ -174,17 +185,12 @@ pub fn next_k(e: &NoiseEstimate) -> Option<usize> {
 }
 
 /// Estimates noise and spacing of a region whose points are all present
-/// (the in-memory case): the sample is every point whose global id is a
-/// multiple of `sample_stride(n_total)`.
-pub fn estimate(
-    positions: &[Vec3],
-    ids: &[u64],
-    index: &NeighborIndex,
-    n_total: u64,
-) -> NoiseEstimate {
+/// (the in-memory case): the sample is the points [`in_sample`] at
+/// `sample_stride(n_total)`.
+pub fn estimate(positions: &[Vec3], index: &NeighborIndex, n_total: u64) -> NoiseEstimate {
     let stride = sample_stride(n_total);
     let sample: Vec<u32> = (0..positions.len() as u32)
-        .filter(|&i| ids[i as usize].is_multiple_of(stride))
+        .filter(|&i| in_sample(positions[i as usize], stride))
         .collect();
     let mut k = START_K;
     // N_k(i) is the first k of one fixed order (distance, then id), so the
@@ -273,10 +279,10 @@ mod tests {
     }
 
     /// The estimate as first written: a new graph of the sample at every k.
-    fn estimate_by_rounds(pts: &[Vec3], ids: &[u64], index: &NeighborIndex) -> NoiseEstimate {
+    fn estimate_by_rounds(pts: &[Vec3], index: &NeighborIndex) -> NoiseEstimate {
         let stride = sample_stride(pts.len() as u64);
         let sample: Vec<u32> = (0..pts.len() as u32)
-            .filter(|&i| ids[i as usize].is_multiple_of(stride))
+            .filter(|&i| in_sample(pts[i as usize], stride))
             .collect();
         let mut k = START_K;
         loop {
@@ -320,12 +326,8 @@ mod tests {
             let pts = noisy_plane(120, 1.0, sigma);
             let ids: Vec<u64> = (0..pts.len() as u64).map(|i| (i * 7919) % 14_401).collect();
             let index = NeighborIndex::new(&pts, &ids);
-            let want = estimate_by_rounds(&pts, &ids, &index);
-            assert_eq!(
-                estimate(&pts, &ids, &index, pts.len() as u64),
-                want,
-                "σ={sigma}"
-            );
+            let want = estimate_by_rounds(&pts, &index);
+            assert_eq!(estimate(&pts, &index, pts.len() as u64), want, "σ={sigma}");
         }
     }
 
@@ -335,7 +337,7 @@ mod tests {
             let pts = noisy_plane(150, 1.0, sigma);
             let ids: Vec<u64> = (0..pts.len() as u64).collect();
             let index = NeighborIndex::new(&pts, &ids);
-            let e = estimate(&pts, &ids, &index, pts.len() as u64);
+            let e = estimate(&pts, &index, pts.len() as u64);
             assert!((e.spacing - 1.0).abs() < 0.25, "σ={sigma}: spacing {e:?}");
             if sigma == 0.0 {
                 assert!(e.sigma < tolerance, "{e:?}");

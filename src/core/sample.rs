@@ -119,7 +119,7 @@ pub struct BandwidthSample {
 
 /// A fixed 64-bit mix (splitmix64's finaliser): the order blocks are taken
 /// in, the same on every platform.
-fn mix(mut x: u64) -> u64 {
+pub(crate) fn mix(mut x: u64) -> u64 {
     x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
     x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);

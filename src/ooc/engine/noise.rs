@@ -108,7 +108,7 @@ impl Engine<'_> {
             .ids
             .iter()
             .zip(&loaded.pos)
-            .filter(|(&id, _)| id % stride == 0)
+            .filter(|(_, &p)| noise::in_sample(p, stride))
             .map(|(&id, &p)| (id, p))
             .collect();
         if samples.is_empty() {
