@@ -82,6 +82,13 @@ fn catalog(args: &DenoiseArgs, jobs: &[msdenoise::job::Job]) -> Result<()> {
         resume: args.resume,
         keep_going: args.keep_going,
     };
+    if !args.quiet {
+        let what = match args.shard {
+            Some((i, n)) => format!(", shard {}/{n}", i + 1),
+            None => String::new(),
+        };
+        eprintln!("msdenoise: catalog of {} files{what}", jobs.len());
+    }
     let run = msdenoise::job::catalog::run(jobs, &options, &bars)?;
     if !args.quiet {
         for s in &run.skipped {
