@@ -5,6 +5,7 @@
 //! LiDAR tile.
 
 use serde::Serialize;
+use std::str::FromStr;
 
 /// Which filter to run. `MeanShift` is the paper's method; the others are the
 /// comparisons it discusses, in the same engine.
@@ -67,9 +68,22 @@ impl Cap {
     /// beside one.
     pub const DEFAULT: Cap = Cap::Sigma(6.0);
 
+    /// The cap as a length, at noise `sigma`; infinite for none.
+    pub fn length(&self, sigma: f64) -> f64 {
+        match *self {
+            Cap::Sigma(m) => m * sigma,
+            Cap::Length(l) => l,
+            Cap::None => f64::INFINITY,
+        }
+    }
+}
+
+impl FromStr for Cap {
+    type Err = String;
+
     /// Parses `0.3` or `0.3m` (a length), `6sigma` or `6σ` (a multiple of
-    /// σ), or `none`.
-    pub fn parse(s: &str) -> std::result::Result<Cap, String> {
+    /// σ), or `none`: `--max-displacement`.
+    fn from_str(s: &str) -> Result<Cap, String> {
         let t = s.trim().to_ascii_lowercase();
         if t == "none" || t == "off" {
             return Ok(Cap::None);
@@ -89,15 +103,41 @@ impl Cap {
         }
         Ok(if sigma { Cap::Sigma(v) } else { Cap::Length(v) })
     }
+}
 
-    /// The cap as a length, at noise `sigma`; infinite for none.
-    pub fn length(&self, sigma: f64) -> f64 {
-        match *self {
-            Cap::Sigma(m) => m * sigma,
-            Cap::Length(l) => l,
-            Cap::None => f64::INFINITY,
+/// [`Params::volume_threshold`] as `--volume-threshold` spells it: a
+/// positive number or `off`. (A newtype: clap reads a bare `Option` field
+/// as an optional flag and would ask the parser for the inner `f64`.)
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VolumeThreshold(pub Option<f64>);
+
+impl FromStr for VolumeThreshold {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<VolumeThreshold, String> {
+        if s.eq_ignore_ascii_case("off") {
+            return Ok(VolumeThreshold(None));
+        }
+        match s.parse::<f64>() {
+            Ok(v) if v.is_finite() && v > 0.0 => Ok(VolumeThreshold(Some(v))),
+            _ => Err(format!("{s:?} is not a positive number or off")),
         }
     }
+}
+
+/// A value of one of the command line's value enums ([`Method`],
+/// [`Kernel`], [`Clustering`], ...) from its name there, for callers that
+/// are not clap (the Python package): the same names, and a wrong one
+/// answered with the possible values, as clap lists them.
+pub fn parse_choice<T: clap::ValueEnum>(s: &str) -> Result<T, String> {
+    T::from_str(s, false).map_err(|_| {
+        let names: Vec<String> = T::value_variants()
+            .iter()
+            .filter_map(|v| v.to_possible_value())
+            .map(|p| p.get_name().to_string())
+            .collect();
+        format!("[possible values: {}]", names.join(", "))
+    })
 }
 
 /// Everything that steers one run. `None` means "choose automatically".

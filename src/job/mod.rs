@@ -14,7 +14,9 @@
 //! prints nothing: the terminal belongs to the caller.
 
 pub mod catalog;
+pub mod inputs;
 pub mod limits;
+pub mod points;
 pub mod report;
 pub mod select;
 pub mod source;
@@ -53,6 +55,27 @@ pub enum Tiling {
     Always,
     /// Tiled, with this many interior points per tile (tests, benchmarks).
     TilePoints(u64),
+}
+
+impl Tiling {
+    /// The tiling `--tile-points` and `--out-of-core` ask for.
+    pub fn of(tile_points: Option<u64>, out_of_core: bool) -> Tiling {
+        match (tile_points, out_of_core) {
+            (Some(n), _) => Tiling::TilePoints(n),
+            (None, true) => Tiling::Always,
+            (None, false) => Tiling::Auto,
+        }
+    }
+}
+
+/// The class `--classify-noise` gives outliers when it names none (and
+/// `--classify-only` implies): ASPRS 7, low noise.
+pub const DEFAULT_NOISE_CLASS: u8 = 7;
+
+/// The class outliers get ([`Job::noise_class`]) for `--classify-noise
+/// [CLASS]` and `--classify-only`.
+pub fn noise_class(classify_noise: Option<u8>, classify_only: bool) -> Option<u8> {
+    classify_noise.or(classify_only.then_some(DEFAULT_NOISE_CLASS))
 }
 
 /// New per-point fields to add to the output.
@@ -114,7 +137,7 @@ impl Job {
     /// Checks everything that can be checked before the work, so that a
     /// run never fails at its end on something known at its start.
     pub fn validate(&self) -> Result<()> {
-        self.params.validate()?;
+        self.validate_settings()?;
         if same_file(&self.input, &self.output) {
             return Err(Error::OverwritesInput {
                 path: self.output.clone(),
@@ -122,6 +145,13 @@ impl Job {
         }
         Format::from_path(&self.input)?;
         Format::from_path(&self.output)?;
+        Ok(())
+    }
+
+    /// The checks of [`Job::validate`] that concern no file: the
+    /// parameters and the fields asked for.
+    pub fn validate_settings(&self) -> Result<()> {
+        self.params.validate()?;
         if self.fields.segment && self.params.method != Method::MeanShift {
             return Err(Error::Incompatible(
                 "--write-segment needs --method meanshift (the other methods make no segments)"
@@ -235,8 +265,42 @@ fn run_in_memory(job: &Job, progress: &dyn Progress, by_k: bool) -> Result<Optio
     let t = Instant::now();
     let set = io::read(&job.input)?;
     let classes = io::classes_of(&set);
+    let marks = mark_in_memory(job, set.len(), classes.as_deref())?;
+    drop(classes);
+    let seconds_read = t.elapsed().as_secs_f64();
+    let fits = |s: &core::Settings, n: usize| {
+        !by_k || crate::ooc::engine::budget::fits_in_memory(n as u64, job.memory, Some(s.k))
+    };
+    let Some(run) = InMemory::denoise(job, set.positions(), marks, progress, &fits)? else {
+        return Ok(None);
+    };
+    let t = Instant::now();
+    let results = Results {
+        positions: if job.classify_only {
+            set.positions()
+        } else {
+            &run.out.positions
+        },
+        normals: &run.out.normals,
+        labels: run.out.labels.as_deref(),
+        classification: run.classification(),
+    };
+    write::in_memory(job, &set, &results)?;
+    let mut report = run.report(job);
+    report.seconds.read = seconds_read;
+    report.seconds.write = t.elapsed().as_secs_f64();
+    Ok(Some(report))
+}
+
+/// The selection of `job` marked on the classes of `n` points held in
+/// memory (`None`: the points have none).
+fn mark_in_memory(
+    job: &Job,
+    n: usize,
+    classes: Option<&[io::PointClass]>,
+) -> Result<select::Marks> {
     let each = |f: &mut dyn FnMut(u64, &[io::PointClass]) -> Result<()>| -> Result<bool> {
-        let Some(cs) = &classes else {
+        let Some(cs) = classes else {
             return Ok(false);
         };
         for (c, chunk) in cs.chunks(ooc::source::CHUNK).enumerate() {
@@ -245,52 +309,62 @@ fn run_in_memory(job: &Job, progress: &dyn Progress, by_k: bool) -> Result<Optio
         Ok(true)
     };
     let keep_classes = job.noise_class.is_some();
-    let marks = select::mark(
+    select::mark(
         &job.select,
         &job.input,
-        set.len() as u64,
+        n as u64,
         &each,
         None,
         keep_classes,
         None,
-    )?;
-    drop(classes);
-    let seconds_read = t.elapsed().as_secs_f64();
-    let selected = marks.selected.as_ref().map(|s| s.as_slice());
-    let fits = |s: &core::Settings, n: usize| {
-        !by_k || crate::ooc::engine::budget::fits_in_memory(n as u64, job.memory, Some(s.k))
-    };
-    let out = core::denoise_if(
-        set.positions(),
-        selected,
-        &job.engine_params(),
-        progress,
-        &fits,
-    )?;
-    let Some(out) = out else {
-        return Ok(None);
-    };
-    let t = Instant::now();
-    let status: Vec<u8> = out.status.iter().map(|&s| s as u8).collect();
-    let mut marks = marks;
-    let classification = flag_noise(job.noise_class, &status, marks.classes.as_mut());
-    let results = Results {
-        positions: if job.classify_only {
-            set.positions()
-        } else {
-            &out.positions
-        },
-        normals: &out.normals,
-        labels: out.labels.as_deref(),
-        classification,
-    };
-    write::in_memory(job, &set, &results)?;
-    let mut report = Report::in_memory(job, &out.report);
-    report.selection = marks.counts;
-    report.surface = report::SurfaceCounts::of(&status, out.report.settings.surface.is_some());
-    report.seconds.read = seconds_read;
-    report.seconds.write = t.elapsed().as_secs_f64();
-    Ok(Some(report))
+    )
+}
+
+/// What the in-memory engine made of points held in memory, the selection
+/// applied and the noise flagged: the part a file read in memory
+/// ([`run`]) and the caller's points ([`points::denoise_points`]) share.
+struct InMemory {
+    out: core::Denoised,
+    /// Each point's [`core::Status`] as a byte.
+    status: Vec<u8>,
+    /// The selection, its classes with the noise class on the flagged
+    /// points.
+    marks: select::Marks,
+}
+
+impl InMemory {
+    /// Denoises `positions` with the selection `marks`; `None` when `fits`
+    /// says no at the settings the noise estimate chose.
+    fn denoise(
+        job: &Job,
+        positions: &[Vec3],
+        mut marks: select::Marks,
+        progress: &dyn Progress,
+        fits: &dyn Fn(&core::Settings, usize) -> bool,
+    ) -> Result<Option<InMemory>> {
+        let selected = marks.selected.as_ref().map(|s| s.as_slice());
+        let out = core::denoise_if(positions, selected, &job.engine_params(), progress, fits)?;
+        let Some(out) = out else {
+            return Ok(None);
+        };
+        let status: Vec<u8> = out.status.iter().map(|&s| s as u8).collect();
+        flag_noise(job.noise_class, &status, marks.classes.as_mut());
+        Ok(Some(InMemory { out, status, marks }))
+    }
+
+    /// The classes to write (noise flags), when asked for.
+    fn classification(&self) -> Option<&[u8]> {
+        self.marks.classes.as_ref().map(|c| c.as_slice())
+    }
+
+    /// The run's report, but for the read and write times.
+    fn report(&self, job: &Job) -> Report {
+        let mut report = Report::in_memory(job, &self.out.report);
+        report.selection = self.marks.counts.clone();
+        report.surface =
+            report::SurfaceCounts::of(&self.status, self.out.report.settings.surface.is_some());
+        report
+    }
 }
 
 fn run_tiled(job: &Job, progress: &dyn Progress) -> Result<Report> {

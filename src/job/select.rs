@@ -30,6 +30,15 @@ pub struct Selection {
     pub last_returns: bool,
 }
 
+/// Which returns of a multi-return pulse are denoised (`--returns`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Returns {
+    #[default]
+    All,
+    /// Last and single returns only.
+    Last,
+}
+
 /// The selection made concrete for one input.
 #[derive(Clone, Debug)]
 pub struct Rule {

@@ -3,10 +3,12 @@
 //! (types, ranges), the rest are [`Job::validate`]'s.
 
 use clap::{Args, Parser, Subcommand};
+use msdenoise::core::params::VolumeThreshold;
 use msdenoise::core::{Cap, Clustering, Kernel, Method, Params};
-use msdenoise::job::select::Selection;
-use msdenoise::job::{self, Job, NewFields, Tiling};
+use msdenoise::job::select::{Returns, Selection};
+use msdenoise::job::{self, inputs, Job, NewFields, Tiling};
 use std::path::PathBuf;
+use std::str::FromStr;
 
 #[derive(Parser)]
 #[command(
@@ -179,12 +181,13 @@ pub struct DenoiseArgs {
     #[arg(long, value_enum, default_value = "all", help_heading = "LiDAR")]
     pub returns: Returns,
     /// The farthest a point may move: a length (0.3, 0.3m), a multiple of the estimated noise σ (6sigma), or none. A point the filter would move farther is an outlier: left where it is (and flagged with --classify-noise).
-    #[arg(long, value_name = "DISTANCE", default_value = "6sigma", value_parser = Cap::parse, help_heading = "LiDAR")]
+    #[arg(long, value_name = "DISTANCE", default_value = "6sigma", value_parser = Cap::from_str, help_heading = "LiDAR")]
     pub max_displacement: Cap,
     /// A point whose neighbourhood spreads more than this many noise σ off a surface is in a volume (vegetation) and is not moved; off: every point is a surface sample.
-    #[arg(long, value_name = "F", default_value = "3", value_parser = parse_threshold, help_heading = "LiDAR")]
-    pub volume_threshold: Threshold,
+    #[arg(long, value_name = "F", default_value = "3", value_parser = VolumeThreshold::from_str, help_heading = "LiDAR")]
+    pub volume_threshold: VolumeThreshold,
     /// Give outliers this class (ASPRS 7, low noise, when no class is given; lidR uses 18).
+    // The bare flag's class is job::DEFAULT_NOISE_CLASS (clap takes it as text).
     #[arg(long, value_name = "CLASS", num_args = 0..=1, default_missing_value = "7", help_heading = "LiDAR")]
     pub classify_noise: Option<u8>,
     /// Move nothing: only classify outliers (implies --classify-noise).
@@ -223,30 +226,6 @@ pub struct DenoiseArgs {
     pub out_of_core: bool,
 }
 
-/// Which returns of a multi-return pulse are denoised.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Returns {
-    All,
-    /// Last and single returns only.
-    Last,
-}
-
-/// `off` or a positive number.
-/// A positive number or `off` (a newtype: clap reads a bare `Option` field
-/// as an optional flag and would ask the parser for the inner `f64`).
-#[derive(Clone, Copy, Debug)]
-pub struct Threshold(pub Option<f64>);
-
-fn parse_threshold(s: &str) -> Result<Threshold, String> {
-    if s.eq_ignore_ascii_case("off") {
-        return Ok(Threshold(None));
-    }
-    match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(Threshold(Some(v))),
-        _ => Err(format!("{s:?} is not a positive number or off")),
-    }
-}
-
 /// `I/N`, 1 ≤ I ≤ N, as (I - 1, N).
 fn parse_shard(s: &str) -> Result<(usize, usize), String> {
     let bad = || format!("{s:?} is not I/N with 1 <= I <= N (e.g. 2/8)");
@@ -265,26 +244,7 @@ impl DenoiseArgs {
     /// The library's jobs for these flags: one with -o, one per input file
     /// with --out-dir (directories expanded to their point files, by name).
     pub fn jobs(&self) -> anyhow::Result<Vec<Job>> {
-        use anyhow::Context;
-        let mut inputs = Vec::new();
-        for p in &self.inputs {
-            if p.is_dir() {
-                let mut files: Vec<PathBuf> = std::fs::read_dir(p)
-                    .with_context(|| format!("{}: cannot read the directory", p.display()))?
-                    .filter_map(|e| e.ok().map(|e| e.path()))
-                    .filter(|f| f.is_file() && msdenoise::io::Format::from_path(f).is_ok())
-                    .collect();
-                files.sort();
-                anyhow::ensure!(
-                    !files.is_empty(),
-                    "{}: no point files (.las, .laz, .ply, .xyz, .txt) in it",
-                    p.display()
-                );
-                inputs.extend(files);
-            } else {
-                inputs.push(p.clone());
-            }
-        }
+        let inputs = inputs::expand(&self.inputs)?;
         match (&self.output, &self.out_dir) {
             (Some(o), _) => {
                 anyhow::ensure!(
@@ -294,20 +254,10 @@ impl DenoiseArgs {
                 );
                 Ok(vec![self.job(&inputs[0], o)])
             }
-            (None, Some(dir)) => inputs
+            (None, Some(dir)) => Ok(inputs
                 .iter()
-                .map(|i| {
-                    let stem = i
-                        .file_stem()
-                        .map(|s| s.to_string_lossy().into_owned())
-                        .unwrap_or_default();
-                    let ext = i
-                        .extension()
-                        .map(|e| format!(".{}", e.to_string_lossy()))
-                        .unwrap_or_default();
-                    Ok(self.job(i, &dir.join(format!("{stem}{}{ext}", self.suffix))))
-                })
-                .collect(),
+                .map(|i| self.job(i, &inputs::in_dir(i, dir, &self.suffix)))
+                .collect()),
             (None, None) => anyhow::bail!("give -o OUTPUT (one input) or --out-dir DIR"),
         }
     }
@@ -340,7 +290,7 @@ impl DenoiseArgs {
                 ignore_classes: self.ignore_classes.clone(),
                 last_returns: self.returns == Returns::Last,
             },
-            noise_class: self.classify_noise.or(self.classify_only.then_some(7)),
+            noise_class: job::noise_class(self.classify_noise, self.classify_only),
             classify_only: self.classify_only,
             fields: NewFields {
                 segment: self.write_segment,
@@ -348,11 +298,7 @@ impl DenoiseArgs {
                 displacement: self.write_displacement,
             },
             memory: self.memory,
-            tiling: match (self.tile_points, self.out_of_core) {
-                (Some(n), _) => Tiling::TilePoints(n),
-                (None, true) => Tiling::Always,
-                (None, false) => Tiling::Auto,
-            },
+            tiling: Tiling::of(self.tile_points, self.out_of_core),
             tmp_dir: self.tmp_dir.clone(),
         }
     }
