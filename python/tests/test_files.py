@@ -1,0 +1,75 @@
+"""msdenoise.denoise_file and msdenoise.denoise_catalog (in process): the
+CLI's bytes and the CLI's report."""
+
+import json
+
+import numpy as np
+
+import msdenoise
+from conftest import cube, write_ply
+
+
+def cube_files(tmp_path, parts=3):
+    """A cube cloud cut into ``parts`` PLY files along x (a catalog of tiles)."""
+    xyz = cube(n=9000, seed=11)
+    order = np.argsort(xyz[:, 0], kind="stable")
+    paths = []
+    for i, idx in enumerate(np.array_split(order, parts)):
+        a = np.zeros(len(idx), dtype=[("x", "f8"), ("y", "f8"), ("z", "f8"), ("quality", "u1")])
+        a["x"], a["y"], a["z"] = xyz[idx].T
+        a["quality"] = np.arange(len(idx)) % 251
+        paths.append(tmp_path / f"tile{i}.ply")
+        write_ply(paths[-1], a)
+    return paths
+
+
+def test_denoise_file_writes_the_clis_bytes(tmp_path, cli):
+    src = cube_files(tmp_path, parts=1)[0]
+    flags = ["--write-segment", "--classify-noise", "--out-of-core", "--tile-points", "3000"]
+    cli("denoise", src, "-o", tmp_path / "cli.ply", "-q", "--report", tmp_path / "cli.json", *flags)
+    report = msdenoise.denoise_file(src, tmp_path / "py.ply", write_segment=True, classify_noise=True,
+                                    out_of_core=True, tile_points=3000)
+    assert (tmp_path / "py.ply").read_bytes() == (tmp_path / "cli.ply").read_bytes()
+    expected = json.loads((tmp_path / "cli.json").read_text())
+    assert report.keys() == expected.keys()
+    assert report["engine"] == "tiled" and report["settings"] == expected["settings"]
+    assert report["output"] == str(tmp_path / "py.ply")
+
+
+def test_denoise_file_converts_formats_as_the_cli_does(tmp_path, cli):
+    src = cube_files(tmp_path, parts=1)[0]
+    cli("denoise", src, "-o", tmp_path / "cli.xyz", "-q", "--memory", "512M")
+    msdenoise.denoise_file(str(src), str(tmp_path / "py.xyz"), memory="512M")
+    assert (tmp_path / "py.xyz").read_bytes() == (tmp_path / "cli.xyz").read_bytes()
+
+
+def test_catalog_in_process_equals_the_clis_catalog(tmp_path, cli):
+    paths = cube_files(tmp_path)
+    cli("denoise", *paths, "--out-dir", tmp_path / "cli", "--suffix", "_clean", "-q",
+        "--report", tmp_path / "cli.json")
+    report = msdenoise.denoise_catalog(paths, tmp_path / "py", suffix="_clean")
+    for p in paths:
+        name = p.stem + "_clean.ply"
+        assert (tmp_path / "py" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes(), name
+    expected = json.loads((tmp_path / "cli.json").read_text())
+    assert [r["points"] for r in report["files"]] == [r["points"] for r in expected["files"]]
+    assert report["failed"] == [] == expected["failed"]
+    # One scan: the tiles together differ from each denoised alone.
+    alone = msdenoise.denoise_catalog(paths[:1], tmp_path / "alone", suffix="_clean")
+    assert alone["files"][0]["points"] == report["files"][0]["points"]
+    name = paths[0].stem + "_clean.ply"
+    assert (tmp_path / "alone" / name).read_bytes() != (tmp_path / "py" / name).read_bytes()
+
+
+def test_catalog_of_a_directory_with_keep_going(tmp_path, cli):
+    paths = cube_files(tmp_path)
+    (tmp_path / "tiles").mkdir()
+    for p in paths:
+        p.rename(tmp_path / "tiles" / p.name)
+    (tmp_path / "tiles" / "tile1.ply").write_bytes(b"ply\nformat binary_little_endian 1.0\nend_header\n")
+    r = cli("denoise", tmp_path / "tiles", "--out-dir", tmp_path / "cli", "--keep-going", "-q", check=False)
+    assert r.returncode == 1
+    report = msdenoise.denoise_catalog(tmp_path / "tiles", tmp_path / "py", keep_going=True)
+    assert [f["input"] for f in report["failed"]] == [str(tmp_path / "tiles" / "tile1.ply")]
+    for name in ("tile0.ply", "tile2.ply"):
+        assert (tmp_path / "py" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes(), name
