@@ -72,18 +72,24 @@ rust, py = ([float(l) for l in open(p)] for p in sys.argv[1:3])
 section, rounds, runs = sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
 ratio = statistics.median(py) / statistics.median(rust)
 best = min(py) / min(rust)
+# Round by round (each round's Python block beside its Rust block): how far
+# the machine's drift moves the ratio.
+by_round = [statistics.median(py[r * runs:(r + 1) * runs]) / statistics.median(rust[r * runs:(r + 1) * runs])
+            for r in range(rounds)]
+spread = f"{min(by_round):.2f}–{max(by_round):.2f}×"
 verdict = "met" if ratio <= 1.05 else "NOT met"
 print(f"msdenoise.denoise / job::points::denoise_points, fandisk 100 000 points, "
-      f"{rounds} rounds of {runs} calls a side: median {ratio:.3f}x, fastest {best:.3f}x "
-      f"(goal <= 1.05x: {verdict})")
+      f"{rounds} rounds of {runs} calls a side: median {ratio:.3f}x, fastest {best:.3f}x, "
+      f"round by round {spread} (goal <= 1.05x: {verdict})")
 with open(section, "w") as f:
     f.write("`msdenoise.denoise(xyz)` from Python (an (n, 3) float64 array in, the denoised array "
             "and the report dict out) against the library's array entry "
             "`job::points::denoise_points` in a Rust process, on the same 100 000 fandisk points "
             f"(noise σ = 0.5 %, defaults), in {rounds} alternating rounds of {runs} calls a side "
             "after a warm-up.\n\n"
-            "| Python ÷ Rust | median | fastest | goal ≤ 1.05× |\n| --- | ---: | ---: | --- |\n"
-            f"| msdenoise.denoise | {ratio:.3f}× | {best:.3f}× | {verdict} |\n")
+            "| Python ÷ Rust | median | fastest | round by round | goal ≤ 1.05× |\n"
+            "| --- | ---: | ---: | ---: | --- |\n"
+            f"| msdenoise.denoise | {ratio:.3f}× | {best:.3f}× | {spread} | {verdict} |\n")
 PY
 bench_section "$root" python_overhead.sh "Python package: the array call against the Rust library" \
     "$cmdline" "$section" "$(revision "$root" "${code[@]}")"

@@ -69,8 +69,9 @@ def cube(n=6000, noise=0.005, seed=1):
 
 def ground_and_trees(n=6000, seed=2):
     """A LiDAR-like scene as PDAL lays it out: a noisy ground plane (class 2),
-    scattered tree points above it (class 5, several returns a pulse) and a
-    few isolated outliers (class 1)."""
+    scattered tree points above it (class 5, several returns a pulse), a
+    few isolated outliers (class 1) and ground points 3 m below the ground
+    (class 2: outliers the selection lets through)."""
     rng = np.random.default_rng(seed)
     dtype = [("X", "f8"), ("Y", "f8"), ("Z", "f8"), ("Intensity", "u2"), ("ReturnNumber", "u1"),
              ("NumberOfReturns", "u1"), ("Classification", "u1"), ("GpsTime", "f8")]
@@ -80,6 +81,8 @@ def ground_and_trees(n=6000, seed=2):
     ground, tree = kind < 0.7, (kind >= 0.7) & (kind < 0.98)
     a["Z"] = np.where(ground, 0.1 * a["X"] + rng.normal(0, 0.03, n), 2 + 8 * rng.random(n))
     a["Z"][~ground & ~tree] += 20
+    # Multipath: ground points 3 m below the ground, classed as ground.
+    a["Z"][np.flatnonzero(ground)[::200]] -= 3
     a["Classification"] = np.where(ground, 2, np.where(tree, 5, 1))
     a["NumberOfReturns"] = np.where(tree, 3, 1)
     a["ReturnNumber"] = np.where(tree, rng.integers(1, 4, n), 1)

@@ -176,3 +176,20 @@ def test_the_gil_is_released_while_it_runs():
     finally:
         sys.setswitchinterval(interval)
     assert seen[0] > 0, "the main thread never ran while denoise did"
+
+
+def test_classify_only_moves_nothing_and_flags_as_classify_noise(tmp_path):
+    _, a = lidar_file(tmp_path)
+    flagged, _ = msdenoise.denoise(a, classify_noise=True)
+    only, report = msdenoise.denoise(a, classify_only=True)
+    for f in "XYZ":
+        assert only[f].tobytes() == a[f].tobytes()
+    assert np.array_equal(only["Classification"], flagged["Classification"])
+    assert (only["Classification"] == 7).sum() == report["surface"]["outlier"] + report["surface"]["capped"] > 0
+
+
+def test_threads_change_nothing_but_the_report():
+    xyz = cube(seed=12)
+    one, report = msdenoise.denoise(xyz, threads=1)
+    assert report["threads"] == 1
+    assert np.array_equal(one, msdenoise.denoise(xyz)[0])
