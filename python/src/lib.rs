@@ -51,12 +51,19 @@ fn py_error(py: Python<'_>, e: msdenoise::Error) -> PyErr {
 
 /// A keyword's value as the command line would spell it: a str as it is, a
 /// number as Python prints it (a float's repr reads back to the same
-/// double). Anything else, a bool included, is a `TypeError`.
+/// double; numpy's scalars through `__index__` or `__float__`). Anything
+/// else, a bool included, is a `TypeError`.
 fn spelled(name: &str, v: &Bound<'_, PyAny>) -> PyResult<String> {
-    if v.is_instance_of::<PyBool>() {
-        return Err(PyTypeError::new_err(format!(
-            "{name}: expected a number or a str, got a bool"
-        )));
+    let wrong = || -> PyResult<String> {
+        Err(PyTypeError::new_err(format!(
+            "{name}: expected a number or a str, got {}",
+            v.get_type().name()?
+        )))
+    };
+    // Python's bool, and numpy's (named `bool` from numpy 2 on).
+    let type_name = v.get_type().name()?;
+    if v.is_instance_of::<PyBool>() || type_name == "bool" || type_name == "bool_" {
+        return wrong();
     }
     if v.is_instance_of::<PyString>()
         || v.is_instance_of::<PyInt>()
@@ -64,10 +71,12 @@ fn spelled(name: &str, v: &Bound<'_, PyAny>) -> PyResult<String> {
     {
         return Ok(v.str()?.to_string());
     }
-    Err(PyTypeError::new_err(format!(
-        "{name}: expected a number or a str, got {}",
-        v.get_type().name()?
-    )))
+    for number in ["__index__", "__float__"] {
+        if let Ok(n) = v.call_method0(number) {
+            return Ok(n.str()?.to_string());
+        }
+    }
+    wrong()
 }
 
 /// A value parsed by `parse` from its command-line spelling; a parse error

@@ -97,3 +97,12 @@ def test_file_errors_raise_oserror_naming_the_file(tmp_path):
     assert e.value.filename == str(broken)
     with pytest.raises(ValueError, match="unknown point format"):
         msdenoise.denoise_file(tmp_path / "in.ply", tmp_path / "out.obj")
+
+
+def test_numpy_scalars_are_numbers():
+    xyz = cube(n=300)
+    a, ra = msdenoise.denoise(xyz, k=np.int64(10), mode_radius=np.float32(2.0), iterations=np.uint8(1))
+    b, rb = msdenoise.denoise(xyz, k=10, mode_radius=2.0, iterations=1)
+    assert np.array_equal(a, b) and ra["settings"] == rb["settings"]
+    with pytest.raises(TypeError, match="bool"):
+        msdenoise.denoise(xyz, k=np.bool_(True))
