@@ -24,6 +24,7 @@ mod ooc_identity;
 mod ooc_io;
 mod ooc_las;
 mod ooc_laz;
+mod points;
 mod prop_core;
 mod prop_io;
 mod signals;

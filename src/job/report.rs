@@ -16,8 +16,9 @@ pub struct Report {
     /// `in-memory` or `tiled`.
     pub engine: &'static str,
     /// Which writer wrote the output: `mmap patch` (LAS copied and X, Y, Z
-    /// patched), `streamed` (one pass over the input in point order) or
-    /// `in-memory writer`.
+    /// patched), `streamed` (one pass over the input in point order),
+    /// `in-memory writer`, or for points held in memory
+    /// ([`super::points`]) `none: returned to the caller`.
     pub output_written_by: &'static str,
     pub threads: usize,
     /// The budget used: `--memory`, or lower to fit `memory_limit`.
