@@ -18,6 +18,7 @@ with the GIL released, on all cores (``threads=`` to choose).
 
 import json
 import os
+import uuid
 
 import numpy as np
 
@@ -223,7 +224,7 @@ def denoise_file(src, dst, **params):
 
 
 @_documented(_FILE_PARAMETERS)
-def denoise_catalog(paths, out_dir, suffix="", keep_going=False, **params):
+def denoise_catalog(paths, out_dir, client=None, suffix="", keep_going=False, **params):
     """Denoises many files as one scan (a catalog of tiles), as ``msdenoise
     denoise PATHS... --out-dir OUT_DIR``: every point's neighbourhood
     reaches across file borders, one output per input in ``out_dir`` (its
@@ -234,15 +235,53 @@ def denoise_catalog(paths, out_dir, suffix="", keep_going=False, **params):
         Point files, or directories of them (their point files, by name).
     out_dir : path
         Created if needed.
+    client : dask.distributed.Client, optional
+        Run each file (with its halo) as one Dask task on the cluster's
+        workers, which must see the same files (a shared file system). The
+        catalog's plan (noise estimate, bandwidths, file bounds) is made
+        here first; the outputs are the bytes of the run in process.
+        [default: in this process]
     suffix : str, default ""
         Added to each output's file stem, e.g. "_clean".
     keep_going : bool, default False
-        Leave out an input that cannot be read (the others are denoised
-        together) or whose output cannot be written, and finish the rest.
+        Leave out an input that cannot be read (in process: the others are
+        denoised together) or whose output cannot be written, and finish
+        the rest; with a client, a failed task is listed and the others
+        finish.
 
     Returns ``{"files": [report, ...], "failed": [{"input", "error"}, ...]}``
-    (the CLI's ``--report``); with ``keep_going`` check ``"failed"``.
+    (the CLI's ``--report``); with ``keep_going`` check ``"failed"``: the
+    files listed there can be run again alone (``denoise_catalog`` on the
+    same paths gives the same bytes for them).
     """
     if isinstance(paths, (str, bytes, os.PathLike)):
         paths = [paths]
-    return json.loads(_native.denoise_catalog(list(paths), out_dir, suffix, keep_going, params))
+    paths = [os.fspath(p) for p in paths]
+    out_dir = os.fspath(out_dir)
+    if client is None:
+        return json.loads(_native.denoise_catalog(paths, out_dir, suffix, keep_going, params))
+    plan = _native.plan_catalog(paths, out_dir, suffix, params)
+    inputs = [f["path"] for f in json.loads(plan)["files"]]
+    futures = [
+        client.submit(_catalog_part, paths, out_dir, plan, i, suffix, keep_going, params,
+                      key=f"msdenoise-{os.path.basename(p)}-{uuid.uuid4().hex[:8]}", pure=False)
+        for i, p in enumerate(inputs)
+    ]
+    files, failed = [], []
+    for path, future in zip(inputs, futures):
+        try:
+            part = future.result()
+        except Exception as e:
+            if not keep_going:
+                raise
+            failed.append({"input": path, "error": str(e)})
+            continue
+        files.extend(part["files"])
+        failed.extend(part["failed"])
+    return {"files": files, "failed": failed}
+
+
+def _catalog_part(paths, out_dir, plan, index, suffix, keep_going, params):
+    """One Dask task of :func:`denoise_catalog`: file ``index`` of the
+    catalog, with the plan made by the caller."""
+    return json.loads(_native.catalog_part(paths, out_dir, plan, [index], suffix, keep_going, params))

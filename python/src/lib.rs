@@ -389,10 +389,44 @@ fn denoise_file(
     serde_json::to_string(&report).map_err(to_runtime)
 }
 
-/// Denoises the files `paths` (directories: their point files, by name) as
-/// one scan into `out_dir` (`job::run_catalog`), as the CLI's `--out-dir`
-/// does; returns `{"files": reports, "failed": failures}` as JSON, the
+/// The catalog's jobs for `paths` (directories: their point files, by
+/// name) into `out_dir`, as the CLI's `--out-dir` names the outputs; the
+/// directory is created.
+fn catalog_jobs(
+    py: Python<'_>,
+    function: &str,
+    paths: &[PathBuf],
+    out_dir: &Path,
+    suffix: &str,
+    params: Option<&Bound<'_, PyDict>>,
+) -> PyResult<(Option<usize>, Vec<Job>)> {
+    let req = request(function, Call::File, PathBuf::new(), PathBuf::new(), params)?;
+    let inputs = job::inputs::expand(paths).map_err(|e| py_error(py, e))?;
+    let jobs = inputs
+        .iter()
+        .map(|i| Job {
+            input: i.clone(),
+            output: job::inputs::in_dir(i, out_dir, suffix),
+            ..req.job.clone()
+        })
+        .collect();
+    std::fs::create_dir_all(out_dir).map_err(|e| py_error(py, msdenoise::Error::io(out_dir, e)))?;
+    Ok((req.threads, jobs))
+}
+
+/// A catalog run's `{"files": reports, "failed": failures}` as JSON, the
 /// CLI's `--report`.
+fn catalog_report(catalog: &job::catalog::Catalog) -> PyResult<String> {
+    serde_json::to_string(&serde_json::json!({
+        "files": catalog.reports,
+        "failed": catalog.failed,
+    }))
+    .map_err(to_runtime)
+}
+
+/// Denoises the catalog `paths` as one scan into `out_dir`
+/// (`job::run_catalog`), as the CLI's `--out-dir` does; returns the report
+/// as JSON.
 #[pyfunction]
 #[pyo3(signature = (paths, out_dir, suffix=String::new(), keep_going=false, params=None))]
 fn denoise_catalog(
@@ -403,32 +437,72 @@ fn denoise_catalog(
     keep_going: bool,
     params: Option<Bound<'_, PyDict>>,
 ) -> PyResult<String> {
-    let req = request(
+    let (threads, jobs) = catalog_jobs(
+        py,
         "denoise_catalog",
-        Call::File,
-        PathBuf::new(),
-        PathBuf::new(),
+        &paths,
+        &out_dir,
+        &suffix,
         params.as_ref(),
     )?;
-    let inputs = job::inputs::expand(&paths).map_err(|e| py_error(py, e))?;
-    let jobs: Vec<Job> = inputs
-        .iter()
-        .map(|i| Job {
-            input: i.clone(),
-            output: job::inputs::in_dir(i, &out_dir, &suffix),
-            ..req.job.clone()
-        })
-        .collect();
-    std::fs::create_dir_all(&out_dir)
-        .map_err(|e| py_error(py, msdenoise::Error::io(&out_dir, e)))?;
-    let catalog = run(py, req.threads, || {
-        job::run_catalog(&jobs, keep_going, &Silent)
+    let catalog = run(py, threads, || job::run_catalog(&jobs, keep_going, &Silent))?;
+    catalog_report(&catalog)
+}
+
+/// The plan of the catalog `paths` (`job::catalog::plan_catalog`: its
+/// noise estimate, bandwidths and file bounds), as JSON, for the parts
+/// that [`catalog_part`] runs.
+#[pyfunction]
+#[pyo3(signature = (paths, out_dir, suffix=String::new(), params=None))]
+fn plan_catalog(
+    py: Python<'_>,
+    paths: Vec<PathBuf>,
+    out_dir: PathBuf,
+    suffix: String,
+    params: Option<Bound<'_, PyDict>>,
+) -> PyResult<String> {
+    let (threads, jobs) = catalog_jobs(
+        py,
+        "denoise_catalog",
+        &paths,
+        &out_dir,
+        &suffix,
+        params.as_ref(),
+    )?;
+    let plan = run(py, threads, || job::catalog::plan_catalog(&jobs, &Silent))?;
+    serde_json::to_string(&plan).map_err(to_runtime)
+}
+
+/// Denoises the files `files` (indices) of the catalog `paths` with its
+/// plan (`job::run_catalog_part`): the bytes the whole catalog's run writes
+/// for them. Returns the report as JSON.
+#[pyfunction]
+#[pyo3(signature = (paths, out_dir, plan, files, suffix=String::new(), keep_going=false, params=None))]
+#[allow(clippy::too_many_arguments)]
+fn catalog_part(
+    py: Python<'_>,
+    paths: Vec<PathBuf>,
+    out_dir: PathBuf,
+    plan: &str,
+    files: Vec<usize>,
+    suffix: String,
+    keep_going: bool,
+    params: Option<Bound<'_, PyDict>>,
+) -> PyResult<String> {
+    let plan: job::catalog::CatalogPlan =
+        serde_json::from_str(plan).map_err(|e| PyValueError::new_err(format!("plan: {e}")))?;
+    let (threads, jobs) = catalog_jobs(
+        py,
+        "denoise_catalog",
+        &paths,
+        &out_dir,
+        &suffix,
+        params.as_ref(),
+    )?;
+    let catalog = run(py, threads, || {
+        job::run_catalog_part(&jobs, &plan, &files, keep_going, &Silent)
     })?;
-    serde_json::to_string(&serde_json::json!({
-        "files": catalog.reports,
-        "failed": catalog.failed,
-    }))
-    .map_err(to_runtime)
+    catalog_report(&catalog)
 }
 
 #[pymodule]
@@ -436,5 +510,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(denoise, m)?)?;
     m.add_function(wrap_pyfunction!(denoise_file, m)?)?;
     m.add_function(wrap_pyfunction!(denoise_catalog, m)?)?;
+    m.add_function(wrap_pyfunction!(plan_catalog, m)?)?;
+    m.add_function(wrap_pyfunction!(catalog_part, m)?)?;
     Ok(())
 }

@@ -73,3 +73,17 @@ def test_catalog_of_a_directory_with_keep_going(tmp_path, cli):
     assert [f["input"] for f in report["failed"]] == [str(tmp_path / "tiles" / "tile1.ply")]
     for name in ("tile0.ply", "tile2.ply"):
         assert (tmp_path / "py" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes(), name
+
+
+def test_catalog_on_a_dask_cluster_equals_the_clis_catalog(tmp_path, cli):
+    from dask.distributed import Client, LocalCluster
+
+    paths = cube_files(tmp_path)
+    cli("denoise", *paths, "--out-dir", tmp_path / "cli", "--write-normal", "-q")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        report = msdenoise.denoise_catalog(paths, tmp_path / "dask", client=client, write_normal=True)
+    assert [r["input"] for r in report["files"]] == [str(p) for p in paths]
+    assert report["failed"] == []
+    for p in paths:
+        assert (tmp_path / "dask" / p.name).read_bytes() == (tmp_path / "cli" / p.name).read_bytes(), p.name
