@@ -4,6 +4,7 @@ CLI's bytes and the CLI's report."""
 import json
 
 import numpy as np
+import pytest
 
 import msdenoise
 from conftest import cube, write_ply
@@ -83,7 +84,17 @@ def test_catalog_on_a_dask_cluster_equals_the_clis_catalog(tmp_path, cli):
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=None) as cluster, Client(cluster) as client:
         report = msdenoise.denoise_catalog(paths, tmp_path / "dask", client=client, write_normal=True)
+        # A task that fails (its output path is a directory) is listed, the
+        # others finish; without keep_going its error is raised.
+        (tmp_path / "bad" / paths[1].name).mkdir(parents=True)
+        with pytest.raises(OSError):
+            msdenoise.denoise_catalog(paths, tmp_path / "bad", client=client, write_normal=True)
+        partial = msdenoise.denoise_catalog(paths, tmp_path / "bad", client=client, write_normal=True,
+                                            keep_going=True)
     assert [r["input"] for r in report["files"]] == [str(p) for p in paths]
     assert report["failed"] == []
     for p in paths:
         assert (tmp_path / "dask" / p.name).read_bytes() == (tmp_path / "cli" / p.name).read_bytes(), p.name
+    assert [f["input"] for f in partial["failed"]] == [str(paths[1])]
+    for p in (paths[0], paths[2]):
+        assert (tmp_path / "bad" / p.name).read_bytes() == (tmp_path / "cli" / p.name).read_bytes(), p.name
