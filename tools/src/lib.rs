@@ -10,6 +10,8 @@
 //!   transform, sharp-edge detection.
 //! - [`shapes`]: analytic test shapes (plane, sphere, cube, terrain), each
 //!   with a ground-truth triangle mesh.
+//! - [`hard_shapes`]: shapes finer than a default neighbourhood (thin
+//!   plate, fin, organic relief), as ground-truth meshes.
 //! - [`sample`]: area-uniform sampling of a mesh.
 //! - [`ply`]: a minimal PLY writer (binary, doubles) and a general reader.
 //! - [`geom`]: exact closest points on triangles and segments.
@@ -22,6 +24,7 @@
 pub mod bvh;
 pub mod eigen;
 pub mod geom;
+pub mod hard_shapes;
 pub mod mesh;
 pub mod metrics;
 pub mod ply;

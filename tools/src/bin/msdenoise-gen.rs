@@ -9,6 +9,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use clap::{ArgGroup, Parser, ValueEnum};
 
+use msdenoise_tools::hard_shapes::{self, thickness_for};
 use msdenoise_tools::mesh::{read_off, write_off};
 use msdenoise_tools::ply;
 use msdenoise_tools::rng::Rng;
@@ -25,6 +26,13 @@ enum ShapeArg {
     Cube,
     /// Undulating height field with four box buildings.
     Terrain,
+    /// Bent sheet whose two faces are --thickness noise σ apart.
+    ThinPlate,
+    /// Box body with a double-sided fin --thickness noise σ thick on top.
+    Fin,
+    /// Sphere displaced by seeded bumps and ridges at three scales (fine
+    /// relief, no sharp edge); the shape follows --seed.
+    Organic,
 }
 
 /// Generate a noisy test cloud from a triangle mesh (OFF) or an analytic
@@ -56,6 +64,10 @@ struct Args {
     /// Random seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Thickness of thin-plate and fin, in noise σ (which is --noise times
+    /// the shape's diagonal).
+    #[arg(long, default_value_t = 4.0, value_name = "SIGMAS")]
+    thickness: f64,
     /// Output PLY file.
     #[arg(short = 'o', long = "output", value_name = "OUT.ply")]
     output: PathBuf,
@@ -92,13 +104,33 @@ fn run(args: Args) -> Result<()> {
             (model, format!("mesh {}", path.display()))
         }
         (None, Some(s)) => {
-            let shape = match s {
-                ShapeArg::Plane => Shape::Plane,
-                ShapeArg::Sphere => Shape::Sphere,
-                ShapeArg::Cube => Shape::Cube,
-                ShapeArg::Terrain => Shape::Terrain,
+            let value = s.to_possible_value().context("every shape has a name")?;
+            let name = format!("shape {}", value.get_name());
+            let thin = |build: fn(f64) -> msdenoise_tools::mesh::Mesh| -> Result<(Model, String)> {
+                if !(args.thickness.is_finite() && args.thickness > 0.0 && args.noise > 0.0) {
+                    bail!(
+                        "--{name} needs --noise > 0 and --thickness > 0: its thickness is in noise σ"
+                    );
+                }
+                let t = thickness_for(args.thickness, args.noise, build);
+                let model = Model::from_mesh(build(t))?;
+                Ok((
+                    model,
+                    format!("{name} thickness {} sigma = {t:.6}", args.thickness),
+                ))
             };
-            (Model::shape(shape), format!("shape {s:?}").to_lowercase())
+            match s {
+                ShapeArg::Plane => (Model::shape(Shape::Plane), name),
+                ShapeArg::Sphere => (Model::shape(Shape::Sphere), name),
+                ShapeArg::Cube => (Model::shape(Shape::Cube), name),
+                ShapeArg::Terrain => (Model::shape(Shape::Terrain), name),
+                ShapeArg::ThinPlate => thin(hard_shapes::thin_plate)?,
+                ShapeArg::Fin => thin(hard_shapes::fin)?,
+                ShapeArg::Organic => (
+                    Model::from_mesh(hard_shapes::organic(args.seed))?,
+                    format!("{name} seed {}", args.seed),
+                ),
+            }
         }
         (None, None) => bail!("give --mesh FILE.off or --shape NAME"),
     };
