@@ -136,3 +136,32 @@ build_pcl_mls() {
     fi
     echo "$mls"
 }
+
+# Builds tools/cgal/cgal_smooth.cpp (CGAL's jet smoothing and bilateral
+# filter) into the target directory when it is missing or older than the
+# source, and prints its path. Needs g++, CGAL's headers, Eigen and TBB
+# (Debian: apt-get install libcgal-dev libeigen3-dev libtbb-dev; CGAL 5 is
+# header-only). $1: the repository root.
+build_cgal_smooth() {
+    local root="$1" target bin cflags
+    target="$(target_dir "$root")"
+    bin="$target/cgal_smooth"
+    command -v g++ >/dev/null || { echo "g++ is required to build tools/cgal/cgal_smooth.cpp" >&2; return 1; }
+    [[ -f /usr/include/CGAL/jet_smooth_point_set.h ]] || {
+        echo "CGAL's headers not found: install them, e.g. 'apt-get install libcgal-dev'" >&2
+        return 1
+    }
+    cflags="$(pkg-config --cflags eigen3 2>/dev/null)" || {
+        echo "Eigen not found by pkg-config: install it, e.g. 'apt-get install libeigen3-dev'" >&2
+        return 1
+    }
+    if [[ ! -x "$bin" || "$root/tools/cgal/cgal_smooth.cpp" -nt "$bin" ]]; then
+        echo "building $bin (about two minutes)" >&2
+        # shellcheck disable=SC2086 # pkg-config's flags are words
+        g++ -O2 -std=c++17 -DCGAL_LINKED_WITH_TBB $cflags "$root/tools/cgal/cgal_smooth.cpp" \
+            -o "$bin.tmp" -ltbb -lgmp -lmpfr 2>"$target/cgal_smooth.log" \
+            || { cat "$target/cgal_smooth.log" >&2; echo "building tools/cgal/cgal_smooth.cpp failed (libtbb-dev?)" >&2; return 1; }
+        mv "$bin.tmp" "$bin"
+    fi
+    echo "$bin"
+}
