@@ -19,6 +19,10 @@
 #   PCL_R    PCL MLS radii, unit-box lengths (default "0.015 0.025 0.035")
 #   --keep DIR   keep clouds, outputs and JSON in DIR (else a temporary directory)
 #   --no-peers   msdenoise only (the peers' rows are left out)
+#   PEERS_FROM   a results.json of an earlier run (--keep DIR) whose peers'
+#            figures are reused for the cases of the same name, generator
+#            options, points and seed (the peers do not change with
+#            msdenoise's code: a quarter of an hour saved)
 #
 # The peers need g++ with CGAL (libcgal-dev, libtbb-dev) and PCL
 # (libpcl-dev); they are built by common.sh's build_cgal_smooth and
@@ -30,7 +34,7 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 root="$(cd "$here/.." && pwd)"
 # shellcheck source=tools/common.sh
 . "$here/common.sh"
-cmdline="$(command_line "$0" CASES POINTS SEED JET_K BIL_K PCL_R -- "$@")"
+cmdline="$(command_line "$0" CASES POINTS SEED JET_K BIL_K PCL_R PEERS_FROM -- "$@")"
 
 cases="${CASES:-thin-plate:--shape,thin-plate,--thickness,4,--noise,0.005 fin:--shape,fin,--thickness,4,--noise,0.005 organic:--shape,organic,--noise,0.005 fandisk:--mesh,$here/data/fandisk.off,--noise,0.002}"
 points="${POINTS:-100000}"
@@ -62,7 +66,9 @@ fi
 bin="$(target_dir "$root")/release"
 cgal=""
 mls=""
-if [[ $peers -eq 1 ]]; then
+peers_from="${PEERS_FROM:-}"
+[[ -z "$peers_from" || -f "$peers_from" ]] || die "PEERS_FROM: no file '$peers_from'"
+if [[ $peers -eq 1 && -z "$peers_from" ]]; then
     cgal="$(build_cgal_smooth "$root")" || die "no CGAL peer (--no-peers runs without)"
     mls="$(build_pcl_mls "$root")" || die "no PCL peer (--no-peers runs without)"
 fi
@@ -79,11 +85,15 @@ mkdir -p "$work/bin"
 cp "$bin/msdenoise" "$bin/msdenoise-gen" "$bin/msdenoise-eval" "$work/bin/"
 
 code=(src tools/src tools/cgal tools/pcl tools/data Cargo.toml Cargo.lock)
-python3 - "$work" "$cgal" "$mls" "$points" "$seed" "$cases" "$jet_k" "$bil_k" "$pcl_r" \
+python3 - "$work" "$cgal" "$mls" "$points" "$seed" "$cases" "$jet_k" "$bil_k" "$pcl_r" "$peers_from" \
     "${extra[@]+"${extra[@]}"}" >"$work/table.md" <<'PY'
 import json, re, subprocess, sys
-work, cgal, mls, points, seed, cases, jet_k, bil_k, pcl_r = sys.argv[1:10]
-extra = sys.argv[10:]
+work, cgal, mls, points, seed, cases, jet_k, bil_k, pcl_r, peers_from = sys.argv[1:11]
+extra = sys.argv[11:]
+earlier = {}
+if peers_from:
+    for r in json.load(open(peers_from)):
+        earlier[(r["name"], r["gen"], r.get("points"), r.get("seed"))] = r["peers"]
 b = f"{work}/bin"
 METRICS = [("p2m_rms", "p2m RMS", 3), ("normal_err_deg", "normal error (°)", 2),
            ("sharp_rms", "sharp RMS", 3), ("drift_l2", "drift L2", 3)]
@@ -114,7 +124,9 @@ for case in cases.split():
     ours = evaluate(gt, out)
     log(f"   msdenoise: k {s['k']}, {s['iterations']} passes, σ estimate {s['noise']['sigma']:.4e} "
         f"(true {sigma:.4e}): p2m {ours['p2m_rms']:.3f}")
-    peers = {}
+    peers = earlier.get((name, " ".join(gen), points, seed), {})
+    if peers_from and not peers:
+        sys.exit(f"PEERS_FROM has no peers' figures for {name} at these options")
     if cgal:
         for label, method, values in (("CGAL jet smoothing", "jet", jet_k), ("CGAL bilateral", "bilateral", bil_k)):
             for k in values.split():
@@ -128,7 +140,7 @@ for case in cases.split():
             run([mls, noisy, o, r, "2"], stdout=subprocess.DEVNULL)
             peers.setdefault("PCL MLS", []).append((f"r = {r}", evaluate(gt, o)))
             log(f"   PCL MLS r {r}: p2m {peers['PCL MLS'][-1][1]['p2m_rms']:.3f}")
-    rows.append(dict(name=name, gen=" ".join(gen), sigma=sigma, input=inp, ours=ours, settings=s, peers=peers))
+    rows.append(dict(name=name, gen=" ".join(gen), points=points, seed=seed, sigma=sigma, input=inp, ours=ours, settings=s, peers=peers))
 json.dump(rows, open(f"{work}/results.json", "w"), indent=1)
 
 def cell(e, key, nd):
