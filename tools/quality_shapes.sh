@@ -148,10 +148,11 @@ def cell(e, key, nd):
     return "—" if v is None else f"{v:.{nd}f}"
 
 opts = f"`{' '.join(extra)}`" if extra else "defaults"
-print(f"{int(points):,} points, seed {seed}; lengths in 1e-3 of the unit box; msdenoise at {opts}; "
+print(f"{int(points):_} points, ".replace("_", " ")
+      + f"seed {seed}; lengths in 1e-3 of the unit box; msdenoise at {opts}; "
       "each peer's row is its best value per metric over its sweep (the value's setting beside it); "
       "**bold**: the best of msdenoise and the peers' bests. σ estimate: msdenoise's noise estimate "
-      "÷ the true σ (`--report`'s settings.noise.sigma).".replace(",", " "))
+      "÷ the true σ (`--report`'s settings.noise.sigma).")
 print()
 print("| shape | | " + " | ".join(m[1] for m in METRICS) + " | k, passes | σ estimate |")
 print("| --- | --- |" + " ---: |" * (len(METRICS) + 2))
