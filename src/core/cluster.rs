@@ -19,6 +19,7 @@ use super::meanshift::Mode;
 use super::neighbors::KnnGraph;
 use super::params::Clustering;
 use super::range::Bandwidth;
+use super::sides::SideMask;
 use super::simd::Isa;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
@@ -49,6 +50,20 @@ impl InfluenceRegions {
     #[inline]
     pub fn of(&self, i: usize) -> &[bool] {
         &self.member[i * self.k..(i + 1) * self.k]
+    }
+
+    /// Leaves the neighbours on the other face of a thin part out of every
+    /// `Q_i` ([`SideMask`]).
+    pub fn keep_sides(&mut self, sides: &SideMask) {
+        self.member
+            .par_chunks_mut(self.k)
+            .enumerate()
+            .filter(|(i, _)| sides.splits(*i))
+            .for_each(|(i, row)| {
+                for (m, &keep) in row.iter_mut().zip(sides.of(i)) {
+                    *m &= keep;
+                }
+            });
     }
 
     /// Total size of all influence regions.

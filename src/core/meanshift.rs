@@ -25,6 +25,7 @@ use super::geom::{self, Vec3};
 use super::neighbors::KnnGraph;
 use super::params::Kernel;
 use super::range::{Bandwidth, Range};
+use super::sides::SideMask;
 use super::simd::{self, Isa, Lanes};
 use rayon::prelude::*;
 
@@ -199,6 +200,35 @@ impl MeanShift {
     /// The local modes of every point of the region.
     pub fn modes(&self, positions: &[Vec3], ranges: &[Range], graph: &KnnGraph) -> Vec<Mode> {
         self.modes_on(Isa::detect(), positions, ranges, graph)
+    }
+
+    /// [`MeanShift::modes`] on a region with thin parts: the candidates of a
+    /// point whose neighbourhood holds both faces are the neighbours on its
+    /// own face ([`SideMask`]).
+    pub fn modes_apart(
+        &self,
+        positions: &[Vec3],
+        ranges: &[Range],
+        graph: &KnnGraph,
+        sides: &SideMask,
+    ) -> Vec<Mode> {
+        let isa = Isa::detect();
+        let table = range_table(ranges);
+        (0..positions.len())
+            .into_par_iter()
+            .map_init(
+                || (Candidates::default(), Vec::new()),
+                |(buf, own), i| {
+                    let nb = if sides.splits(i) {
+                        sides.own_side(i, graph.of(i), own);
+                        &own[..]
+                    } else {
+                        graph.of(i)
+                    };
+                    self.mode_on(isa, positions, ranges, &table, i, nb, buf)
+                },
+            )
+            .collect()
     }
 
     /// [`MeanShift::modes`] with the kernel loops compiled for `isa`, which

@@ -37,6 +37,7 @@ pub mod noise;
 pub mod params;
 pub mod range;
 pub mod sample;
+pub mod sides;
 pub mod simd;
 pub mod surface;
 
@@ -71,6 +72,7 @@ pub use params::{Cap, Clustering, Kernel, Method, Params};
 use range::{Bandwidth, BandwidthSum, Range};
 use rayon::prelude::*;
 use serde::Serialize;
+use sides::SideMask;
 use std::time::Instant;
 pub use surface::{Status, SurfaceTest};
 
@@ -171,6 +173,9 @@ pub struct PassStats {
     pub influence_mean: f64,
     /// RMS of the displacement along the normal.
     pub displacement_rms: f64,
+    /// Points whose neighbourhood holds both faces of a thin part
+    /// ([`sides`]).
+    pub thin_part_points: usize,
     /// Seconds per step: range, mean shift, clustering, filter.
     pub seconds: StepSeconds,
 }
@@ -310,6 +315,14 @@ impl Region {
     /// Step 1 at the current positions: ranges and local spacing.
     pub fn estimate_range(&mut self) {
         (self.ranges, self.spacing) = range::estimate_with_spacing(&self.positions, &self.graph);
+        // Thin parts, from the second pass on ([`sides`]): a point whose
+        // neighbourhood holds both faces is fitted to its own. `passes`
+        // counts the passes this region ran on its positions: 0 at the
+        // input positions (in memory and in the tiled engine's first
+        // sweep), at least 1 wherever they are a pass's output.
+        if self.passes > 0 {
+            sides::refit_ranges(&self.positions, &self.graph, &mut self.ranges);
+        }
         self.range_valid = hop(&self.valid, &self.graph);
     }
 
@@ -394,6 +407,14 @@ impl Region {
             ..Default::default()
         };
         let method = p.method;
+        // Thin parts, from the second pass on: each point's neighbours on
+        // its own face (steps 2-4). On the input the two faces' noise
+        // overlaps and the test splits few neighbourhoods (a thin plate
+        // 4σ thick at σ = 0.5 %: 173 of 100 000), at the test's cost.
+        let sides = (method != Method::Laplacian && pass > 0)
+            .then(|| SideMask::find(&self.positions, &self.ranges, &self.graph))
+            .flatten();
+        stats.thin_part_points = sides.as_ref().map_or(0, SideMask::count);
         if method == Method::Laplacian {
             let t = Instant::now();
             let next = filter::laplacian(&self.positions, &self.graph);
@@ -417,7 +438,10 @@ impl Region {
                 max_steps: p.max_shift_steps,
                 epsilon: p.shift_epsilon,
             };
-            let modes = ms.modes(&self.positions, &self.ranges, &self.graph);
+            let modes = match &sides {
+                None => ms.modes(&self.positions, &self.ranges, &self.graph),
+                Some(m) => ms.modes_apart(&self.positions, &self.ranges, &self.graph, m),
+            };
             // One parallel read of the modes for both figures (integers: the
             // same in any thread count); two serial ones were a tenth of
             // the step at 1 M points.
@@ -443,7 +467,10 @@ impl Region {
                         Clustering::Octree => s.octree_cell,
                     },
                 };
-                let regions = sim.influence_regions(modes, &self.spacing, &self.graph);
+                let mut regions = sim.influence_regions(modes, &self.spacing, &self.graph);
+                if let Some(m) = &sides {
+                    regions.keep_sides(m);
+                }
                 let q_valid = hop(&mode_valid, &self.graph);
                 if last && p.segment_labels {
                     self.labels = Some(Segments::labels(&self.graph, &regions, &self.ids, |i| {
@@ -452,7 +479,13 @@ impl Region {
                 }
                 (regions, q_valid)
             }
-            _ => (InfluenceRegions::all(&self.graph), mode_valid),
+            _ => {
+                let mut all = InfluenceRegions::all(&self.graph);
+                if let Some(m) = &sides {
+                    all.keep_sides(m);
+                }
+                (all, mode_valid)
+            }
         };
         stats.influence_mean = regions.total() as f64 / self.len().max(1) as f64;
         stats.seconds.clustering = t.elapsed().as_secs_f64();

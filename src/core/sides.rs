@@ -1,0 +1,369 @@
+//! Thin parts: the two sides of a sheet in one neighbourhood, told apart.
+//!
+//! Where a part is thinner than a neighbourhood (a plate, a blade, a fin a
+//! few noise σ thick), `N_k(i)` holds points of both faces. Unoriented PCA
+//! normals of the two faces are the same line, so neither the range kernel
+//! nor the clustering separates them, and the filter pulls both faces to
+//! the middle (a thin plate at σ = 0.5 %, thickness 4σ, came out *farther*
+//! from the surface than the noisy input). The side test looks at the
+//! offsets `d_j = <n_i, v_j − v_i>` of the neighbours along the point's
+//! normal: one face gives one noisy cluster of offsets, two faces give two
+//! clusters with an empty band between them. When the offsets split so,
+//! the neighbours on the other face are left out of the point's plane fit
+//! (step 1), of its mean-shift candidates (step 2) and of its influence
+//! region (steps 3 and 4), from the second pass on: on the noisy input the
+//! two faces' offsets overlap into one cluster and the test rarely splits
+//! (a thin plate 4σ thick at σ = 0.5 %: 173 of 100 000 points), while it
+//! costs a read of every neighbourhood.
+//!
+//! The test of point `i` reads only the positions of `N_k(i) ∪ {i}` and a
+//! normal of `i`'s own: it is local to one graph hop, as every other input
+//! of those steps, so the tiled engine computes it exactly where it
+//! computes the steps (no orientation, no traversal of the graph), and it
+//! is the same in any thread count.
+//!
+//! The split is Otsu's: the offsets in [`BINS`] bins, the cut between two
+//! bins that maximises the variance between the two classes, each class at
+//! least a tenth of the points. It is taken only when the classes' means
+//! are [`SEPARATION`] pooled standard deviations apart *and* at most
+//! [`BAND`] of the points lie in the middle third between the means: a
+//! single noisy face (one Gaussian) gives about 2.7 deviations and a fifth
+//! of its points in that band, a curved face (offsets spread evenly) 3.5
+//! and a third, two faces 4σ apart about 4 and a twelfth. Simulated, with
+//! k + 1 = 65 offsets: a single face is split for 0.4 % of its points, an
+//! evenly spread one for 7 %, two faces 4σ apart for 67 % (75 % when one
+//! face has a quarter of the points), 6σ apart for all.
+
+use super::geom::{self, Vec3};
+use super::neighbors::KnnGraph;
+use super::range::Range;
+use rayon::prelude::*;
+
+/// Below this many neighbours the test is not made: with 25 offsets a
+/// single noisy face splits for 4–8 % of its points (simulated), too many
+/// to pay; the default k is 24 only where the noise is well below the
+/// spacing, and then a sheet a few σ thick is thinner than the sampling
+/// can show anyway.
+pub const MIN_NEIGHBOURS: usize = 32;
+/// Bins of the offsets' histogram.
+pub const BINS: usize = 16;
+/// Distance of the two classes' means, in pooled standard deviations.
+pub const SEPARATION: f64 = 3.3;
+/// Largest fraction of the points in the middle third between the means.
+pub const BAND: f64 = 0.10;
+
+/// Where a neighbourhood splits: offsets in bins below `bin` are one
+/// class, the rest the other.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cut {
+    lo: f64,
+    scale: f64,
+    bin: usize,
+    centre_below: bool,
+}
+
+impl Cut {
+    #[inline(always)]
+    fn bin_of(lo: f64, scale: f64, d: f64) -> usize {
+        // `scale` maps the range onto [0, BINS]; the largest offset lands
+        // on BINS itself and belongs to the last bin.
+        (((d - lo) * scale) as usize).min(BINS - 1)
+    }
+
+    /// Whether a neighbour at offset `d` is on the centre's side.
+    #[inline(always)]
+    pub fn keeps(&self, d: f64) -> bool {
+        (Cut::bin_of(self.lo, self.scale, d) < self.bin) == self.centre_below
+    }
+}
+
+/// The offset of `q` from `v` along `n`.
+#[inline(always)]
+fn offset(n: Vec3, v: Vec3, q: Vec3) -> f64 {
+    geom::dot(n, geom::sub(q, v))
+}
+
+/// The side test of point `centre` with neighbours `nb` along `normal`:
+/// `Some` when the neighbourhood holds two faces. `offsets` is left with
+/// the neighbours' offsets, in the order of `nb` (one read of their
+/// positions: those are the cache misses).
+pub fn cut(
+    positions: &[Vec3],
+    centre: usize,
+    nb: &[u32],
+    normal: Vec3,
+    offsets: &mut Vec<f64>,
+) -> Option<Cut> {
+    if nb.len() < MIN_NEIGHBOURS {
+        return None;
+    }
+    let v = positions[centre];
+    offsets.clear();
+    offsets.extend(nb.iter().map(|&j| offset(normal, v, positions[j as usize])));
+    // The centre's own offset is 0.
+    let (mut lo, mut hi) = (0.0f64, 0.0f64);
+    for &d in offsets.iter() {
+        lo = lo.min(d);
+        hi = hi.max(d);
+    }
+    if !(hi > lo) || !(hi - lo).is_finite() {
+        return None;
+    }
+    let scale = BINS as f64 / (hi - lo);
+    let mut count = [0usize; BINS];
+    let mut sum = [0.0f64; BINS];
+    let mut sum2 = [0.0f64; BINS];
+    let mut add = |d: f64| {
+        let b = Cut::bin_of(lo, scale, d);
+        count[b] += 1;
+        sum[b] += d;
+        sum2[b] += d * d;
+    };
+    add(0.0);
+    for &d in offsets.iter() {
+        add(d);
+    }
+    let n = nb.len() + 1;
+    let smallest = (n / 10).max(4);
+    // Otsu: the cut with the largest n_l n_r (m_r - m_l)², in bin order
+    // (the first of equals), and the classes' sums of squares about their
+    // means there.
+    let (total, total2) = (sum.iter().sum::<f64>(), sum2.iter().sum::<f64>());
+    let (mut nl, mut sl, mut s2l) = (0usize, 0.0f64, 0.0f64);
+    let mut best: Option<(f64, usize, f64, f64, f64, f64)> = None;
+    for b in 1..BINS {
+        nl += count[b - 1];
+        sl += sum[b - 1];
+        s2l += sum2[b - 1];
+        let nr = n - nl;
+        if nl < smallest || nr < smallest {
+            continue;
+        }
+        let ml = sl / nl as f64;
+        let mr = (total - sl) / nr as f64;
+        let between = (nl * nr) as f64 * (mr - ml) * (mr - ml);
+        if best.is_none_or(|(bb, ..)| between > bb) {
+            let ssl = (s2l - nl as f64 * ml * ml).max(0.0);
+            let ssr = ((total2 - s2l) - nr as f64 * mr * mr).max(0.0);
+            best = Some((between, b, ml, mr, ssl / nl as f64, ssr / nr as f64));
+        }
+    }
+    let (_, bin, ml, mr, var_l, var_r) = best?;
+    let nl = count[..bin].iter().sum::<usize>();
+    let pooled = (var_l * nl as f64 + var_r * (n - nl) as f64) / (n - 2) as f64;
+    let sep = mr - ml;
+    if sep * sep < SEPARATION * SEPARATION * pooled {
+        return None;
+    }
+    let (band_lo, band_hi) = (ml + sep / 3.0, mr - sep / 3.0);
+    let in_band = |d: f64| d > band_lo && d < band_hi;
+    let band = usize::from(in_band(0.0)) + offsets.iter().filter(|&&d| in_band(d)).count();
+    if band as f64 > BAND * n as f64 {
+        return None;
+    }
+    Some(Cut {
+        lo,
+        scale,
+        bin,
+        centre_below: Cut::bin_of(lo, scale, 0.0) < bin,
+    })
+}
+
+/// Scratch space of the side test, one per thread.
+#[derive(Default)]
+pub struct Scratch {
+    offsets: Vec<f64>,
+    kept: Vec<u32>,
+}
+
+/// The neighbours of `centre` on its own side, when the side test splits
+/// its neighbourhood along `normal`; `None` when it does not.
+pub fn own_side<'s>(
+    positions: &[Vec3],
+    centre: usize,
+    nb: &[u32],
+    normal: Vec3,
+    scratch: &'s mut Scratch,
+) -> Option<&'s [u32]> {
+    let c = cut(positions, centre, nb, normal, &mut scratch.offsets)?;
+    scratch.kept.clear();
+    scratch.kept.extend(
+        nb.iter()
+            .zip(&scratch.offsets)
+            .filter(|(_, &d)| c.keeps(d))
+            .map(|(&j, _)| j),
+    );
+    Some(&scratch.kept)
+}
+
+/// Step 1 on a thin part: the range of every point whose neighbourhood
+/// splits along its normal, refitted to its own side (the plane of two
+/// faces has the right normal but the faces' distance in its surface
+/// variation).
+pub fn refit_ranges(positions: &[Vec3], graph: &KnnGraph, ranges: &mut [Range]) {
+    if graph.k < MIN_NEIGHBOURS {
+        return;
+    }
+    ranges
+        .par_iter_mut()
+        .enumerate()
+        .for_each_init(Scratch::default, |scratch, (i, r)| {
+            if let Some(kept) = own_side(positions, i, graph.of(i), r.n, scratch) {
+                *r = super::range::pca(positions, i, kept).0;
+            }
+        });
+}
+
+/// Which slots of `N_k(i)` are on `i`'s side, for every point whose
+/// neighbourhood splits along its range normal.
+pub struct SideMask {
+    k: usize,
+    keep: Vec<bool>,
+    split: Vec<bool>,
+}
+
+impl SideMask {
+    /// The mask of a region at its current positions and ranges; `None`
+    /// when no neighbourhood splits (no thin part: the common case, at the
+    /// cost of one read of the offsets).
+    pub fn find(positions: &[Vec3], ranges: &[Range], graph: &KnnGraph) -> Option<SideMask> {
+        if graph.k < MIN_NEIGHBOURS {
+            return None;
+        }
+        let cuts: Vec<Option<Cut>> = (0..positions.len())
+            .into_par_iter()
+            .map_init(Vec::new, |offsets, i| {
+                cut(positions, i, graph.of(i), ranges[i].n, offsets)
+            })
+            .collect();
+        if cuts.par_iter().all(|c| c.is_none()) {
+            return None;
+        }
+        let k = graph.k;
+        let mut keep = vec![true; graph.neighbors.len()];
+        keep.par_chunks_mut(k)
+            .zip(&cuts)
+            .enumerate()
+            .for_each(|(i, (row, c))| {
+                if let Some(c) = c {
+                    let (v, n) = (positions[i], ranges[i].n);
+                    for (flag, &j) in row.iter_mut().zip(graph.of(i)) {
+                        *flag = c.keeps(offset(n, v, positions[j as usize]));
+                    }
+                }
+            });
+        Some(SideMask {
+            k,
+            keep,
+            split: cuts.iter().map(Option::is_some).collect(),
+        })
+    }
+
+    /// Whether `i`'s neighbourhood splits.
+    #[inline]
+    pub fn splits(&self, i: usize) -> bool {
+        self.split[i]
+    }
+
+    /// Flags of the slots of `N_k(i)` on `i`'s side.
+    #[inline]
+    pub fn of(&self, i: usize) -> &[bool] {
+        &self.keep[i * self.k..(i + 1) * self.k]
+    }
+
+    /// The neighbours of `i` on its side into `out`.
+    pub fn own_side(&self, i: usize, nb: &[u32], out: &mut Vec<u32>) {
+        out.clear();
+        out.extend(
+            nb.iter()
+                .zip(self.of(i))
+                .filter(|(_, &k)| k)
+                .map(|(&j, _)| j),
+        );
+    }
+
+    /// Number of points whose neighbourhood splits.
+    pub fn count(&self) -> usize {
+        self.split.par_iter().filter(|&&s| s).count()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::test_rng;
+
+    /// A noisy sheet at z = 0, and (with `gap`) a second one at z = gap.
+    fn sheets(n: usize, noise: f64, gap: Option<f64>, seed: u64) -> Vec<Vec3> {
+        let mut u = test_rng::unit(seed);
+        let mut normal = move || {
+            // Box–Muller.
+            let (a, b) = (u().max(1e-300), u());
+            (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+        };
+        (0..n)
+            .map(|i| {
+                let z = match gap {
+                    Some(g) if i % 2 == 1 => g,
+                    _ => 0.0,
+                };
+                let (x, y) = ((i % 97) as f64 / 97.0, ((i * 31) % 101) as f64 / 101.0);
+                [
+                    x + 0.001 * normal(),
+                    y + 0.001 * normal(),
+                    z + noise * normal(),
+                ]
+            })
+            .collect()
+    }
+
+    fn split_fraction(pts: &[Vec3], k: usize) -> f64 {
+        let ids: Vec<u64> = (0..pts.len() as u64).collect();
+        let g = KnnGraph::build(pts, &ids, k);
+        let mut offsets = Vec::new();
+        let split = (0..pts.len())
+            .filter(|&i| cut(pts, i, g.of(i), [0.0, 0.0, 1.0], &mut offsets).is_some())
+            .count();
+        split as f64 / pts.len() as f64
+    }
+
+    #[test]
+    fn one_face_rarely_splits_two_faces_do() {
+        // Spacing about 0.01; noise 0.004; the second face 6σ above.
+        let one = split_fraction(&sheets(8000, 0.004, None, 3), 64);
+        let two = split_fraction(&sheets(8000, 0.004, Some(0.024), 3), 64);
+        assert!(one < 0.02, "one face split for {one}");
+        assert!(two > 0.9, "two faces split for {two}");
+    }
+
+    #[test]
+    fn the_centre_keeps_its_own_face() {
+        let pts = sheets(8000, 0.004, Some(0.024), 5);
+        let ids: Vec<u64> = (0..pts.len() as u64).collect();
+        let g = KnnGraph::build(&pts, &ids, 64);
+        let mut scratch = Scratch::default();
+        let mut checked = 0;
+        for i in 0..pts.len() {
+            if let Some(kept) = own_side(&pts, i, g.of(i), [0.0, 0.0, 1.0], &mut scratch) {
+                checked += 1;
+                let face = |p: Vec3| p[2] > 0.012;
+                let wrong = kept
+                    .iter()
+                    .filter(|&&j| face(pts[j as usize]) != face(pts[i]))
+                    .count();
+                assert!(
+                    wrong * 20 <= kept.len(),
+                    "point {i}: {wrong} of {} kept on the other face",
+                    kept.len()
+                );
+            }
+        }
+        assert!(checked > 7000);
+    }
+
+    #[test]
+    fn small_neighbourhoods_are_not_tested() {
+        let pts = sheets(2000, 0.004, Some(0.024), 7);
+        assert_eq!(split_fraction(&pts, MIN_NEIGHBOURS - 1), 0.0);
+    }
+}
