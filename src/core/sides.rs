@@ -342,22 +342,26 @@ mod tests {
         let ids: Vec<u64> = (0..pts.len() as u64).collect();
         let g = KnnGraph::build(&pts, &ids, 64);
         let mut scratch = Scratch::default();
-        let mut checked = 0;
+        let (mut checked, mut kept_total, mut wrong_total) = (0, 0, 0);
+        // The face a point was drawn on (`sheets`: odd indices above).
+        let face = |i: usize| i % 2 == 1;
         for i in 0..pts.len() {
             if let Some(kept) = own_side(&pts, i, g.of(i), [0.0, 0.0, 1.0], &mut scratch) {
                 checked += 1;
-                let face = |p: Vec3| p[2] > 0.012;
                 let wrong = kept
                     .iter()
-                    .filter(|&&j| face(pts[j as usize]) != face(pts[i]))
+                    .filter(|&&j| face(j as usize) != face(i))
                     .count();
-                assert!(
-                    wrong * 20 <= kept.len(),
-                    "point {i}: {wrong} of {} kept on the other face",
-                    kept.len()
-                );
+                // A point whose noise takes it past the middle (3σ: one in
+                // 700) is sorted with the other face, as it should be.
+                kept_total += kept.len();
+                wrong_total += wrong;
             }
         }
+        assert!(
+            wrong_total * 100 <= kept_total,
+            "{wrong_total} of {kept_total} kept on the other face"
+        );
         assert!(checked > 7000);
     }
 
