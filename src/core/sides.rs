@@ -106,7 +106,7 @@ pub fn cut(
         lo = lo.min(d);
         hi = hi.max(d);
     }
-    if !(hi > lo) || !(hi - lo).is_finite() {
+    if hi <= lo || !(hi - lo).is_finite() {
         return None;
     }
     let scale = BINS as f64 / (hi - lo);
