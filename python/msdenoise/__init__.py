@@ -224,7 +224,7 @@ def denoise_file(src, dst, **params):
 
 
 @_documented(_FILE_PARAMETERS)
-def denoise_catalog(paths, out_dir, client=None, suffix="", keep_going=False, **params):
+def denoise_catalog(paths, out_dir, client=None, suffix="", keep_going=False, resume=False, **params):
     """Denoises many files as one scan (a catalog of tiles), as ``msdenoise
     denoise PATHS... --out-dir OUT_DIR``: every point's neighbourhood
     reaches across file borders, one output per input in ``out_dir`` (its
@@ -248,26 +248,30 @@ def denoise_catalog(paths, out_dir, client=None, suffix="", keep_going=False, **
         denoised together) or whose output cannot be written, and finish
         the rest; with a client, a failed task is listed and the others
         finish.
+    resume : bool, default False
+        Skip the inputs whose output is complete (``--resume``: a record
+        beside each output says from which input and parameters it came):
+        run again after a failure, only what failed is computed, with the
+        same bytes.
 
-    Returns ``{"files": [report, ...], "failed": [{"input", "error"}, ...]}``
-    (the CLI's ``--report``); with ``keep_going`` check ``"failed"``: the
-    files listed there can be run again alone (``denoise_catalog`` on the
-    same paths gives the same bytes for them).
+    Returns ``{"files": [report, ...], "failed": [{"input", "error"}, ...],
+    "skipped": [output, ...]}`` (the CLI's ``--report``); with ``keep_going``
+    check ``"failed"``: run again with ``resume=True`` to compute only those.
     """
     if isinstance(paths, (str, bytes, os.PathLike)):
         paths = [paths]
     paths = [os.fspath(p) for p in paths]
     out_dir = os.fspath(out_dir)
     if client is None:
-        return json.loads(_native.denoise_catalog(paths, out_dir, suffix, keep_going, params))
+        return json.loads(_native.denoise_catalog(paths, out_dir, suffix, keep_going, resume, params))
     plan = _native.plan_catalog(paths, out_dir, suffix, params)
     inputs = [f["path"] for f in json.loads(plan)["files"]]
     futures = [
-        client.submit(_catalog_part, paths, out_dir, plan, i, suffix, keep_going, params,
+        client.submit(_catalog_part, paths, out_dir, plan, i, suffix, keep_going, resume, params,
                       key=f"msdenoise-{os.path.basename(p)}-{uuid.uuid4().hex[:8]}", pure=False)
         for i, p in enumerate(inputs)
     ]
-    files, failed = [], []
+    files, failed, skipped = [], [], []
     for path, future in zip(inputs, futures):
         try:
             part = future.result()
@@ -278,10 +282,13 @@ def denoise_catalog(paths, out_dir, client=None, suffix="", keep_going=False, **
             continue
         files.extend(part["files"])
         failed.extend(part["failed"])
-    return {"files": files, "failed": failed}
+        skipped.extend(part["skipped"])
+    return {"files": files, "failed": failed, "skipped": skipped}
 
 
-def _catalog_part(paths, out_dir, plan, index, suffix, keep_going, params):
+def _catalog_part(paths, out_dir, plan, index, suffix, keep_going, resume, params):
     """One Dask task of :func:`denoise_catalog`: file ``index`` of the
-    catalog, with the plan made by the caller."""
-    return json.loads(_native.catalog_part(paths, out_dir, plan, [index], suffix, keep_going, params))
+    catalog, with the plan made by the caller (left alone when ``resume``
+    finds its output complete)."""
+    return json.loads(_native.catalog_part(paths, out_dir, plan, [index], suffix, keep_going, resume,
+                                           params))

@@ -416,25 +416,28 @@ fn catalog_jobs(
 
 /// A catalog run's `{"files": reports, "failed": failures}` as JSON, the
 /// CLI's `--report`.
-fn catalog_report(catalog: &job::catalog::Catalog) -> PyResult<String> {
+fn catalog_report(catalog: &job::catalog::Catalog, skipped: &[PathBuf]) -> PyResult<String> {
     serde_json::to_string(&serde_json::json!({
         "files": catalog.reports,
         "failed": catalog.failed,
+        "skipped": skipped,
     }))
     .map_err(to_runtime)
 }
 
 /// Denoises the catalog `paths` as one scan into `out_dir`
-/// (`job::run_catalog`), as the CLI's `--out-dir` does; returns the report
-/// as JSON.
+/// (`job::catalog::run`), as the CLI's `--out-dir` does (`resume`:
+/// `--resume`); returns the report as JSON.
 #[pyfunction]
-#[pyo3(signature = (paths, out_dir, suffix=String::new(), keep_going=false, params=None))]
+#[pyo3(signature = (paths, out_dir, suffix=String::new(), keep_going=false, resume=false, params=None))]
+#[allow(clippy::too_many_arguments)]
 fn denoise_catalog(
     py: Python<'_>,
     paths: Vec<PathBuf>,
     out_dir: PathBuf,
     suffix: String,
     keep_going: bool,
+    resume: bool,
     params: Option<Bound<'_, PyDict>>,
 ) -> PyResult<String> {
     let (threads, jobs) = catalog_jobs(
@@ -445,8 +448,13 @@ fn denoise_catalog(
         &suffix,
         params.as_ref(),
     )?;
-    let catalog = run(py, threads, || job::run_catalog(&jobs, keep_going, &Silent))?;
-    catalog_report(&catalog)
+    let options = job::catalog::CatalogOptions {
+        resume,
+        keep_going,
+        ..Default::default()
+    };
+    let done = run(py, threads, || job::catalog::run(&jobs, &options, &Silent))?;
+    catalog_report(&done.catalog, &done.skipped)
 }
 
 /// The plan of the catalog `paths` (`job::catalog::plan_catalog`: its
@@ -477,7 +485,7 @@ fn plan_catalog(
 /// plan (`job::run_catalog_part`): the bytes the whole catalog's run writes
 /// for them. Returns the report as JSON.
 #[pyfunction]
-#[pyo3(signature = (paths, out_dir, plan, files, suffix=String::new(), keep_going=false, params=None))]
+#[pyo3(signature = (paths, out_dir, plan, files, suffix=String::new(), keep_going=false, resume=false, params=None))]
 #[allow(clippy::too_many_arguments)]
 fn catalog_part(
     py: Python<'_>,
@@ -487,6 +495,7 @@ fn catalog_part(
     files: Vec<usize>,
     suffix: String,
     keep_going: bool,
+    resume: bool,
     params: Option<Bound<'_, PyDict>>,
 ) -> PyResult<String> {
     let plan: job::catalog::CatalogPlan =
@@ -499,10 +508,15 @@ fn catalog_part(
         &suffix,
         params.as_ref(),
     )?;
+    // With `resume`, the files whose output is complete are left alone.
+    let (skipped, files): (Vec<usize>, Vec<usize>) = files
+        .into_iter()
+        .partition(|&i| resume && jobs.get(i).is_some_and(job::catalog::resume::is_complete));
     let catalog = run(py, threads, || {
         job::run_catalog_part(&jobs, &plan, &files, keep_going, &Silent)
     })?;
-    catalog_report(&catalog)
+    let skipped: Vec<PathBuf> = skipped.iter().map(|&i| jobs[i].output.clone()).collect();
+    catalog_report(&catalog, &skipped)
 }
 
 #[pymodule]

@@ -98,3 +98,27 @@ def test_catalog_on_a_dask_cluster_equals_the_clis_catalog(tmp_path, cli):
     assert [f["input"] for f in partial["failed"]] == [str(paths[1])]
     for p in (paths[0], paths[2]):
         assert (tmp_path / "bad" / p.name).read_bytes() == (tmp_path / "cli" / p.name).read_bytes(), p.name
+    # The failed file retried with resume: only it is computed, the same bytes.
+    (tmp_path / "bad" / paths[1].name).rmdir()
+    before = [(tmp_path / "bad" / p.name).stat().st_mtime_ns for p in (paths[0], paths[2])]
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        retried = msdenoise.denoise_catalog(paths, tmp_path / "bad", client=client, write_normal=True,
+                                            resume=True)
+    assert [r["input"] for r in retried["files"]] == [str(paths[1])]
+    assert sorted(retried["skipped"]) == sorted(str(tmp_path / "bad" / p.name) for p in (paths[0], paths[2]))
+    assert [(tmp_path / "bad" / p.name).stat().st_mtime_ns for p in (paths[0], paths[2])] == before
+    for p in paths:
+        assert (tmp_path / "bad" / p.name).read_bytes() == (tmp_path / "cli" / p.name).read_bytes(), p.name
+
+
+def test_catalog_resumed_in_process_recomputes_only_what_is_missing(tmp_path, cli):
+    paths = cube_files(tmp_path)
+    cli("denoise", *paths, "--out-dir", tmp_path / "cli", "-q")
+    msdenoise.denoise_catalog(paths, tmp_path / "py")
+    (tmp_path / "py" / paths[2].name).unlink()
+    report = msdenoise.denoise_catalog(paths, tmp_path / "py", resume=True)
+    assert [r["input"] for r in report["files"]] == [str(paths[2])]
+    assert len(report["skipped"]) == 2
+    for p in paths:
+        assert (tmp_path / "py" / p.name).read_bytes() == (tmp_path / "cli" / p.name).read_bytes(), p.name
