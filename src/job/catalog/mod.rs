@@ -226,6 +226,8 @@ pub fn run_catalog_part(
             sample: plan.sample.clone(),
             bandwidths: Some(plan.bandwidths.clone()),
             trusted,
+            // The own files' ranges, known once the pieces are numbered
+            // (`Run::engine`).
             needed: Needed::Ranges(Vec::new()),
         };
         let run = Run {

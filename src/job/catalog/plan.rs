@@ -352,3 +352,50 @@ impl CatalogPlan {
         out
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan_of(points: &[u64]) -> CatalogPlan {
+        CatalogPlan {
+            format: FORMAT.into(),
+            parameters: String::new(),
+            files: points
+                .iter()
+                .map(|&p| PlannedFile {
+                    path: PathBuf::new(),
+                    points: p,
+                    size: 0,
+                    min: None,
+                    max: None,
+                })
+                .collect(),
+            origin: [0.0; 3],
+            taking_part: points.iter().sum(),
+            noise: None,
+            classified: false,
+            sample: None,
+            bandwidths: Vec::new(),
+            margin: 0.0,
+            seconds: 0.0,
+        }
+    }
+
+    #[test]
+    fn shards_are_consecutive_files_covering_each_once_balanced_by_points() {
+        let plan = plan_of(&[100, 100, 100, 100, 100, 100, 100, 100, 100]);
+        let shards: Vec<Vec<usize>> = (0..3).map(|i| plan.shard(i, 3)).collect();
+        assert_eq!(shards, [vec![0, 1, 2], vec![3, 4, 5], vec![6, 7, 8]]);
+        // Uneven files: every file in exactly one shard, in order.
+        let plan = plan_of(&[900, 10, 10, 10, 500, 500, 70]);
+        for n in 1..=9 {
+            let all: Vec<usize> = (0..n).flat_map(|i| plan.shard(i, n)).collect();
+            assert_eq!(all, (0..7).collect::<Vec<_>>(), "{n} shards");
+        }
+        // Two shards of 930 and 1 070 points (a file goes where its middle
+        // point falls).
+        assert_eq!(plan.shard(0, 2), vec![0, 1, 2, 3]);
+        assert_eq!(plan.shard(1, 2), vec![4, 5, 6]);
+    }
+}
