@@ -264,6 +264,11 @@ def denoise_catalog(paths, out_dir, client=None, suffix="", keep_going=False, re
     out_dir = os.fspath(out_dir)
     if client is None:
         return json.loads(_native.denoise_catalog(paths, out_dir, suffix, keep_going, resume, params))
+    if params.get("write_segment"):
+        # The library refuses segment labels in a part (they are components
+        # of the whole catalog): say so once, not in every task.
+        raise ValueError("write_segment: segment labels are components of the whole catalog; "
+                         "a Dask task (one file with its halo) cannot number them: run without client=")
     plan = _native.plan_catalog(paths, out_dir, suffix, params)
     inputs = [f["path"] for f in json.loads(plan)["files"]]
     futures = [

@@ -91,6 +91,8 @@ def test_catalog_on_a_dask_cluster_equals_the_clis_catalog(tmp_path, cli):
             msdenoise.denoise_catalog(paths, tmp_path / "bad", client=client, write_normal=True)
         partial = msdenoise.denoise_catalog(paths, tmp_path / "bad", client=client, write_normal=True,
                                             keep_going=True)
+        with pytest.raises(ValueError, match="segment"):
+            msdenoise.denoise_catalog(paths, tmp_path / "seg", client=client, write_segment=True)
     assert [r["input"] for r in report["files"]] == [str(p) for p in paths]
     assert report["failed"] == []
     for p in paths:
