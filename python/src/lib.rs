@@ -482,7 +482,8 @@ fn plan_catalog(
 }
 
 /// Denoises the files `files` (indices) of the catalog `paths` with its
-/// plan (`job::run_catalog_part`): the bytes the whole catalog's run writes
+/// plan (`job::catalog::run` with the plan and those files, skipping the
+/// complete ones with `resume`): the bytes the whole catalog's run writes
 /// for them. Returns the report as JSON.
 #[pyfunction]
 #[pyo3(signature = (paths, out_dir, plan, files, suffix=String::new(), keep_going=false, resume=false, params=None))]
@@ -508,15 +509,15 @@ fn catalog_part(
         &suffix,
         params.as_ref(),
     )?;
-    // With `resume`, the files whose output is complete are left alone.
-    let (skipped, files): (Vec<usize>, Vec<usize>) = files
-        .into_iter()
-        .partition(|&i| resume && jobs.get(i).is_some_and(job::catalog::resume::is_complete));
-    let catalog = run(py, threads, || {
-        job::run_catalog_part(&jobs, &plan, &files, keep_going, &Silent)
-    })?;
-    let skipped: Vec<PathBuf> = skipped.iter().map(|&i| jobs[i].output.clone()).collect();
-    catalog_report(&catalog, &skipped)
+    let options = job::catalog::CatalogOptions {
+        plan: Some(plan),
+        files: Some(files),
+        resume,
+        keep_going,
+        ..Default::default()
+    };
+    let done = run(py, threads, || job::catalog::run(&jobs, &options, &Silent))?;
+    catalog_report(&done.catalog, &done.skipped)
 }
 
 #[pymodule]

@@ -79,6 +79,7 @@ fn catalog(args: &DenoiseArgs, jobs: &[msdenoise::job::Job]) -> Result<()> {
             Some(p) => Some(msdenoise::job::catalog::CatalogPlan::read(p)?),
             None => None,
         },
+        files: None,
         resume: args.resume,
         keep_going: args.keep_going,
     };

@@ -45,6 +45,32 @@ impl<'a> Crop<'a> {
         self.keep[(i / 64) as usize] >> (i % 64) & 1 == 1
     }
 
+    /// The kept items of the inner chunk starting at `start`, handed to `f`
+    /// numbered from `*at` (then advanced); `kept` is the scratch buffer.
+    fn pass_on<T: Copy>(
+        &self,
+        start: u64,
+        items: &[T],
+        kept: &mut Vec<T>,
+        at: &mut u64,
+        f: &mut dyn FnMut(u64, &[T]) -> Result<()>,
+    ) -> Result<()> {
+        kept.clear();
+        kept.extend(
+            items
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| self.keeps(start + *j as u64))
+                .map(|(_, v)| *v),
+        );
+        if kept.is_empty() {
+            return Ok(());
+        }
+        f(*at, kept)?;
+        *at += kept.len() as u64;
+        Ok(())
+    }
+
     /// `f(start, classes)` for the kept points' classes, from the inner
     /// file's chunks `chunks` (which calls its argument for each).
     pub fn classes(
@@ -54,20 +80,7 @@ impl<'a> Crop<'a> {
     ) -> Result<bool> {
         let mut at = 0u64;
         let mut kept = Vec::new();
-        chunks(&mut |start, cs| {
-            kept.clear();
-            kept.extend(
-                cs.iter()
-                    .enumerate()
-                    .filter(|(j, _)| self.keeps(start + *j as u64))
-                    .map(|(_, c)| *c),
-            );
-            if !kept.is_empty() {
-                f(at, &kept)?;
-                at += kept.len() as u64;
-            }
-            Ok(())
-        })
+        chunks(&mut |start, cs| self.pass_on(start, cs, &mut kept, &mut at, f))
     }
 }
 
@@ -79,20 +92,7 @@ impl PointSource for Crop<'_> {
     fn for_each_chunk(&self, f: &mut dyn FnMut(u64, &[Vec3]) -> Result<()>) -> Result<()> {
         let mut at = 0u64;
         let mut kept = Vec::new();
-        self.inner.for_each_chunk(&mut |start, chunk| {
-            kept.clear();
-            kept.extend(
-                chunk
-                    .iter()
-                    .enumerate()
-                    .filter(|(j, _)| self.keeps(start + *j as u64))
-                    .map(|(_, p)| *p),
-            );
-            if !kept.is_empty() {
-                f(at, &kept)?;
-                at += kept.len() as u64;
-            }
-            Ok(())
-        })
+        self.inner
+            .for_each_chunk(&mut |start, chunk| self.pass_on(start, chunk, &mut kept, &mut at, f))
     }
 }

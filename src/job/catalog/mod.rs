@@ -195,6 +195,8 @@ pub fn run_catalog_part(
     let options = first.options();
     let own = |i: usize| files.contains(&i);
     let mut margin = plan.margin;
+    // Files stay open across attempts: a LAZ neighbour is decoded once.
+    let mut opened: Vec<Option<FileSource>> = all_jobs.iter().map(|_| None).collect();
     for attempt in 1..=MARGIN_ATTEMPTS {
         let trusted: Vec<Aabb> = files
             .iter()
@@ -202,19 +204,25 @@ pub fn run_catalog_part(
             .map(|b| expand(&b, margin))
             .collect();
         // Own files whole; of the others, the files the trusted boxes reach.
-        let mut opened: Vec<(usize, FileSource)> = Vec::new();
-        for (i, j) in all_jobs.iter().enumerate() {
-            let reached = plan.files[i]
-                .bounds()
-                .is_some_and(|b| trusted.iter().any(|t| overlaps(&b, t)));
-            if own(i) || reached {
-                opened.push((i, FileSource::open(&j.input, options.spill_dir.as_deref())?));
+        let used: Vec<usize> = (0..all_jobs.len())
+            .filter(|&i| {
+                own(i)
+                    || plan.files[i]
+                        .bounds()
+                        .is_some_and(|b| trusted.iter().any(|t| overlaps(&b, t)))
+            })
+            .collect();
+        for &i in &used {
+            if opened[i].is_none() {
+                let source = FileSource::open(&all_jobs[i].input, options.spill_dir.as_deref())?;
+                opened[i] = Some(source);
             }
         }
-        let mut pieces = Vec::with_capacity(opened.len());
-        for (i, f) in &opened {
-            let mut p = Piece::whole(*i, f);
-            if !own(*i) {
+        let mut pieces = Vec::with_capacity(used.len());
+        for &i in &used {
+            let f = opened[i].as_ref().expect("opened above");
+            let mut p = Piece::whole(i, f);
+            if !own(i) {
                 p.crop = Some(Crop::new(f.points(), &trusted)?);
             }
             pieces.push(p);
@@ -258,6 +266,9 @@ pub fn run_catalog_part(
 pub struct CatalogOptions {
     /// Shard `index` (from 0) of `count`: its share of the files.
     pub shard: Option<(usize, usize)>,
+    /// These files only (indices into the jobs; a Dask task's one file);
+    /// `None`: every file (or the shard's).
+    pub files: Option<Vec<usize>>,
     /// The plan to use; `None`: made here when a part needs one.
     pub plan: Option<CatalogPlan>,
     /// Skip the inputs whose output is complete ([`resume::is_complete`]).
@@ -284,7 +295,16 @@ pub fn run(
     progress: &dyn Progress,
 ) -> Result<CatalogRun> {
     let mut plan = options.plan.clone();
-    let mut files: Vec<usize> = (0..all_jobs.len()).collect();
+    let mut files: Vec<usize> = match &options.files {
+        Some(f) => f.clone(),
+        None => (0..all_jobs.len()).collect(),
+    };
+    if let Some(&i) = files.iter().find(|&&i| i >= all_jobs.len()) {
+        return Err(Error::InvalidParameter {
+            name: "files",
+            what: format!("file {i} of a catalog of {}", all_jobs.len()),
+        });
+    }
     if let Some((index, count)) = options.shard {
         if count == 0 || index >= count {
             return Err(Error::InvalidParameter {
