@@ -181,6 +181,132 @@ fn a_small_halo_is_detected_not_trusted() {
     assert!(exact > interior.len() / 4, "{exact} of {}", interior.len());
 }
 
+/// The points of `region` in breadth-first order from its interior (the
+/// interior first, as it is) and the hop ends of that order.
+fn by_hops(region: &Region) -> (Vec<usize>, Vec<usize>) {
+    let g = region.graph();
+    let mut seen = vec![false; region.len()];
+    let mut order: Vec<usize> = (0..region.n_interior).collect();
+    for &i in &order {
+        seen[i] = true;
+    }
+    let mut ends = vec![order.len()];
+    let mut start = 0;
+    while start < order.len() {
+        let ring_end = order.len();
+        for at in start..ring_end {
+            for &j in g.of(order[at]) {
+                if !std::mem::replace(&mut seen[j as usize], true) {
+                    order.push(j as usize);
+                }
+            }
+        }
+        start = ring_end;
+        ends.push(order.len());
+    }
+    (order, ends)
+}
+
+#[test]
+fn steps_computed_only_as_far_out_as_they_are_read_give_the_same_interior() {
+    // An interior cap of a sphere, its whole cloud loaded, three passes run
+    // the way the tiled engine runs them: each pass a fresh region on the
+    // input graph, every point's position and range given (exact), and hop
+    // ends, so each step runs only as far from the interior as a kept
+    // result reads it. Against one region computing everything everywhere.
+    let case = common::sphere(10_000, 0.01, 9);
+    let k = 32;
+    let settings = Settings::explicit(Params::default(), k, 3, 0.01);
+    let cap: Vec<usize> = (0..case.noisy.len())
+        .filter(|&i| case.noisy[i][2] > 0.8)
+        .collect();
+    let rest = (0..case.noisy.len()).filter(|&i| case.noisy[i][2] <= 0.8);
+    let first: Vec<usize> = cap.iter().copied().chain(rest).collect();
+    let n_int = cap.len();
+    let mut everywhere = Region::new(
+        first.iter().map(|&i| case.noisy[i]).collect(),
+        first.iter().map(|&i| i as u64).collect(),
+        n_int,
+        None,
+        k,
+    );
+    let (order, ends) = by_hops(&everywhere);
+    assert!(ends.len() > 6, "the cloud reaches beyond the rings read");
+    let ids: Vec<u64> = order.iter().map(|&e| first[e] as u64).collect();
+    let graph = Region::new(
+        order.iter().map(|&e| everywhere.positions[e]).collect(),
+        ids.clone(),
+        n_int,
+        None,
+        k,
+    )
+    .graph()
+    .clone();
+    let pass_region = |everywhere: &Region, ends: Vec<usize>| {
+        let mut r = Region::with_graph(
+            order.iter().map(|&e| everywhere.positions[e]).collect(),
+            ids.clone(),
+            n_int,
+            None,
+            graph.clone(),
+        );
+        r.set_ranges(order.iter().map(|&e| everywhere.ranges()[e]).collect());
+        r.set_hop_ends(ends);
+        r
+    };
+    let mut terms = None;
+    for pass in 0..settings.iterations {
+        everywhere.estimate_range();
+        let whole = everywhere.bandwidth_terms();
+        if let Some((limited, short)) = terms.take() {
+            assert_eq!(limited, whole, "pass {pass}");
+            assert!(short < whole.count(), "pass {pass}");
+        }
+        let bw = settings.bandwidth(whole.bandwidth(k));
+        let mut limited = pass_region(&everywhere, ends.clone());
+        // Hop ends that say nothing beyond the interior is read: the
+        // shortfall is flagged, not computed from placeholders.
+        let mut short = pass_region(&everywhere, vec![n_int; 8]);
+        limited.filter_pass(&settings, bw, pass);
+        short.filter_pass(&settings, bw, pass);
+        everywhere.filter_pass(&settings, bw, pass);
+        assert!(
+            limited.complete()[..n_int].iter().all(|&c| c),
+            "pass {pass}"
+        );
+        assert!(short.complete()[..n_int].iter().any(|&c| !c), "pass {pass}");
+        for local in 0..n_int {
+            assert_eq!(
+                limited.positions[local].map(f64::to_bits),
+                everywhere.positions[local].map(f64::to_bits),
+                "pass {pass}, point {local}"
+            );
+        }
+        if pass + 1 < settings.iterations {
+            // The next pass's terms, from the interior's next ranges, as
+            // the whole region gives them at the next pass's start.
+            limited.estimate_range();
+            short.estimate_range();
+            terms = Some((limited.bandwidth_terms(), short.bandwidth_terms().count()));
+        } else {
+            let (l, e) = (
+                limited.labels.as_ref().unwrap(),
+                everywhere.labels.as_ref().unwrap(),
+            );
+            for local in 0..n_int {
+                assert_eq!(
+                    limited.normals[local].map(f64::to_bits),
+                    everywhere.normals[local].map(f64::to_bits)
+                );
+                // In the last pass only the interior's edges are taken (the
+                // engine merges the rest across regions): a label is the
+                // smallest id of a part of the component, at least the whole's.
+                assert!(l[local] >= e[local]);
+            }
+        }
+    }
+}
+
 #[test]
 fn one_pass_moves_every_point_along_its_own_filtered_normal() {
     let case = common::cube(20_000, 0.005, 11);

@@ -129,10 +129,26 @@ impl ModeSimilarity {
         spacing: &[f64],
         graph: &KnnGraph,
     ) -> InfluenceRegions {
+        self.influence_regions_of_first(isa, modes, spacing, graph, graph.len())
+    }
+
+    /// `Q_i` of the first `upto` points; the later ones' are empty (a
+    /// region's halo points far from its interior, whose `Q_i` no kept
+    /// result reads).
+    pub fn influence_regions_of_first(
+        &self,
+        isa: Isa,
+        modes: &[Mode],
+        spacing: &[f64],
+        graph: &KnnGraph,
+        upto: usize,
+    ) -> InfluenceRegions {
         assert!(Isa::available().contains(&isa), "{isa:?} not available");
         let k = graph.k;
         let mut member = vec![false; graph.neighbors.len()];
+        let upto = upto.min(graph.len());
         if k > 0 {
+            let member = &mut member[..upto * k];
             match self.clustering {
                 Clustering::Pairwise => {
                     member.par_chunks_mut(k).enumerate().for_each(|(i, flags)| {

@@ -187,10 +187,34 @@ impl Trilateral {
         regions: &InfluenceRegions,
         spacing: &[f64],
     ) -> (Vec<Vec3>, Vec<f64>) {
+        let upto = positions.len();
+        self.apply_to_first(
+            isa, positions, ranges, normals, graph, regions, spacing, upto,
+        )
+    }
+
+    /// [`Trilateral::apply_on`] for the first `upto` points; the later ones
+    /// stay where they are (`w = 0`): a region's halo points far from its
+    /// interior, whose new positions no kept result reads.
+    #[allow(clippy::too_many_arguments)]
+    pub fn apply_to_first(
+        &self,
+        isa: Isa,
+        positions: &[Vec3],
+        ranges: &[Range],
+        normals: &[Vec3],
+        graph: &KnnGraph,
+        regions: &InfluenceRegions,
+        spacing: &[f64],
+        upto: usize,
+    ) -> (Vec<Vec3>, Vec<f64>) {
         assert!(Isa::available().contains(&isa), "{isa:?} not available");
         (0..positions.len())
             .into_par_iter()
             .map_init(Terms::default, |terms, i| {
+                if i >= upto {
+                    return (positions[i], 0.0);
+                }
                 let n = normals[i];
                 let w = self.offset_on(
                     isa,

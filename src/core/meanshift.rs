@@ -212,23 +212,14 @@ impl MeanShift {
         graph: &KnnGraph,
         sides: &SideMask,
     ) -> Vec<Mode> {
-        let isa = Isa::detect();
-        let table = range_table(ranges);
-        (0..positions.len())
-            .into_par_iter()
-            .map_init(
-                || (Candidates::default(), Vec::new()),
-                |(buf, own), i| {
-                    let nb = if sides.splits(i) {
-                        sides.own_side(i, graph.of(i), own);
-                        &own[..]
-                    } else {
-                        graph.of(i)
-                    };
-                    self.mode_on(isa, positions, ranges, &table, i, nb, buf)
-                },
-            )
-            .collect()
+        self.modes_of_first(
+            Isa::detect(),
+            positions,
+            ranges,
+            graph,
+            Some(sides),
+            positions.len(),
+        )
     }
 
     /// [`MeanShift::modes`] with the kernel loops compiled for `isa`, which
@@ -241,13 +232,46 @@ impl MeanShift {
         ranges: &[Range],
         graph: &KnnGraph,
     ) -> Vec<Mode> {
+        self.modes_of_first(isa, positions, ranges, graph, None, positions.len())
+    }
+
+    /// The modes of the first `upto` points (with the candidates on their
+    /// own face where `sides` splits them); every later point keeps its
+    /// starting point, with no step: a region's halo points far from its
+    /// interior, whose modes no kept result reads.
+    pub fn modes_of_first(
+        &self,
+        isa: Isa,
+        positions: &[Vec3],
+        ranges: &[Range],
+        graph: &KnnGraph,
+        sides: Option<&SideMask>,
+        upto: usize,
+    ) -> Vec<Mode> {
         assert!(Isa::available().contains(&isa), "{isa:?} not available");
         let table = range_table(ranges);
         (0..positions.len())
             .into_par_iter()
-            .map_init(Candidates::default, |buf, i| {
-                self.mode_on(isa, positions, ranges, &table, i, graph.of(i), buf)
-            })
+            .map_init(
+                || (Candidates::default(), Vec::new()),
+                |(buf, own), i| {
+                    if i >= upto {
+                        return Mode {
+                            x: positions[i],
+                            steps: 0,
+                            range: ranges[i],
+                        };
+                    }
+                    let nb = match sides {
+                        Some(sides) if sides.splits(i) => {
+                            sides.own_side(i, graph.of(i), own);
+                            &own[..]
+                        }
+                        _ => graph.of(i),
+                    };
+                    self.mode_on(isa, positions, ranges, &table, i, nb, buf)
+                },
+            )
             .collect()
     }
 }

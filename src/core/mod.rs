@@ -73,6 +73,7 @@ use range::{Bandwidth, BandwidthSum, Range};
 use rayon::prelude::*;
 use serde::Serialize;
 use sides::SideMask;
+use simd::Isa;
 use std::time::Instant;
 pub use surface::{Status, SurfaceTest};
 
@@ -191,6 +192,15 @@ pub struct StepSeconds {
 
 /// All `i` where `ok[i]` holds and `ok[j]` holds for every `j ∈ N_k(i)`:
 /// one hop of dependency.
+/// `ok` with every point from `upto` on marked incomplete: a step computed
+/// only for the first `upto` points.
+fn first_only(mut ok: Vec<bool>, upto: usize) -> Vec<bool> {
+    if let Some(rest) = ok.get_mut(upto..) {
+        rest.fill(false);
+    }
+    ok
+}
+
 fn hop(ok: &[bool], graph: &KnnGraph) -> Vec<bool> {
     // The whole cloud in memory is complete everywhere: skip the k reads
     // per point.
@@ -237,7 +247,24 @@ pub struct Region {
     /// every point is.
     in_sample: Vec<bool>,
     passes: usize,
+    /// Points in order of graph hops from the interior: `hop_ends[d]` of
+    /// them lie within `d` hops ([`Region::set_hop_ends`]); empty: every
+    /// step is computed for every point.
+    hop_ends: Vec<usize>,
 }
+
+/// Hops from a region's interior at which a pass's results are read by
+/// its kept results, when another pass follows: the interior's bandwidth
+/// terms read the next ranges one hop out, which read the new positions
+/// (the filter, and the influence regions it reads) two hops out, which
+/// read modes and side masks three hops out, which read the given ranges
+/// four hops out. In the last pass only the interior's new positions,
+/// normals and labels are kept: the filter and influence regions at 0
+/// hops, the modes at 1. (Labels need only the interior's edges: every
+/// edge of the whole cloud's graph is an interior edge of some region.)
+const FILTER_HOPS_BEFORE_ANOTHER_PASS: usize = 2;
+/// The next pass's ranges: read by the interior's bandwidth terms.
+const RANGE_HOPS: usize = 1;
 
 impl Region {
     /// Builds `N_k(i)` for every point. `loaded` is the box every point of
@@ -289,7 +316,26 @@ impl Region {
             status: Vec::new(),
             in_sample: Vec::new(),
             passes: 0,
+            hop_ends: Vec::new(),
         }
+    }
+
+    /// Declares the points ordered by graph hops from the interior:
+    /// `ends[d]` of them (a prefix) lie within `d` hops of it. Each step of
+    /// a pass is then computed only as far out as a kept result reads it
+    /// (see [`FILTER_HOPS_BEFORE_ANOTHER_PASS`]); the points beyond get
+    /// placeholder results marked incomplete, so a shortfall shows in
+    /// [`Region::complete`] and the bandwidth terms, never as a silent
+    /// difference.
+    pub fn set_hop_ends(&mut self, ends: Vec<usize>) {
+        self.hop_ends = ends;
+    }
+
+    /// Points within `hops` hops of the interior (all without hop ends).
+    fn within(&self, hops: usize) -> usize {
+        self.hop_ends
+            .get(hops)
+            .map_or(self.len(), |&e| e.min(self.len()))
     }
 
     /// The neighbour graph.
@@ -314,7 +360,13 @@ impl Region {
 
     /// Step 1 at the current positions: ranges and local spacing.
     pub fn estimate_range(&mut self) {
-        (self.ranges, self.spacing) = range::estimate_with_spacing(&self.positions, &self.graph);
+        let upto = self.within(RANGE_HOPS);
+        (self.ranges, self.spacing) = range::estimate_with_spacing_of_first(
+            Isa::detect(),
+            &self.positions,
+            &self.graph,
+            upto,
+        );
         // Thin parts, from the second pass on ([`sides`]): a point whose
         // neighbourhood holds both faces is fitted to its own. `passes`
         // counts the passes this region ran on its positions: 0 at the
@@ -323,7 +375,7 @@ impl Region {
         if self.passes > 0 {
             sides::refit_ranges(&self.positions, &self.graph, &mut self.ranges);
         }
-        self.range_valid = hop(&self.valid, &self.graph);
+        self.range_valid = first_only(hop(&self.valid, &self.graph), upto);
     }
 
     /// The range `p_i^r` of each point, as last estimated or set.
@@ -402,6 +454,14 @@ impl Region {
     pub fn filter_pass(&mut self, s: &Settings, bandwidth: Bandwidth, pass: usize) -> PassStats {
         let last = pass + 1 == s.iterations;
         let p = &s.params;
+        // How far out each step is computed: the filter and influence
+        // regions, then the modes and side masks one hop further.
+        let filter_hops = if last {
+            0
+        } else {
+            FILTER_HOPS_BEFORE_ANOTHER_PASS
+        };
+        let (filter_upto, mode_upto) = (self.within(filter_hops), self.within(filter_hops + 1));
         let mut stats = PassStats {
             bandwidth: Some(bandwidth),
             ..Default::default()
@@ -438,10 +498,14 @@ impl Region {
                 max_steps: p.max_shift_steps,
                 epsilon: p.shift_epsilon,
             };
-            let modes = match &sides {
-                None => ms.modes(&self.positions, &self.ranges, &self.graph),
-                Some(m) => ms.modes_apart(&self.positions, &self.ranges, &self.graph, m),
-            };
+            let modes = ms.modes_of_first(
+                Isa::detect(),
+                &self.positions,
+                &self.ranges,
+                &self.graph,
+                sides.as_ref(),
+                mode_upto,
+            );
             // One parallel read of the modes for both figures (integers: the
             // same in any thread count); two serial ones were a tenth of
             // the step at 1 M points.
@@ -451,7 +515,8 @@ impl Region {
                 .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1.max(b.1)));
             stats.shift_steps_mean = steps as f64 / modes.len().max(1) as f64;
             stats.shift_steps_max = max;
-            (Some(modes), hop(&self.range_valid, &self.graph))
+            let valid = first_only(hop(&self.range_valid, &self.graph), mode_upto);
+            (Some(modes), valid)
         };
         stats.seconds.mean_shift = t.elapsed().as_secs_f64();
 
@@ -467,11 +532,17 @@ impl Region {
                         Clustering::Octree => s.octree_cell,
                     },
                 };
-                let mut regions = sim.influence_regions(modes, &self.spacing, &self.graph);
+                let mut regions = sim.influence_regions_of_first(
+                    Isa::detect(),
+                    modes,
+                    &self.spacing,
+                    &self.graph,
+                    filter_upto,
+                );
                 if let Some(m) = &sides {
                     regions.keep_sides(m);
                 }
-                let q_valid = hop(&mode_valid, &self.graph);
+                let q_valid = first_only(hop(&mode_valid, &self.graph), filter_upto);
                 if last && p.segment_labels {
                     self.labels = Some(Segments::labels(&self.graph, &regions, &self.ids, |i| {
                         q_valid[i]
@@ -519,13 +590,15 @@ impl Region {
                 p.sigma_curvature * bandwidth.curvature
             },
         };
-        let (mut next, mut w) = tri.apply(
+        let (mut next, mut w) = tri.apply_to_first(
+            Isa::detect(),
             &self.positions,
             &self.ranges,
             &normals,
             &self.graph,
             &regions,
             &self.spacing,
+            filter_upto,
         );
         if !self.status.is_empty() {
             next.par_iter_mut()
@@ -540,7 +613,7 @@ impl Region {
         stats.displacement_rms =
             (w.iter().map(|w| w * w).sum::<f64>() / w.len().max(1) as f64).sqrt();
         self.positions = next;
-        self.valid = filter_valid;
+        self.valid = first_only(filter_valid, filter_upto);
         self.normals = normals;
         stats.seconds.filter = t.elapsed().as_secs_f64();
         self.passes += 1;

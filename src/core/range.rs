@@ -257,13 +257,26 @@ pub fn estimate_with_spacing_on(
     positions: &[Vec3],
     graph: &KnnGraph,
 ) -> (Vec<Range>, Vec<f64>) {
+    estimate_with_spacing_of_first(isa, positions, graph, positions.len())
+}
+
+/// [`estimate_with_spacing_on`] for the first `upto` points; the later
+/// ones get a default range and spacing 0 (a region's halo points far from
+/// its interior, whose ranges no kept result reads).
+pub fn estimate_with_spacing_of_first(
+    isa: Isa,
+    positions: &[Vec3],
+    graph: &KnnGraph,
+    upto: usize,
+) -> (Vec<Range>, Vec<f64>) {
     assert!(Isa::available().contains(&isa), "{isa:?} not available");
     let n = positions.len();
+    let upto = upto.min(n);
     let mut ranges = vec![Range::default(); n];
     let mut spacing = vec![0.0; n];
-    ranges
+    ranges[..upto]
         .par_chunks_mut(EIGEN_RUN)
-        .zip(spacing.par_chunks_mut(EIGEN_RUN))
+        .zip(spacing[..upto].par_chunks_mut(EIGEN_RUN))
         .enumerate()
         .for_each(|(chunk, (ranges, spacing))| {
             // The covariances of a run of points first, then their

@@ -32,8 +32,10 @@
 //!   per pass and no hop is spent on it. Recomputing instead would cost a k-NN search
 //!   and all earlier passes per pass.
 //! - **Completeness is decided by the engine, not the core's box test.** A
-//!   region keeps only the points within HOPS hops of its interior (plus one
-//!   ring of inputs); a row is trusted when its k-NN ball lies in the set the
+//!   region keeps only the points within HOPS hops of its interior, with
+//!   k-NN rows for those within HOPS − 1 (the last ring's ranges and
+//!   positions are read, not its rows), and each step runs only as far out
+//!   as it is read; a row is trusted when its k-NN ball lies in the set the
 //!   points were loaded from (a box, a ball, or a union). Untrusted rows get an
 //!   infinite radius and the region an unbounded box, so the core's own hop
 //!   propagation marks exactly them and what depends on them incomplete.

@@ -93,11 +93,12 @@ pub fn tile_points(memory: u64, k: Option<usize>) -> u64 {
     (per_region / bytes_per_point(planned_k(k)) / 2).max(1000)
 }
 
-/// The reach of a region's kept halo, in point spacings: [`HOPS`] hops of
-/// queries and the ring of their neighbours, a k-NN radius each
-/// (`√(k/π)` spacings on a surface).
+/// The reach of a region's kept halo, in point spacings: [`HOPS`] hops
+/// (rows to `HOPS − 1` hops and the ring of their neighbours), a k-NN
+/// radius each (`√(k/π)` spacings on a surface), and one more for the
+/// unevenness of real hops.
 pub fn halo_reach(k: usize) -> f64 {
-    (HOPS + 2) as f64 * (k.max(1) as f64 / std::f64::consts::PI).sqrt()
+    (HOPS + 1) as f64 * (k.max(1) as f64 / std::f64::consts::PI).sqrt()
 }
 
 /// Interior points per tile once k and the spacing are known: the largest
@@ -184,9 +185,10 @@ mod tests {
                 assert!(more > region_points(memory, k) as f64 * 0.999999);
             }
         }
-        // 1 GiB at k = 128: tiles of about 80 000 points (halo band 38 spacings).
+        // 1 GiB at k = 128: tiles of about 135 000 points (halo band 32
+        // spacings; with a hop more of rows it was 38 and 119 000).
         let n = tile_points_for_reach(1 << 30, 128, halo_reach(128)).unwrap();
-        assert!((60_000..120_000).contains(&n), "{n}");
+        assert!((110_000..160_000).contains(&n), "{n}");
         // 64 MiB is too small for k = 128 on a surface.
         assert!(tile_points_for_reach(64 << 20, 128, halo_reach(128)).is_none_or(|n| n < 100));
     }

@@ -99,12 +99,23 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 /// Graph hops of completeness one sweep needs, counted the way the core
-/// counts them. A sweep's ranges come from the points' own regions, exact
-/// for every loaded point, so completeness starts at the trusted rows: mode
-/// and influence region for the filter (2), then range and bandwidth terms
-/// of the next pass (2). An upper bound for every method; a shortfall is
-/// an error, never a silent difference (see `sweep::check_terms`).
+/// counts them: an interior result of a sweep depends on the *values*
+/// (positions, ranges, status) of points up to `HOPS` hops away, through
+/// the k-NN *rows* of points up to [`ROW_HOPS`] hops away. A sweep's ranges
+/// come from the points' own regions, exact for every loaded point, so the
+/// chain starts at the modes: mode and influence region for the filter (2),
+/// then range and bandwidth terms of the next pass (2). An upper bound for
+/// every method; a shortfall is an error, never a silent difference (see
+/// `sweep::check_terms`).
 pub const HOPS: usize = 4;
+
+/// Hops of points whose k-NN rows a region must hold: the mode of a point
+/// [`HOPS`]` − 1` hops out reads its neighbours' spilled ranges and
+/// positions, not their rows. So a region is its interior, the points
+/// within `ROW_HOPS` hops with their rows, and one ring of values only
+/// (dense fandisk, k = 128: 1.85 M points held for 1 M, where rows to
+/// `HOPS` hops and a ring beyond held 2.08 M).
+pub(super) const ROW_HOPS: usize = HOPS - 1;
 
 /// Settings of the tiled engine.
 #[derive(Clone, Debug)]

@@ -1,6 +1,6 @@
 //! Regions: each processing tile read from the bins with a halo, its region
-//! built once (the points within [`HOPS`] hops of the interior and their
-//! k-NN graph, each row judged trusted or not), what it cannot finish
+//! built once (the points within [`HOPS`] hops of the interior, the k-NN
+//! rows of those within [`ROW_HOPS`], each row judged trusted or not), what it cannot finish
 //! handed to fallback regions ([`super::fallback`]); every region stored
 //! ([`RegionState`]) and, as it is stored, sweep 0: the ranges and the
 //! bandwidth terms of the first pass.
@@ -19,7 +19,7 @@ use super::part;
 use super::prefetch::prefetch;
 use super::state::RegionState;
 use super::sweep::first_terms;
-use super::{debug, Engine, HOPS};
+use super::{debug, Engine, HOPS, ROW_HOPS};
 use crate::core::geom::Vec3;
 use crate::core::neighbors::{KnnGraph, NeighborIndex};
 use crate::core::range::{self, BandwidthSum};
@@ -264,13 +264,14 @@ impl Engine<'_> {
             return Ok(out);
         };
         let k_eff = self.k_eff(k);
-        // Twice and a half the estimated reach: the estimate assumes an
-        // even surface density, and walls and vegetation have larger k-NN
-        // radii. Measured on the synthetic scenes at 1 M points: at 1.25x,
-        // 16 % halo and 675 points in 41 fallback regions; at 2.5x, 10 %
-        // and 3 points in 5 (the kept halo is bounded by the hops, not by
-        // the box, from there on).
-        let w = (HOPS + 1) as f64 * 2.5 * self.radius_estimate(t, k_eff);
+        // Twice and a half the estimated reach (the k-NN balls of the
+        // points ROW_HOPS hops out end HOPS radii from the interior): the
+        // estimate assumes an even surface density, and walls and
+        // vegetation have larger k-NN radii. Measured on the synthetic
+        // scenes at 1 M points: at 1.25x, 16 % halo and 675 points in 41
+        // fallback regions; at 2.5x, 10 % and 3 points in 5 (the kept halo
+        // is bounded by the hops, not by the box, from there on).
+        let w = HOPS as f64 * 2.5 * self.radius_estimate(t, k_eff);
         let shape = Shape::Box(self.expand(&bounds, w));
         let skip = Skip {
             tile: Some(t),
@@ -298,9 +299,9 @@ impl Engine<'_> {
 
     /// A region over the loaded points `pts` (the first `n_int` are the
     /// interior) that are complete within `shape`: the k-NN rows of the
-    /// points within [`HOPS`] hops of the interior, found breadth first;
-    /// points one hop further are kept as inputs with rows marked
-    /// incomplete, the rest of the loaded points are dropped. The failed
+    /// points within [`ROW_HOPS`] hops of the interior, found breadth
+    /// first; points one hop further are kept as inputs (values only) with
+    /// rows marked incomplete, the rest of the loaded points are dropped. The failed
     /// interior points come with their k-NN radius here (an upper bound of
     /// their true one); what they lack grows by at most `cap` a row.
     pub(super) fn region_from(
@@ -327,7 +328,10 @@ impl Engine<'_> {
         let mut exact: Vec<bool> = Vec::new();
         let mut k_got = k_eff;
         let mut level_start = 0usize;
-        for _level in 0..=HOPS {
+        // Members in breadth-first order: `hop_ends[d]` of them are within
+        // `d` hops of the interior.
+        let mut hop_ends = vec![n_int];
+        for _level in 0..=ROW_HOPS {
             let queries: Vec<u32> = members[level_start..].to_vec();
             level_start = members.len();
             if queries.is_empty() {
@@ -348,6 +352,7 @@ impl Engine<'_> {
                     rows.push(j);
                 }
             }
+            hop_ends.push(members.len());
         }
         drop(index);
         let t_q = tq.elapsed().as_secs_f64();
@@ -365,11 +370,11 @@ impl Engine<'_> {
             neighbors: rows.iter().map(|&j| slot[j as usize]).collect(),
             radius2: Vec::new(),
         };
-        for _ in 0..HOPS {
+        for _ in 0..ROW_HOPS {
             need = hop(&need, &hop_graph);
         }
         // What the failing points lack: the k-NN balls of the incomplete
-        // rows within HOPS hops of them (radii here bound the true ones).
+        // rows within ROW_HOPS hops of them (radii here bound the true ones).
         let mut lacking: Option<Aabb> = None;
         let mut unknown = false;
         {
@@ -378,7 +383,7 @@ impl Engine<'_> {
             for &i in &frontier {
                 level[i] = 0;
             }
-            for l in 0..=HOPS {
+            for l in 0..=ROW_HOPS {
                 let mut next = Vec::new();
                 for &m in &frontier {
                     if !exact[m] {
@@ -400,7 +405,7 @@ impl Engine<'_> {
                             });
                         }
                     }
-                    if l < HOPS {
+                    if l < ROW_HOPS {
                         for &j in hop_graph.of(m) {
                             if level[j as usize] == u8::MAX {
                                 level[j as usize] = (l + 1) as u8;
@@ -458,13 +463,14 @@ impl Engine<'_> {
                 ids,
                 pos0: pos,
                 n_interior: n_int,
+                hop_ends,
                 graph,
             }
         } else {
             let mut order: Vec<u32> = (0..n_int as u32).filter(|&i| need[i as usize]).collect();
             order.extend((0..n_int as u32).filter(|&i| !need[i as usize]));
             order.extend(n_int as u32..members.len() as u32);
-            RegionState::permuted(ids, pos, graph, &order, passed)
+            RegionState::permuted(ids, pos, graph, &order, passed, hop_ends)
         };
         Built {
             state: Some(state),

@@ -24,7 +24,7 @@ const UNBOUNDED: Aabb = Aabb {
 
 /// One region as stored between sweeps.
 ///
-/// Stored: the global ids, the interior count and the graph, whose rows the
+/// Stored: the global ids, the interior count, the hop ends and the graph, whose rows the
 /// engine has already judged (a trusted row has a finite radius, an
 /// untrusted one an infinite radius, and the region's loaded box is
 /// [`UNBOUNDED`]), so one flag per row is all the radii say. Not stored: the
@@ -35,6 +35,11 @@ pub(super) struct RegionState {
     /// when decoded.
     pub pos0: Vec<Vec3>,
     pub n_interior: usize,
+    /// `hop_ends[d]`: the points (a prefix) within `d` graph hops of the
+    /// interior as built (failed interior points included), so each step
+    /// of a sweep runs only as far out as it is read
+    /// ([`Region::set_hop_ends`]).
+    pub hop_ends: Vec<usize>,
     pub graph: KnnGraph,
 }
 
@@ -76,12 +81,15 @@ impl RegionState {
     /// A region state from loaded points and their graph, in the local
     /// order `order` (new → old); the first `n_interior` of the new order
     /// are interior.
+    /// The order must keep every hop ring in place: it may only reorder
+    /// the points within `hop_ends[0]` (the interior as built).
     pub fn permuted(
         ids: Vec<u64>,
         pos: Vec<Vec3>,
         graph: KnnGraph,
         order: &[u32],
         n_interior: usize,
+        hop_ends: Vec<usize>,
     ) -> RegionState {
         let n = order.len();
         let mut inv = vec![0u32; n];
@@ -105,6 +113,7 @@ impl RegionState {
             ids: order.iter().map(|&o| ids[o as usize]).collect(),
             pos0: order.iter().map(|&o| pos[o as usize]).collect(),
             n_interior,
+            hop_ends,
             graph: KnnGraph {
                 k,
                 neighbors,
@@ -119,6 +128,7 @@ impl RegionState {
             ids: self.ids.clone(),
             pos0: Vec::new(),
             n_interior: self.n_interior,
+            hop_ends: self.hop_ends.clone(),
             graph: self.graph.clone(),
         }
     }
@@ -126,10 +136,15 @@ impl RegionState {
     pub fn encode(&self) -> Vec<u8> {
         let n = self.ids.len();
         let k = self.graph.k;
-        let mut b = Vec::with_capacity(24 + n * (9 + 4 * k));
+        let head = 32 + 8 * self.hop_ends.len();
+        let mut b = Vec::with_capacity(head + n * (9 + 4 * k));
         codec::put_u64(&mut b, n as u64);
         codec::put_u64(&mut b, self.n_interior as u64);
         codec::put_u64(&mut b, k as u64);
+        codec::put_u64(&mut b, self.hop_ends.len() as u64);
+        for &e in &self.hop_ends {
+            codec::put_u64(&mut b, e as u64);
+        }
         put_planes(&mut b, self.ids.iter().map(|id| id.to_le_bytes()));
         b.extend(self.graph.radius2.iter().map(|r| r.is_finite() as u8));
         put_planes(
@@ -148,21 +163,33 @@ impl RegionState {
             name: "tmp-dir",
             what: "a region state file in the temp directory is corrupt".into(),
         };
-        if buf.len() < 24 {
+        if buf.len() < 32 {
             return Err(bad());
         }
         let mut r = codec::Reader::new(buf);
         let n = r.u64() as usize;
         let n_interior = r.u64() as usize;
         let k = r.u64() as usize;
+        let rings = r.u64() as usize;
+        let head = rings
+            .checked_mul(8)
+            .and_then(|x| x.checked_add(32))
+            .filter(|&h| h <= buf.len())
+            .ok_or_else(bad)?;
+        let hop_ends: Vec<usize> = (0..rings).map(|_| r.u64() as usize).collect();
         let need = n
             .checked_mul(9 + 4 * k)
-            .and_then(|x| x.checked_add(24))
+            .and_then(|x| x.checked_add(head))
             .ok_or_else(bad)?;
-        if buf.len() != need || n_interior > n {
+        let ordered = hop_ends.windows(2).all(|w| w[0] <= w[1]);
+        if buf.len() != need
+            || n_interior > n
+            || !ordered
+            || hop_ends.last().is_some_and(|&e| e > n)
+        {
             return Err(bad());
         }
-        let body = &buf[24..];
+        let body = &buf[head..];
         let ids: Vec<u64> = get_planes(body, n).map(u64::from_le_bytes).collect();
         let body = &body[8 * n..];
         let radius2: Vec<f64> = body[..n]
@@ -181,6 +208,7 @@ impl RegionState {
             ids,
             pos0: Vec::new(),
             n_interior,
+            hop_ends,
             graph: KnnGraph {
                 k,
                 neighbors,
@@ -192,13 +220,15 @@ impl RegionState {
     /// The core's region over the state at the given positions (local
     /// order), consuming the state.
     pub fn into_region(self, positions: Vec<Vec3>) -> Region {
-        Region::with_graph(
+        let mut r = Region::with_graph(
             positions,
             self.ids,
             self.n_interior,
             Some(UNBOUNDED),
             self.graph,
-        )
+        );
+        r.set_hop_ends(self.hop_ends);
+        r
     }
 }
 
@@ -212,6 +242,7 @@ mod tests {
             ids: vec![7, 1 << 40, 3],
             pos0: vec![[0.0; 3]; 3],
             n_interior: 2,
+            hop_ends: vec![2, 3],
             graph: KnnGraph {
                 k: 2,
                 neighbors: vec![1, 2, 0, 2, 1, 0],
@@ -226,6 +257,7 @@ mod tests {
         let back = RegionState::decode(&st.encode()).unwrap();
         assert_eq!(back.ids, st.ids);
         assert_eq!(back.n_interior, st.n_interior);
+        assert_eq!(back.hop_ends, st.hop_ends);
         assert_eq!(back.graph.k, st.graph.k);
         assert_eq!(back.graph.neighbors, st.graph.neighbors);
         // Radii keep only whether the row is trusted.
@@ -255,6 +287,7 @@ mod tests {
             st.graph.clone(),
             &order,
             1,
+            st.hop_ends.clone(),
         );
         assert_eq!(p.ids, vec![3, 7, 1 << 40]);
         assert_eq!(p.pos0, vec![[2.0; 3], [0.0; 3], [1.0; 3]]);
