@@ -120,3 +120,50 @@ fn bad_memory_sizes_are_refused() {
     assert_eq!(msdenoise::job::parse_size("1.5k"), Ok(1536));
     assert_eq!(msdenoise::job::parse_size("2GiB"), Ok(2 << 30));
 }
+
+#[test]
+fn files_larger_than_the_budget_have_their_page_cache_measured_and_trimmed() {
+    // 200 000 points: the input, its decoded positions and the engine's
+    // temp files outgrow a 16 MiB budget, so the run trims their page
+    // cache as it goes; a 1 GiB budget leaves it. Same bytes either way.
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
+    let case = common::sphere(200_000, 0.01, 5);
+    write_ply(Path::new(&d("in.ply")), &case.noisy);
+    let run = |memory: &str, out: &str| {
+        msdenoise(&[
+            "denoise",
+            &d("in.ply"),
+            "-o",
+            &d(out),
+            "-q",
+            "--k",
+            "12",
+            "--iterations",
+            "1",
+            "--out-of-core",
+            "--memory",
+            memory,
+            "--report",
+            &d(&format!("{out}.json")),
+        ]);
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d(&format!("{out}.json"))).unwrap())
+                .unwrap();
+        (
+            r["tiled"]["page_cache_trimmed"].as_bool().unwrap(),
+            r["memory"]["peak_page_cache_bytes"].as_u64().unwrap(),
+        )
+    };
+    let (trimmed_small, seen_small) = run("16M", "small.ply");
+    let (trimmed_large, seen_large) = run("1G", "large.ply");
+    assert!(trimmed_small && !trimmed_large);
+    assert!(
+        seen_small > 0 && seen_large > 0,
+        "{seen_small} {seen_large}"
+    );
+    assert_eq!(
+        std::fs::read(d("small.ply")).unwrap(),
+        std::fs::read(d("large.ply")).unwrap()
+    );
+}

@@ -75,8 +75,10 @@ for n in "${sizes[@]}"; do
     printf '%-10s %10.1f %12.0f %10s %10s %10.0f %10s %8s %s\n' "$n" "$ms" "$(python3 -c "print($n/$ms)")" - - \
       "$(awk '/Maximum resident/ {print $6/1024}' "$work/time-mem-$n.txt")" - - "in memory; output $same"
     rm -f "$work/mem-$n.$ext"
-    # Throughput out of core over throughput in memory = the inverse ratio of the wall times.
-    ratio="$(python3 -c "print(f'{$ms / $secs:.2f}×')")"
+    # Throughput out of core over throughput in memory = the inverse ratio of the wall times;
+    # and of the CPU times (user + system), steadier on a loaded machine.
+    cpu() { awk '/User time|System time/ {s += $NF} END {print s}' "$1"; }
+    ratio="$(python3 -c "print(f'{$ms / $secs:.2f}× (CPU {$(cpu "$work/time-mem-$n.txt") / $(cpu "$tv"):.2f}×)')")"
   fi
   python3 - "$rep" "$ratio" "$same" >>"$rows" <<'PY'
 import json, sys
@@ -85,7 +87,8 @@ m, t = r["memory"], r["tiled"]
 mib = lambda b: f"{b / 2**20:.0f} MiB"
 count = f"{r['points']:,}".replace(",", " ")
 print(f"| {count} | {t['tiles']} | {ratio} | {same} | {mib(m['peak_rss_anon_bytes'])} | "
-      f"{mib(m['peak_rss_file_bytes'])} | {mib(m['temp_bytes_peak'])} | {100 * t['halo_overhead']:.1f} % | "
+      f"{mib(m['peak_rss_file_bytes'])} | {mib(m['peak_page_cache_bytes'])} | {mib(m['temp_bytes_peak'])} | "
+      f"{100 * t['halo_overhead']:.1f} % | "
       f"{t['reprocessed_points']} |")
 PY
   settings="k = $(field "$rep" "r['settings']['k']"), $(field "$rep" "r['settings']['iterations']") passes"
@@ -107,10 +110,11 @@ echo "every out-of-core run above ran under prlimit --data=$limit (budget $memor
   echo "The in-memory path, run on the same input with \`INMEM=1\` (up to 10 M points), gives the"
   echo "throughput ratio and the output to compare byte for byte. Anonymous RSS is the program's own"
   echo "memory; file-backed RSS is page cache (the mapped input and the per-point arrays), which the"
-  echo "kernel reclaims under pressure."
+  echo "kernel reclaims under pressure; *page cache* is all of the run's files' pages in the cache,"
+  echo "mapped or not (at stage ends, before the run trims them once the files outgrow the budget)."
   echo
-  echo "| points | tiles | throughput, out of core ÷ in memory | output against in memory | peak anonymous RSS | peak file-backed RSS | temp disk | halo overhead | re-processed points |"
-  echo "| ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |"
+  echo "| points | tiles | throughput, out of core ÷ in memory (wall; CPU) | output against in memory | peak anonymous RSS | peak file-backed RSS | page cache | temp disk | halo overhead | re-processed points |"
+  echo "| ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |"
   cat "$rows"
 } >"$work/section.md"
 if [ "$dense" = 1 ]; then name=bench_ooc.sh-dense title="Out of core: dense scans"

@@ -211,6 +211,10 @@ impl Job {
                 Tiling::TilePoints(n) => Some(n),
                 _ => None,
             },
+            cached: ooc::cache::CachedFiles {
+                files: vec![self.input.clone()],
+                temp_base: Some(spill.clone()),
+            },
             spill_dir: Some(spill),
             part: None,
         }
@@ -409,6 +413,15 @@ fn run_tiled(job: &Job, progress: &dyn Progress) -> Result<Report> {
     let cache_bytes = input.cache_bytes();
     let written_by = write::tiled(job, &input, &results)?;
     drop(input);
+    if outcome.report.page_cache_trimmed {
+        // The output, synced when it was renamed into place: its pages are
+        // clean, and go with the others', with the input's the write read.
+        ooc::cache::CachedFiles {
+            files: vec![job.output.clone(), job.input.clone()],
+            temp_base: None,
+        }
+        .trim();
+    }
     let mut report = Report::tiled(job, &outcome, written_by, cache_bytes);
     report.selection = marks.counts;
     report.surface = report::SurfaceCounts::of(status.unwrap_or(&[]), outcome.status.is_some());

@@ -121,6 +121,10 @@ pub struct Memory {
     pub peak_rss_file_bytes: u64,
     /// Temp files at their largest (the tiled engine's spill, decoded inputs).
     pub temp_bytes_peak: u64,
+    /// The run's files (inputs, temp files) in the page cache, mapped or
+    /// not, at their largest (tiled path, at stage ends); kept near the
+    /// budget once the files outgrow it ([`crate::ooc::cache`]).
+    pub peak_page_cache_bytes: u64,
 }
 
 impl Memory {
@@ -206,6 +210,7 @@ impl Report {
         out.memory
             .observe((r.peak_rss_anon_bytes, r.peak_rss_file_bytes));
         out.memory.temp_bytes_peak = r.temp_bytes_peak + cache_bytes;
+        out.memory.peak_page_cache_bytes = r.peak_page_cache_bytes;
         out.tiled = Some(r.clone());
         out
     }

@@ -71,6 +71,7 @@
 //!
 //! Temp files live in a [`spill::TempDir`] removed on drop.
 
+pub mod cache;
 pub mod engine;
 pub mod las;
 pub mod plan;

@@ -531,6 +531,11 @@ impl<'a> Run<'a> {
     ) -> Result<Engined> {
         let first = self.first;
         let mut options = first.options();
+        options.cached.files = self
+            .pieces
+            .iter()
+            .map(|p| self.jobs[p.job].input.clone())
+            .collect();
         let (concat, marks, marks_dir) = self.mark(classified)?;
         let seconds_read = self.t_read.elapsed().as_secs_f64();
         let input = Input {
@@ -622,6 +627,15 @@ impl<'a> Run<'a> {
                 }
                 Err(e) => return Err(e),
             };
+            if outcome.report.page_cache_trimmed {
+                // Synced when renamed into place: clean pages, dropped, with
+                // the input's the write read.
+                crate::ooc::cache::CachedFiles {
+                    files: vec![job.output.clone(), job.input.clone()],
+                    temp_base: None,
+                }
+                .trim();
+            }
             let mut r = Report::tiled(&job, &outcome, written_by, cache_bytes);
             r.points = n as u64;
             r.surface = SurfaceCounts::of(

@@ -189,7 +189,9 @@ mod tests {
         // spacings; with a hop more of rows it was 38 and 119 000).
         let n = tile_points_for_reach(1 << 30, 128, halo_reach(128)).unwrap();
         assert!((110_000..160_000).contains(&n), "{n}");
-        // 64 MiB is too small for k = 128 on a surface.
-        assert!(tile_points_for_reach(64 << 20, 128, halo_reach(128)).is_none_or(|n| n < 100));
+        // 64 MiB at k = 128 on a surface: tiles of a few hundred points,
+        // almost all halo (it was none with the wider halo band).
+        let n = tile_points_for_reach(64 << 20, 128, halo_reach(128)).unwrap();
+        assert!((100..1000).contains(&n), "{n}");
     }
 }

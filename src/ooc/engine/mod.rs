@@ -90,6 +90,7 @@ use super::store::Store;
 use crate::core::geom::{self, Vec3};
 use crate::core::sample::BandwidthSample;
 use crate::core::{Aabb, Params, Settings};
+use crate::ooc::cache::{CachedFiles, PageCache};
 use crate::progress::Progress;
 use crate::Result;
 use arrays::PointArrays;
@@ -130,6 +131,9 @@ pub struct Options {
     /// A run over part of a larger scan, with that scan's global quantities
     /// ([`Part`]); `None`: the source is the whole scan.
     pub part: Option<Part>,
+    /// The source's files (inputs, decoded caches), whose page cache the
+    /// run measures and trims with its own temp files ([`crate::ooc::cache`]).
+    pub cached: CachedFiles,
 }
 
 impl Default for Options {
@@ -139,6 +143,7 @@ impl Default for Options {
             tile_points: None,
             spill_dir: None,
             part: None,
+            cached: CachedFiles::default(),
         }
     }
 }
@@ -190,6 +195,8 @@ struct Engine<'a> {
     sample: Option<BandwidthSample>,
     /// A part's trusted boxes in local coordinates (empty: the whole scan).
     trusted: Vec<Aabb>,
+    /// The source's files and the temp directory, against the budget.
+    page_cache: PageCache,
 }
 
 /// Runs the tiled engine on every point of `source`.
@@ -314,9 +321,17 @@ impl<'a> Engine<'a> {
             Some(p) => (p.sample.clone(), p.local_trusted()),
             None => (BandwidthSample::choose(&scan.grid), Vec::new()),
         };
+        let mut cached = options.cached.clone();
+        if cached.temp_base.is_none() {
+            cached.temp_base = options.spill_dir.clone();
+        }
         Ok(Engine {
             sample,
             trusted,
+            page_cache: PageCache {
+                files: cached,
+                budget: options.memory,
+            },
             params,
             options,
             scan,
@@ -419,9 +434,15 @@ impl<'a> Engine<'a> {
         self.sample_memory();
     }
 
-    /// The stage-end memory sample.
+    /// The stage-end memory sample, and the page cache's: measured, then
+    /// trimmed if the files have outgrown the budget.
     fn sample_memory(&mut self) {
         self.report.sample_memory(self.temp.as_ref());
+        let resident = self.page_cache.files.resident_bytes();
+        self.report.peak_page_cache_bytes = self.report.peak_page_cache_bytes.max(resident);
+        if self.page_cache.trim_if_over() {
+            self.report.page_cache_trimmed = true;
+        }
     }
 
     /// The neighbourhood size a cloud of this many points taking part allows.

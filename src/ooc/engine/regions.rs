@@ -207,6 +207,7 @@ impl Engine<'_> {
                             release_pages(normals);
                             release_pages(status);
                             release_pages(flags);
+                            self.page_cache.trim_if_over();
                             since_release = 0;
                         }
                         Ok(())

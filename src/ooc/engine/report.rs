@@ -55,6 +55,12 @@ pub struct OocReport {
     pub peak_rss_anon_bytes: u64,
     pub peak_rss_file_bytes: u64,
     pub vm_hwm_bytes: u64,
+    /// Peak bytes of the run's files (inputs, temp files) in the page cache,
+    /// mapped or not, seen at stage ends ([`crate::ooc::cache`]).
+    pub peak_page_cache_bytes: u64,
+    /// Whether the files outgrew the budget and their page cache was
+    /// trimmed.
+    pub page_cache_trimmed: bool,
 }
 
 impl OocReport {

@@ -21,6 +21,7 @@ use super::Engine;
 use crate::core::geom::Vec3;
 use crate::core::range::{Bandwidth, BandwidthSum};
 use crate::core::{Region, Settings, Status};
+use crate::ooc::cache::PageCache;
 use crate::progress::Progress;
 use crate::{Error, Result};
 use std::time::Instant;
@@ -141,6 +142,8 @@ struct Sweep<'a> {
     last: bool,
     /// Whether taint is spread (a part run).
     part: bool,
+    /// Trimmed with each release of the arrays' pages.
+    page_cache: &'a PageCache,
 }
 
 impl Sweep<'_> {
@@ -184,6 +187,9 @@ impl Sweep<'_> {
                 }
                 if since_release >= RELEASE_EVERY {
                     a.release();
+                    if a.file_backed {
+                        self.page_cache.trim_if_over();
+                    }
                     since_release = 0;
                 }
                 progress.advance(n_interior);
@@ -330,6 +336,7 @@ impl Engine<'_> {
                 pass,
                 last: pass + 1 == iterations,
                 part: self.options.part.is_some(),
+                page_cache: &self.page_cache,
             };
             self.report.bandwidths.push(sweep.bandwidth);
             progress.begin(
