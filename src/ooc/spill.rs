@@ -76,6 +76,17 @@ impl Drop for TempDir {
     }
 }
 
+/// The blocks' file goes with them: bins and region states leave the temp
+/// directory as soon as the run is done with them, not at its end.
+impl Drop for Blocks {
+    fn drop(&mut self) {
+        if let Some(p) = &self.path {
+            drop(self.file.take());
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
 /// Where one list's blocks live.
 enum Slot {
     Memory(Vec<Vec<u8>>),

@@ -50,7 +50,17 @@ fn reserve_blocks(f: &std::fs::File, len: u64) -> std::io::Result<()> {
 pub struct Store<T: Plain> {
     map: MmapMut,
     len: usize,
+    /// The backing file, removed with the store (its blocks are temp disk).
+    path: Option<std::path::PathBuf>,
     _t: PhantomData<T>,
+}
+
+impl<T: Plain> Drop for Store<T> {
+    fn drop(&mut self) {
+        if let Some(p) = &self.path {
+            let _ = std::fs::remove_file(p);
+        }
+    }
 }
 
 impl<T: Plain> Store<T> {
@@ -67,6 +77,7 @@ impl<T: Plain> Store<T> {
         Ok(Store {
             map,
             len,
+            path: None,
             _t: PhantomData,
         })
     }
@@ -82,6 +93,7 @@ impl<T: Plain> Store<T> {
         Ok(Store {
             map,
             len,
+            path: Some(path.to_path_buf()),
             _t: PhantomData,
         })
     }

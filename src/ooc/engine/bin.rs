@@ -186,4 +186,12 @@ impl Bins {
         let mut c = self.cache.lock().unwrap_or_else(|p| p.into_inner());
         *c = BinCache::new(c.capacity);
     }
+
+    /// Drops the bins themselves, once every region is built: their file
+    /// leaves the temp directory before the sweeps' arrays are made.
+    pub fn discard(&mut self) -> crate::Result<()> {
+        self.forget();
+        self.blocks = Blocks::new(None, "bins", 0)?;
+        Ok(())
+    }
 }

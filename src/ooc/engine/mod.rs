@@ -359,6 +359,7 @@ impl<'a> Engine<'a> {
         let t = Instant::now();
         let regions = self.build_regions(&settings, &mut arrays, progress)?;
         self.report_regions(&regions, t);
+        self.bins.discard()?;
 
         let pairs = LabelPairs::new(self.temp.as_ref().map(|t| t.path()))?;
         self.sweeps(&settings, &regions, &mut arrays, &pairs, progress)?;

@@ -343,6 +343,7 @@ impl Engine<'_> {
                 &format!("pass {}/{}", pass + 1, iterations),
                 self.scan.taking_part,
             );
+            arrays.before_sweep(pass, iterations)?;
             let mut writer = pairs.writer();
             terms = sweep.run(&regions.states, arrays, &mut writer, progress)?;
             writer.finish()?;
