@@ -13,9 +13,13 @@
 //! outliers. The estimate is trusted once the neighbourhood is wide compared
 //! with the noise (`R ≥ 4σ`); until then k0 grows. The largest in-plane
 //! distance is taken four neighbours at a time on AVX2 (`noise/avx2.rs`).
+//! Where the neighbourhood holds both faces of a thin part, the offsets
+//! along the normal are fitted with two faces (`noise/faces.rs`): their
+//! shared deviation is `σ_i`, the centre's face alone gives `s_i`.
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
+mod faces;
 
 use super::geom::{self, Vec3};
 use super::neighbors::{KnnGraph, NeighborIndex};
@@ -121,8 +125,11 @@ fn terms_of(positions: &[Vec3], nb: &[u32], centre: usize) -> (f64, f64) {
         return (0.0, 0.0);
     }
     let (r, ev) = range::pca(positions, centre, nb);
-    let sigma = (ev[0] / (nb.len() + 1) as f64).sqrt();
     let vi = positions[centre];
+    if let Some(terms) = two_face_terms(positions, nb, vi, r.n) {
+        return terms;
+    }
+    let sigma = (ev[0] / (nb.len() + 1) as f64).sqrt();
     let r2max = match Isa::detect() {
         // SAFETY: `Isa::Avx2` and `Isa::Avx512` are only ever detected on a
         // CPU that has AVX2.
@@ -132,6 +139,36 @@ fn terms_of(positions: &[Vec3], nb: &[u32], centre: usize) -> (f64, f64) {
     };
     let spacing = r2max.sqrt() * (std::f64::consts::PI / nb.len() as f64).sqrt();
     (sigma, spacing)
+}
+
+/// The terms of a neighbourhood that holds two faces of a thin part
+/// ([`faces::fit`] of the offsets along the plane normal `n`): the faces'
+/// shared deviation, and the spacing of the neighbours on the centre's
+/// face alone (`None`: one face). Not tried below [`START_K`] neighbours,
+/// the estimate's smallest size: with fewer offsets one noisy face is
+/// split too often (the quick look's per-point noise, at 16, keeps the
+/// one-plane term).
+fn two_face_terms(positions: &[Vec3], nb: &[u32], vi: Vec3, n: Vec3) -> Option<(f64, f64)> {
+    if nb.len() < START_K {
+        return None;
+    }
+    let offset = |j: u32| geom::dot(geom::sub(positions[j as usize], vi), n);
+    let offsets: Vec<f64> = std::iter::once(0.0)
+        .chain(nb.iter().map(|&j| offset(j)))
+        .collect();
+    let f = faces::fit(&offsets)?;
+    let own: Vec<u32> = nb
+        .iter()
+        .zip(&offsets[1..])
+        .filter(|&(_, &d)| f.on_centre_face(d))
+        .map(|(&j, _)| j)
+        .collect();
+    if own.is_empty() {
+        return None;
+    }
+    let r2max = largest_in_plane(positions, vi, n, &own, 0.0);
+    let spacing = r2max.sqrt() * (std::f64::consts::PI / own.len() as f64).sqrt();
+    Some((f.variance.sqrt(), spacing))
 }
 
 /// The largest squared in-plane distance from `vi` (plane normal `n`) to a
@@ -278,6 +315,23 @@ mod tests {
         pts
     }
 
+    /// A thin plate: two faces `thickness` apart, each sampled as in
+    /// [`noisy_plane`] (spacing 1) with noise and jitter of its own.
+    fn thin_plate(side: usize, sigma: f64, thickness: f64) -> Vec<Vec3> {
+        let mut pts = Vec::new();
+        for (face, z) in [(0u64, -0.5 * thickness), (1, 0.5 * thickness)] {
+            for a in 0..side {
+                for b in 0..side {
+                    let i = face * 10_000_000 + (a * side + b) as u64;
+                    let jx = 0.3 * gauss(3 * i + 1_000_000);
+                    let jy = 0.3 * gauss(3 * i + 2_000_000);
+                    pts.push([a as f64 + jx, b as f64 + jy, z + sigma * gauss(3 * i)]);
+                }
+            }
+        }
+        pts
+    }
+
     /// The estimate as first written: a new graph of the sample at every k.
     fn estimate_by_rounds(pts: &[Vec3], index: &NeighborIndex) -> NoiseEstimate {
         let stride = sample_stride(pts.len() as u64);
@@ -347,6 +401,24 @@ mod tests {
                     "σ={sigma}: estimate {e:?}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn estimates_the_noise_of_a_thin_plate_not_its_thickness() {
+        // Noise 1.5 spacings, as the thin-plate shape of
+        // tools/quality_shapes.sh; the estimate as first written read 4σ
+        // thick as about 1.5σ.
+        let sigma = 1.5;
+        for thickness in [4.0, 6.0] {
+            let pts = thin_plate(120, sigma, thickness * sigma);
+            let ids: Vec<u64> = (0..pts.len() as u64).collect();
+            let index = NeighborIndex::new(&pts, &ids);
+            let e = estimate(&pts, &index, pts.len() as u64);
+            assert!(
+                (e.sigma / sigma - 1.0).abs() < 0.15,
+                "{thickness}σ thick: estimate {e:?}"
+            );
         }
     }
 }
