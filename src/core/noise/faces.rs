@@ -63,6 +63,12 @@ impl TwoFaces {
     }
 }
 
+/// Whether the faces' shared variance has collapsed (or is NaN) against
+/// the one face's `var1`: two points alone make a face of no spread.
+fn collapsed(variance: f64, var1: f64) -> bool {
+    variance.is_nan() || variance <= 1e-30 * var1
+}
+
 /// The two faces of the offsets `d` (of the neighbours along the centre's
 /// plane normal, measured from the centre, whose own offset 0 is included
 /// by the caller), or `None` when one face explains them as well: unless
@@ -107,7 +113,7 @@ pub fn fit(d: &[f64]) -> Option<TwoFaces> {
         .sum::<f64>()
         / nf;
     for _ in 0..ROUNDS {
-        if !(variance > 1e-30 * var1) {
+        if collapsed(variance, var1) {
             return None;
         }
         let f = TwoFaces {
@@ -151,7 +157,7 @@ pub fn fit(d: &[f64]) -> Option<TwoFaces> {
         means = new_means;
         variance = ss / nf;
     }
-    if !(variance > 1e-30 * var1) {
+    if collapsed(variance, var1) {
         return None;
     }
     let faces = TwoFaces {
