@@ -251,6 +251,9 @@ pub struct Region {
     /// them lie within `d` hops ([`Region::set_hop_ends`]); empty: every
     /// step is computed for every point.
     hop_ends: Vec<usize>,
+    /// The points [`Region::estimate_range`]'s side test refitted, at the
+    /// current positions, for [`Region::filter_pass`]'s ([`sides`]).
+    refitted: Option<sides::Refitted>,
 }
 
 /// Hops from a region's interior at which a pass's results are read by
@@ -317,6 +320,7 @@ impl Region {
             in_sample: Vec::new(),
             passes: 0,
             hop_ends: Vec::new(),
+            refitted: None,
         }
     }
 
@@ -372,9 +376,8 @@ impl Region {
         // counts the passes this region ran on its positions: 0 at the
         // input positions (in memory and in the tiled engine's first
         // sweep), at least 1 wherever they are a pass's output.
-        if self.passes > 0 {
-            sides::refit_ranges(&self.positions, &self.graph, &mut self.ranges);
-        }
+        self.refitted = (self.passes > 0)
+            .then(|| sides::refit_ranges(&self.positions, &self.graph, &mut self.ranges));
         self.range_valid = first_only(hop(&self.valid, &self.graph), upto);
     }
 
@@ -391,6 +394,7 @@ impl Region {
     pub fn set_ranges(&mut self, ranges: Vec<Range>) {
         assert_eq!(ranges.len(), self.positions.len());
         self.ranges = ranges;
+        self.refitted = None;
         self.spacing = range::mean_neighbor_distance(&self.positions, &self.graph);
         self.range_valid = self.valid.clone();
     }
@@ -471,8 +475,12 @@ impl Region {
         // its own face (steps 2-4). On the input the two faces' noise
         // overlaps and the test splits few neighbourhoods (a thin plate
         // 4σ thick at σ = 0.5 %: 173 of 100 000), at the test's cost.
+        let refitted = self.refitted.take();
         let sides = (method != Method::Laplacian && pass > 0)
-            .then(|| SideMask::find(&self.positions, &self.ranges, &self.graph))
+            .then(|| match &refitted {
+                Some(r) => SideMask::find_refitted(&self.positions, &self.ranges, &self.graph, r),
+                None => SideMask::find(&self.positions, &self.ranges, &self.graph),
+            })
             .flatten();
         stats.thin_part_points = sides.as_ref().map_or(0, SideMask::count);
         if method == Method::Laplacian {

@@ -98,39 +98,36 @@ pub fn cut(
         return None;
     }
     let v = positions[centre];
-    offsets.clear();
-    offsets.extend(nb.iter().map(|&j| offset(normal, v, positions[j as usize])));
-    // The centre's own offset is 0.
+    // The range in the loop that reads the positions. The centre's own
+    // offset is 0. Comparisons, not `f64::min`/`max`: the same bounds (a
+    // NaN offset changes neither, and whether a bound is -0 or +0 changes
+    // no bin and no scale).
     let (mut lo, mut hi) = (0.0f64, 0.0f64);
-    for &d in offsets.iter() {
-        lo = lo.min(d);
-        hi = hi.max(d);
-    }
+    offsets.clear();
+    offsets.extend(nb.iter().map(|&j| {
+        let d = offset(normal, v, positions[j as usize]);
+        if d < lo {
+            lo = d;
+        }
+        if d > hi {
+            hi = d;
+        }
+        d
+    }));
     if hi <= lo || !(hi - lo).is_finite() {
         return None;
     }
     let scale = BINS as f64 / (hi - lo);
-    let mut count = [0usize; BINS];
-    let mut sum = [0.0f64; BINS];
-    let mut sum2 = [0.0f64; BINS];
-    let mut add = |d: f64| {
-        let b = Cut::bin_of(lo, scale, d);
-        count[b] += 1;
-        sum[b] += d;
-        sum2[b] += d * d;
-    };
-    add(0.0);
-    for &d in offsets.iter() {
-        add(d);
-    }
+    let Histogram { count, sum, sum2 } = Histogram::of(lo, scale, offsets);
     let n = nb.len() + 1;
     let smallest = (n / 10).max(4);
     // Otsu: the cut with the largest n_l n_r (m_r - m_l)², in bin order
-    // (the first of equals), and the classes' sums of squares about their
-    // means there.
+    // (the first of equals); the classes' sums of squares about their
+    // means are taken at that cut only.
     let (total, total2) = (sum.iter().sum::<f64>(), sum2.iter().sum::<f64>());
     let (mut nl, mut sl, mut s2l) = (0usize, 0.0f64, 0.0f64);
-    let mut best: Option<(f64, usize, f64, f64, f64, f64)> = None;
+    // (between, bin, n_l, sum of squares left, m_l, m_r)
+    let mut best: Option<(f64, usize, usize, f64, f64, f64)> = None;
     for b in 1..BINS {
         nl += count[b - 1];
         sl += sum[b - 1];
@@ -143,14 +140,14 @@ pub fn cut(
         let mr = (total - sl) / nr as f64;
         let between = (nl * nr) as f64 * (mr - ml) * (mr - ml);
         if best.is_none_or(|(bb, ..)| between > bb) {
-            let ssl = (s2l - nl as f64 * ml * ml).max(0.0);
-            let ssr = ((total2 - s2l) - nr as f64 * mr * mr).max(0.0);
-            best = Some((between, b, ml, mr, ssl / nl as f64, ssr / nr as f64));
+            best = Some((between, b, nl, s2l, ml, mr));
         }
     }
-    let (_, bin, ml, mr, var_l, var_r) = best?;
-    let nl = count[..bin].iter().sum::<usize>();
-    let pooled = (var_l * nl as f64 + var_r * (n - nl) as f64) / (n - 2) as f64;
+    let (_, bin, nl, s2l, ml, mr) = best?;
+    let nr = n - nl;
+    let var_l = (s2l - nl as f64 * ml * ml).max(0.0) / nl as f64;
+    let var_r = ((total2 - s2l) - nr as f64 * mr * mr).max(0.0) / nr as f64;
+    let pooled = (var_l * nl as f64 + var_r * nr as f64) / (n - 2) as f64;
     let sep = mr - ml;
     if sep * sep < SEPARATION * SEPARATION * pooled {
         return None;
@@ -167,6 +164,39 @@ pub fn cut(
         bin,
         centre_below: Cut::bin_of(lo, scale, 0.0) < bin,
     })
+}
+
+/// The offsets' histogram: per bin, how many, their sum and their sum of
+/// squares, each sum in the order of the offsets.
+struct Histogram {
+    count: [usize; BINS],
+    sum: [f64; BINS],
+    sum2: [f64; BINS],
+}
+
+impl Histogram {
+    /// The histogram of the centre's offset 0 and `offsets` over `BINS`
+    /// bins from `lo`, `scale` bins a unit.
+    ///
+    /// (Tried: every offset added to all 16 bins, +0 to the others, so
+    /// that the bins are lanes of fixed arrays, the same bits without the
+    /// read of a bin waiting for its last write; the compiler kept the
+    /// lanes in memory and the test took 4.7 times as long.)
+    #[inline(always)]
+    fn of(lo: f64, scale: f64, offsets: &[f64]) -> Histogram {
+        let mut h = Histogram {
+            count: [0; BINS],
+            sum: [0.0; BINS],
+            sum2: [0.0; BINS],
+        };
+        for d in std::iter::once(0.0).chain(offsets.iter().copied()) {
+            let b = Cut::bin_of(lo, scale, d);
+            h.count[b] += 1;
+            h.sum[b] += d;
+            h.sum2[b] += d * d;
+        }
+        h
+    }
 }
 
 /// Scratch space of the side test, one per thread.
@@ -199,19 +229,37 @@ pub fn own_side<'s>(
 /// Step 1 on a thin part: the range of every point whose neighbourhood
 /// splits along its normal, refitted to its own side (the plane of two
 /// faces has the right normal but the faces' distance in its surface
-/// variation).
-pub fn refit_ranges(positions: &[Vec3], graph: &KnnGraph, ranges: &mut [Range]) {
+/// variation). Returns which points were refitted, for the side test of
+/// steps 2–4 at the same positions ([`SideMask::find_refitted`]).
+pub fn refit_ranges(positions: &[Vec3], graph: &KnnGraph, ranges: &mut [Range]) -> Refitted {
     if graph.k < MIN_NEIGHBOURS {
-        return;
+        return Refitted { split: Vec::new() };
     }
-    ranges
+    let split = ranges
         .par_iter_mut()
         .enumerate()
-        .for_each_init(Scratch::default, |scratch, (i, r)| {
-            if let Some(kept) = own_side(positions, i, graph.of(i), r.n, scratch) {
-                *r = super::range::pca(positions, i, kept).0;
+        .map_init(Scratch::default, |scratch, (i, r)| {
+            match own_side(positions, i, graph.of(i), r.n, scratch) {
+                Some(kept) => {
+                    *r = super::range::pca(positions, i, kept).0;
+                    true
+                }
+                None => false,
             }
-        });
+        })
+        .collect();
+    Refitted { split }
+}
+
+/// The points whose neighbourhoods [`refit_ranges`] split. Every other
+/// point kept the range whose normal the test read, so at the same
+/// positions the test of steps 2–4, along the range normal, is the same
+/// test and splits none of them: only the refitted points, whose normal
+/// changed, need it again (in memory that halves the side test's cost).
+pub struct Refitted {
+    /// Per point; empty where the test is not made (k below
+    /// [`MIN_NEIGHBOURS`]).
+    split: Vec<bool>,
 }
 
 /// Which slots of `N_k(i)` are on `i`'s side, for every point whose
@@ -227,13 +275,43 @@ impl SideMask {
     /// when no neighbourhood splits (no thin part: the common case, at the
     /// cost of one read of the offsets).
     pub fn find(positions: &[Vec3], ranges: &[Range], graph: &KnnGraph) -> Option<SideMask> {
+        SideMask::find_where(positions, ranges, graph, |_| true)
+    }
+
+    /// [`SideMask::find`] where [`refit_ranges`] gave `ranges` (`refitted`)
+    /// at these same positions: the same mask, testing only the refitted
+    /// points (the others cannot split, see [`Refitted`]).
+    pub fn find_refitted(
+        positions: &[Vec3],
+        ranges: &[Range],
+        graph: &KnnGraph,
+        refitted: &Refitted,
+    ) -> Option<SideMask> {
+        let split = &refitted.split;
+        if !split.par_iter().any(|&s| s) {
+            return None;
+        }
+        debug_assert_eq!(split.len(), positions.len());
+        SideMask::find_where(positions, ranges, graph, |i| split[i])
+    }
+
+    /// The mask, the test made for the points `tested` selects (the
+    /// others do not split).
+    fn find_where(
+        positions: &[Vec3],
+        ranges: &[Range],
+        graph: &KnnGraph,
+        tested: impl Fn(usize) -> bool + Sync,
+    ) -> Option<SideMask> {
         if graph.k < MIN_NEIGHBOURS {
             return None;
         }
         let cuts: Vec<Option<Cut>> = (0..positions.len())
             .into_par_iter()
             .map_init(Vec::new, |offsets, i| {
-                cut(positions, i, graph.of(i), ranges[i].n, offsets)
+                tested(i)
+                    .then(|| cut(positions, i, graph.of(i), ranges[i].n, offsets))
+                    .flatten()
             })
             .collect();
         if cuts.par_iter().all(|c| c.is_none()) {
@@ -363,6 +441,124 @@ mod tests {
             "{wrong_total} of {kept_total} kept on the other face"
         );
         assert!(checked > 7000);
+    }
+
+    /// The test as first written: the bins indexed, `f64::min`/`max`,
+    /// the classes' variances at every better cut. [`cut`] must give the
+    /// same decisions and the same cuts.
+    fn cut_as_written(positions: &[Vec3], centre: usize, nb: &[u32], normal: Vec3) -> Option<Cut> {
+        if nb.len() < MIN_NEIGHBOURS {
+            return None;
+        }
+        let v = positions[centre];
+        let offsets: Vec<f64> = nb
+            .iter()
+            .map(|&j| offset(normal, v, positions[j as usize]))
+            .collect();
+        let (mut lo, mut hi) = (0.0f64, 0.0f64);
+        for &d in &offsets {
+            lo = lo.min(d);
+            hi = hi.max(d);
+        }
+        if hi <= lo || !(hi - lo).is_finite() {
+            return None;
+        }
+        let scale = BINS as f64 / (hi - lo);
+        let (mut count, mut sum, mut sum2) = ([0usize; BINS], [0.0f64; BINS], [0.0f64; BINS]);
+        for d in std::iter::once(0.0).chain(offsets.iter().copied()) {
+            let b = Cut::bin_of(lo, scale, d);
+            count[b] += 1;
+            sum[b] += d;
+            sum2[b] += d * d;
+        }
+        let n = nb.len() + 1;
+        let smallest = (n / 10).max(4);
+        let (total, total2) = (sum.iter().sum::<f64>(), sum2.iter().sum::<f64>());
+        let (mut nl, mut sl, mut s2l) = (0usize, 0.0f64, 0.0f64);
+        let mut best: Option<(f64, usize, f64, f64, f64, f64)> = None;
+        for b in 1..BINS {
+            nl += count[b - 1];
+            sl += sum[b - 1];
+            s2l += sum2[b - 1];
+            let nr = n - nl;
+            if nl < smallest || nr < smallest {
+                continue;
+            }
+            let ml = sl / nl as f64;
+            let mr = (total - sl) / nr as f64;
+            let between = (nl * nr) as f64 * (mr - ml) * (mr - ml);
+            if best.is_none_or(|(bb, ..)| between > bb) {
+                let ssl = (s2l - nl as f64 * ml * ml).max(0.0);
+                let ssr = ((total2 - s2l) - nr as f64 * mr * mr).max(0.0);
+                best = Some((between, b, ml, mr, ssl / nl as f64, ssr / nr as f64));
+            }
+        }
+        let (_, bin, ml, mr, var_l, var_r) = best?;
+        let nl = count[..bin].iter().sum::<usize>();
+        let pooled = (var_l * nl as f64 + var_r * (n - nl) as f64) / (n - 2) as f64;
+        let sep = mr - ml;
+        if sep * sep < SEPARATION * SEPARATION * pooled {
+            return None;
+        }
+        let (band_lo, band_hi) = (ml + sep / 3.0, mr - sep / 3.0);
+        let in_band = |d: f64| d > band_lo && d < band_hi;
+        let band = usize::from(in_band(0.0)) + offsets.iter().filter(|&&d| in_band(d)).count();
+        if band as f64 > BAND * n as f64 {
+            return None;
+        }
+        Some(Cut {
+            lo,
+            scale,
+            bin,
+            centre_below: Cut::bin_of(lo, scale, 0.0) < bin,
+        })
+    }
+
+    #[test]
+    fn the_cut_is_the_one_first_written() {
+        // One face, faces 2σ to 6σ apart (the undecided middle included),
+        // along the sheets' normal and along tilted ones.
+        let mut offsets = Vec::new();
+        let (mut cases, mut splits) = (0, 0);
+        for (seed, gap) in [None, Some(0.008), Some(0.012), Some(0.016), Some(0.024)]
+            .into_iter()
+            .enumerate()
+        {
+            let pts = sheets(4000, 0.004, gap, 11 + seed as u64);
+            let ids: Vec<u64> = (0..pts.len() as u64).collect();
+            let g = KnnGraph::build(&pts, &ids, 48);
+            for normal in [[0.0, 0.0, 1.0], [0.0, 0.6, 0.8], [0.48, 0.0, 0.877]] {
+                for i in 0..pts.len() {
+                    let c = cut(&pts, i, g.of(i), normal, &mut offsets);
+                    assert_eq!(c, cut_as_written(&pts, i, g.of(i), normal), "point {i}");
+                    cases += 1;
+                    splits += usize::from(c.is_some());
+                }
+            }
+        }
+        // Both decisions are exercised.
+        assert!(
+            splits > cases / 10 && splits < cases * 9 / 10,
+            "{splits} of {cases}"
+        );
+    }
+
+    #[test]
+    fn after_the_refit_only_the_refitted_points_are_tested_again() {
+        // Faces 4σ apart: about two thirds of the neighbourhoods split.
+        let pts = sheets(8000, 0.004, Some(0.016), 13);
+        let ids: Vec<u64> = (0..pts.len() as u64).collect();
+        let g = KnnGraph::build(&pts, &ids, 64);
+        let (mut ranges, _) = crate::core::range::estimate_with_spacing(&pts, &g);
+        let refitted = refit_ranges(&pts, &g, &mut ranges);
+        let all = SideMask::find(&pts, &ranges, &g).expect("the sheets split");
+        let some = SideMask::find_refitted(&pts, &ranges, &g, &refitted).expect("the same");
+        assert_eq!((&all.keep, &all.split), (&some.keep, &some.split));
+        let refits = refitted.split.iter().filter(|&&s| s).count();
+        assert!(
+            refits > 0 && refits < pts.len() * 9 / 10,
+            "{refits} refitted"
+        );
     }
 
     #[test]
