@@ -34,9 +34,13 @@
 //! evenly spread one for 7 %, two faces 4σ apart for 67 % (75 % when one
 //! face has a quarter of the points), 6σ apart for all.
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+
 use super::geom::{self, Vec3};
 use super::neighbors::KnnGraph;
 use super::range::Range;
+use super::simd::Isa;
 use rayon::prelude::*;
 
 /// Below this many neighbours the test is not made: with 25 offsets a
@@ -83,6 +87,52 @@ fn offset(n: Vec3, v: Vec3, q: Vec3) -> f64 {
     geom::dot(n, geom::sub(q, v))
 }
 
+/// The offsets of `nb` from `v` along `normal` into `offsets`, in the
+/// order of `nb`, and their range with the centre's offset 0. The read of
+/// the neighbours' positions is the test's largest cost (the cache misses;
+/// 1 M points at k = 128: `perf` gave it more than the rest of the test),
+/// so AVX2 does it four neighbours at a time (`sides/avx2.rs`).
+#[inline(always)]
+fn offsets_and_range(
+    isa: Isa,
+    positions: &[Vec3],
+    v: Vec3,
+    normal: Vec3,
+    nb: &[u32],
+    offsets: &mut Vec<f64>,
+) -> (f64, f64) {
+    match isa {
+        // SAFETY: `Isa::Avx2` and `Isa::Avx512` are only ever detected (or
+        // listed as available) on a CPU that has AVX2.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 | Isa::Avx512 => unsafe {
+            avx2::offsets_and_range(positions, v, normal, nb, offsets)
+        },
+        _ => {
+            offsets.clear();
+            offsets.extend(nb.iter().map(|&j| offset(normal, v, positions[j as usize])));
+            range_of(offsets)
+        }
+    }
+}
+
+/// The range of 0 and `offsets`. Comparisons, not `f64::min`/`max`: the
+/// same bounds (a NaN offset changes neither, and whether a bound is -0 or
+/// +0 changes no bin and no scale), in one instruction each.
+#[inline(always)]
+fn range_of(offsets: &[f64]) -> (f64, f64) {
+    let (mut lo, mut hi) = (0.0f64, 0.0f64);
+    for &d in offsets {
+        if d < lo {
+            lo = d;
+        }
+        if d > hi {
+            hi = d;
+        }
+    }
+    (lo, hi)
+}
+
 /// The side test of point `centre` with neighbours `nb` along `normal`:
 /// `Some` when the neighbourhood holds two faces. `offsets` is left with
 /// the neighbours' offsets, in the order of `nb` (one read of their
@@ -94,26 +144,23 @@ pub fn cut(
     normal: Vec3,
     offsets: &mut Vec<f64>,
 ) -> Option<Cut> {
+    cut_on(Isa::detect(), positions, centre, nb, normal, offsets)
+}
+
+/// [`cut`] with the offsets read by the kernel of `isa`, which must be one
+/// of [`Isa::available`]. The result is the same for every `isa`.
+fn cut_on(
+    isa: Isa,
+    positions: &[Vec3],
+    centre: usize,
+    nb: &[u32],
+    normal: Vec3,
+    offsets: &mut Vec<f64>,
+) -> Option<Cut> {
     if nb.len() < MIN_NEIGHBOURS {
         return None;
     }
-    let v = positions[centre];
-    // The range in the loop that reads the positions. The centre's own
-    // offset is 0. Comparisons, not `f64::min`/`max`: the same bounds (a
-    // NaN offset changes neither, and whether a bound is -0 or +0 changes
-    // no bin and no scale).
-    let (mut lo, mut hi) = (0.0f64, 0.0f64);
-    offsets.clear();
-    offsets.extend(nb.iter().map(|&j| {
-        let d = offset(normal, v, positions[j as usize]);
-        if d < lo {
-            lo = d;
-        }
-        if d > hi {
-            hi = d;
-        }
-        d
-    }));
+    let (lo, hi) = offsets_and_range(isa, positions, positions[centre], normal, nb, offsets);
     if hi <= lo || !(hi - lo).is_finite() {
         return None;
     }
@@ -541,6 +588,32 @@ mod tests {
             splits > cases / 10 && splits < cases * 9 / 10,
             "{splits} of {cases}"
         );
+    }
+
+    #[test]
+    fn the_offsets_and_cuts_are_the_same_on_every_isa() {
+        let pts = sheets(3000, 0.004, Some(0.012), 17);
+        let ids: Vec<u64> = (0..pts.len() as u64).collect();
+        // Rows of 32 to 39 neighbours: every length of the last quad.
+        for k in 32..40 {
+            let g = KnnGraph::build(&pts, &ids, k);
+            for normal in [[0.0, 0.0, 1.0], [0.0, 0.6, 0.8]] {
+                for i in 0..pts.len() {
+                    let (mut want, mut got) = (Vec::new(), Vec::new());
+                    let want_range =
+                        offsets_and_range(Isa::Baseline, &pts, pts[i], normal, g.of(i), &mut want);
+                    let want_cut = cut_on(Isa::Baseline, &pts, i, g.of(i), normal, &mut want);
+                    for isa in crate::core::simd::isas_under_test() {
+                        let r = offsets_and_range(isa, &pts, pts[i], normal, g.of(i), &mut got);
+                        let bits = |v: &[f64]| v.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(bits(&got), bits(&want), "{isa:?}, k = {k}, point {i}");
+                        assert_eq!(r, want_range, "{isa:?}, k = {k}, point {i}");
+                        let c = cut_on(isa, &pts, i, g.of(i), normal, &mut got);
+                        assert_eq!(c, want_cut, "{isa:?}, k = {k}, point {i}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]
