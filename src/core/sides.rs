@@ -311,11 +311,20 @@ pub struct Refitted {
 
 /// Which slots of `N_k(i)` are on `i`'s side, for every point whose
 /// neighbourhood splits along its range normal.
+///
+/// Rows are kept for the points that split only (a few in a thousand):
+/// a row for every point was k bytes a point, 122 MiB of a 1 M-point run's
+/// peak at k = 128.
 pub struct SideMask {
     k: usize,
+    /// Per point, its row of `keep`; [`NO_ROW`] where it does not split.
+    row: Vec<u32>,
+    /// The rows of the points that split, in point order.
     keep: Vec<bool>,
-    split: Vec<bool>,
 }
+
+/// The row of a point whose neighbourhood does not split.
+const NO_ROW: u32 = u32::MAX;
 
 impl SideMask {
     /// The mask of a region at its current positions and ranges; `None`
@@ -353,47 +362,47 @@ impl SideMask {
         if graph.k < MIN_NEIGHBOURS {
             return None;
         }
-        let cuts: Vec<Option<Cut>> = (0..positions.len())
+        let cuts: Vec<(usize, Cut)> = (0..positions.len())
             .into_par_iter()
             .map_init(Vec::new, |offsets, i| {
                 tested(i)
                     .then(|| cut(positions, i, graph.of(i), ranges[i].n, offsets))
                     .flatten()
+                    .map(|c| (i, c))
             })
+            .flatten()
             .collect();
-        if cuts.par_iter().all(|c| c.is_none()) {
+        if cuts.is_empty() {
             return None;
         }
         let k = graph.k;
-        let mut keep = vec![true; graph.neighbors.len()];
+        let mut row = vec![NO_ROW; positions.len()];
+        for (r, &(i, _)) in cuts.iter().enumerate() {
+            row[i] = r as u32;
+        }
+        let mut keep = vec![true; cuts.len() * k];
         keep.par_chunks_mut(k)
             .zip(&cuts)
-            .enumerate()
-            .for_each(|(i, (row, c))| {
-                if let Some(c) = c {
-                    let (v, n) = (positions[i], ranges[i].n);
-                    for (flag, &j) in row.iter_mut().zip(graph.of(i)) {
-                        *flag = c.keeps(offset(n, v, positions[j as usize]));
-                    }
+            .for_each(|(flags, &(i, c))| {
+                let (v, n) = (positions[i], ranges[i].n);
+                for (flag, &j) in flags.iter_mut().zip(graph.of(i)) {
+                    *flag = c.keeps(offset(n, v, positions[j as usize]));
                 }
             });
-        Some(SideMask {
-            k,
-            keep,
-            split: cuts.iter().map(Option::is_some).collect(),
-        })
+        Some(SideMask { k, row, keep })
     }
 
     /// Whether `i`'s neighbourhood splits.
     #[inline]
     pub fn splits(&self, i: usize) -> bool {
-        self.split[i]
+        self.row[i] != NO_ROW
     }
 
-    /// Flags of the slots of `N_k(i)` on `i`'s side.
+    /// Flags of the slots of `N_k(i)` on `i`'s side; `i` must split.
     #[inline]
     pub fn of(&self, i: usize) -> &[bool] {
-        &self.keep[i * self.k..(i + 1) * self.k]
+        let r = self.row[i] as usize;
+        &self.keep[r * self.k..(r + 1) * self.k]
     }
 
     /// The neighbours of `i` on its side into `out`.
@@ -409,7 +418,7 @@ impl SideMask {
 
     /// Number of points whose neighbourhood splits.
     pub fn count(&self) -> usize {
-        self.split.par_iter().filter(|&&s| s).count()
+        self.keep.len() / self.k
     }
 }
 
@@ -626,7 +635,7 @@ mod tests {
         let refitted = refit_ranges(&pts, &g, &mut ranges);
         let all = SideMask::find(&pts, &ranges, &g).expect("the sheets split");
         let some = SideMask::find_refitted(&pts, &ranges, &g, &refitted).expect("the same");
-        assert_eq!((&all.keep, &all.split), (&some.keep, &some.split));
+        assert_eq!((&all.row, &all.keep), (&some.row, &some.keep));
         let refits = refitted.split.iter().filter(|&&s| s).count();
         assert!(
             refits > 0 && refits < pts.len() * 9 / 10,
