@@ -51,20 +51,20 @@ fn side_test(c: &mut Criterion) {
         g.throughput(Throughput::Elements(n as u64));
         g.sample_size(20);
         g.bench_function(BenchmarkId::new("find", K), |b| {
-            b.iter(|| SideMask::find(&pts, &ranges, &graph).map(|m| m.count()))
+            b.iter(|| SideMask::find(&pts, &ranges, &graph, pts.len()).map(|m| m.count()))
         });
         g.bench_function(BenchmarkId::new("refit_ranges", K), |b| {
             b.iter(|| {
                 let mut r = ranges.clone();
-                sides::refit_ranges(&pts, &graph, &mut r);
+                sides::refit_ranges(&pts, &graph, &mut r, pts.len());
                 r
             })
         });
         g.bench_function(BenchmarkId::new("pass", K), |b| {
             b.iter(|| {
                 let mut r = ranges.clone();
-                let refitted = sides::refit_ranges(&pts, &graph, &mut r);
-                SideMask::find_refitted(&pts, &r, &graph, &refitted).map(|m| m.count())
+                let refitted = sides::refit_ranges(&pts, &graph, &mut r, pts.len());
+                SideMask::find_refitted(&pts, &r, &graph, &refitted, pts.len()).map(|m| m.count())
             })
         });
         g.finish();

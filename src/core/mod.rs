@@ -252,8 +252,9 @@ pub struct Region {
     /// step is computed for every point.
     hop_ends: Vec<usize>,
     /// The points [`Region::estimate_range`]'s side test refitted, at the
-    /// current positions, for [`Region::filter_pass`]'s ([`sides`]).
-    refitted: Option<sides::Refitted>,
+    /// current positions, for [`Region::filter_pass`]'s ([`sides`]), and
+    /// how many leading points the refit tested.
+    refitted: Option<(sides::Refitted, usize)>,
 }
 
 /// Hops from a region's interior at which a pass's results are read by
@@ -376,8 +377,10 @@ impl Region {
         // counts the passes this region ran on its positions: 0 at the
         // input positions (in memory and in the tiled engine's first
         // sweep), at least 1 wherever they are a pass's output.
-        self.refitted = (self.passes > 0)
-            .then(|| sides::refit_ranges(&self.positions, &self.graph, &mut self.ranges));
+        self.refitted = (self.passes > 0).then(|| {
+            let r = sides::refit_ranges(&self.positions, &self.graph, &mut self.ranges, upto);
+            (r, upto)
+        });
         self.range_valid = first_only(hop(&self.valid, &self.graph), upto);
     }
 
@@ -475,11 +478,22 @@ impl Region {
         // its own face (steps 2-4). On the input the two faces' noise
         // overlaps and the test splits few neighbourhoods (a thin plate
         // 4σ thick at σ = 0.5 %: 173 of 100 000), at the test's cost.
-        let refitted = self.refitted.take();
+        // The refit's decisions, where it tested every point the mask does.
+        let refitted = self
+            .refitted
+            .take()
+            .filter(|&(_, tested)| tested >= mode_upto)
+            .map(|(r, _)| r);
         let sides = (method != Method::Laplacian && pass > 0)
             .then(|| match &refitted {
-                Some(r) => SideMask::find_refitted(&self.positions, &self.ranges, &self.graph, r),
-                None => SideMask::find(&self.positions, &self.ranges, &self.graph),
+                Some(r) => SideMask::find_refitted(
+                    &self.positions,
+                    &self.ranges,
+                    &self.graph,
+                    r,
+                    mode_upto,
+                ),
+                None => SideMask::find(&self.positions, &self.ranges, &self.graph, mode_upto),
             })
             .flatten();
         stats.thin_part_points = sides.as_ref().map_or(0, SideMask::count);

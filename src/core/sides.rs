@@ -278,7 +278,15 @@ pub fn own_side<'s>(
 /// faces has the right normal but the faces' distance in its surface
 /// variation). Returns which points were refitted, for the side test of
 /// steps 2–4 at the same positions ([`SideMask::find_refitted`]).
-pub fn refit_ranges(positions: &[Vec3], graph: &KnnGraph, ranges: &mut [Range]) -> Refitted {
+///
+/// Only the first `upto` points are tested (a region's points beyond are
+/// ones whose ranges no kept result reads; see `Region::set_hop_ends`).
+pub fn refit_ranges(
+    positions: &[Vec3],
+    graph: &KnnGraph,
+    ranges: &mut [Range],
+    upto: usize,
+) -> Refitted {
     if graph.k < MIN_NEIGHBOURS {
         return Refitted { split: Vec::new() };
     }
@@ -286,6 +294,9 @@ pub fn refit_ranges(positions: &[Vec3], graph: &KnnGraph, ranges: &mut [Range]) 
         .par_iter_mut()
         .enumerate()
         .map_init(Scratch::default, |scratch, (i, r)| {
+            if i >= upto {
+                return false;
+            }
             match own_side(positions, i, graph.of(i), r.n, scratch) {
                 Some(kept) => {
                     *r = super::range::pca(positions, i, kept).0;
@@ -330,25 +341,34 @@ impl SideMask {
     /// The mask of a region at its current positions and ranges; `None`
     /// when no neighbourhood splits (no thin part: the common case, at the
     /// cost of one read of the offsets).
-    pub fn find(positions: &[Vec3], ranges: &[Range], graph: &KnnGraph) -> Option<SideMask> {
-        SideMask::find_where(positions, ranges, graph, |_| true)
+    /// Only the first `upto` points are tested (the later ones do not
+    /// split): a region's points whose steps 2-4 no kept result reads.
+    pub fn find(
+        positions: &[Vec3],
+        ranges: &[Range],
+        graph: &KnnGraph,
+        upto: usize,
+    ) -> Option<SideMask> {
+        SideMask::find_where(positions, ranges, graph, |i| i < upto)
     }
 
     /// [`SideMask::find`] where [`refit_ranges`] gave `ranges` (`refitted`)
     /// at these same positions: the same mask, testing only the refitted
-    /// points (the others cannot split, see [`Refitted`]).
+    /// points (the others cannot split, see [`Refitted`]) among the first
+    /// `upto`.
     pub fn find_refitted(
         positions: &[Vec3],
         ranges: &[Range],
         graph: &KnnGraph,
         refitted: &Refitted,
+        upto: usize,
     ) -> Option<SideMask> {
         let split = &refitted.split;
         if !split.par_iter().any(|&s| s) {
             return None;
         }
         debug_assert_eq!(split.len(), positions.len());
-        SideMask::find_where(positions, ranges, graph, |i| split[i])
+        SideMask::find_where(positions, ranges, graph, |i| i < upto && split[i])
     }
 
     /// The mask, the test made for the points `tested` selects (the
@@ -632,9 +652,10 @@ mod tests {
         let ids: Vec<u64> = (0..pts.len() as u64).collect();
         let g = KnnGraph::build(&pts, &ids, 64);
         let (mut ranges, _) = crate::core::range::estimate_with_spacing(&pts, &g);
-        let refitted = refit_ranges(&pts, &g, &mut ranges);
-        let all = SideMask::find(&pts, &ranges, &g).expect("the sheets split");
-        let some = SideMask::find_refitted(&pts, &ranges, &g, &refitted).expect("the same");
+        let n = pts.len();
+        let refitted = refit_ranges(&pts, &g, &mut ranges, n);
+        let all = SideMask::find(&pts, &ranges, &g, n).expect("the sheets split");
+        let some = SideMask::find_refitted(&pts, &ranges, &g, &refitted, n).expect("the same");
         assert_eq!((&all.row, &all.keep), (&some.row, &some.keep));
         let refits = refitted.split.iter().filter(|&&s| s).count();
         assert!(

@@ -240,7 +240,13 @@ mod tests {
             let want: &[&str] = if pass < 2 {
                 &["positions-a", "positions-b", "ranges-a", "ranges-b"]
             } else {
-                &["labels", "normals", "positions-a", "positions-b", "ranges-a"]
+                &[
+                    "labels",
+                    "normals",
+                    "positions-a",
+                    "positions-b",
+                    "ranges-a",
+                ]
             };
             assert_eq!(files(&dir), want, "pass {pass}");
             a.advance();
