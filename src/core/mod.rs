@@ -343,6 +343,12 @@ impl Region {
             .map_or(self.len(), |&e| e.min(self.len()))
     }
 
+    /// The region's positions, ids and graph, for their memory to be
+    /// reused by the next region (the tiled engine's sweeps).
+    pub fn into_buffers(self) -> (Vec<Vec3>, Vec<u64>, KnnGraph) {
+        (self.positions, self.ids, self.graph)
+    }
+
     /// The neighbour graph.
     pub fn graph(&self) -> &KnnGraph {
         &self.graph

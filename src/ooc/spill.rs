@@ -94,6 +94,14 @@ enum Slot {
     File(Vec<(u64, u64, u64)>),
 }
 
+/// Buffers [`Blocks::read_first_into`] reuses from read to read.
+#[derive(Default)]
+pub struct ReadBuffers {
+    packed: Vec<u8>,
+    /// The block last read.
+    pub raw: Vec<u8>,
+}
+
 /// Keyed lists of byte blocks: appended to, read back whole, in order.
 /// With a directory, all lists share one file of zstd frames (level 1; one
 /// file, so thousands of tiles need no thousands of open files), with an
@@ -171,18 +179,40 @@ impl Blocks {
             return Ok(());
         };
         let packed = zstd::bulk::compress(&block, self.level).map_err(|e| self.err(e))?;
+        self.write_packed(file, key, &packed, block.len())
+    }
+
+    /// Appends a copy of `block` to list `key`, compressing it into
+    /// `scratch` (its memory reused from call to call).
+    pub fn append_from(&self, key: usize, block: &[u8], scratch: &mut Vec<u8>) -> Result<()> {
+        let Some(file) = &self.file else {
+            return self.append(key, block.to_vec());
+        };
+        self.raw_bytes
+            .fetch_add(block.len() as u64, Ordering::Relaxed);
+        scratch.clear();
+        scratch.reserve(zstd::zstd_safe::compress_bound(block.len()));
+        zstd::bulk::Compressor::new(self.level)
+            .and_then(|mut c| c.compress_to_buffer(block, scratch))
+            .map_err(|e| self.err(e))?;
+        self.write_packed(file, key, scratch, block.len())
+    }
+
+    /// Writes a compressed block of `raw` bytes at the file's end and
+    /// indexes it under `key`.
+    fn write_packed(&self, file: &File, key: usize, packed: &[u8], raw: usize) -> Result<()> {
         let at = {
             let mut end = self.end.lock().unwrap_or_else(|p| p.into_inner());
             let at = *end;
             *end += packed.len() as u64;
             at
         };
-        write_at(file, &packed, at).map_err(|e| self.err(e))?;
+        write_at(file, packed, at).map_err(|e| self.err(e))?;
         self.stored_bytes
             .fetch_add(packed.len() as u64, Ordering::Relaxed);
         let mut slot = self.slots[key].lock().unwrap_or_else(|p| p.into_inner());
         if let Slot::File(index) = &mut *slot {
-            index.push((at, packed.len() as u64, block.len() as u64));
+            index.push((at, packed.len() as u64, raw as u64));
         }
         Ok(())
     }
@@ -203,6 +233,40 @@ impl Blocks {
             }
             (Slot::File(_), None) => Ok(Vec::new()),
         }
+    }
+
+    /// The first block of list `key` into `bufs.raw`, reusing the buffers'
+    /// memory; `false` if the list is empty. A sweep reads every region's
+    /// state (about 100 MB each at k = 128): fresh buffers of that size are
+    /// fresh pages, faulted in and zeroed every time.
+    pub fn read_first_into(&self, key: usize, bufs: &mut ReadBuffers) -> Result<bool> {
+        let slot = self.slots[key].lock().unwrap_or_else(|p| p.into_inner());
+        bufs.raw.clear();
+        match (&*slot, &self.file) {
+            (Slot::Memory(v), _) => match v.first() {
+                Some(b) => bufs.raw.extend_from_slice(b),
+                None => return Ok(false),
+            },
+            (Slot::File(index), Some(file)) => {
+                let Some(&(at, len, raw)) = index.first() else {
+                    return Ok(false);
+                };
+                bufs.packed.resize(len as usize, 0);
+                read_at(file, &mut bufs.packed, at).map_err(|e| self.err(e))?;
+                bufs.raw.reserve(raw as usize);
+                let n = zstd::bulk::Decompressor::new()
+                    .and_then(|mut d| d.decompress_to_buffer(&bufs.packed, &mut bufs.raw))
+                    .map_err(|e| self.err(e))?;
+                if n != raw as usize {
+                    return Err(self.err(std::io::Error::new(
+                        std::io::ErrorKind::InvalidData,
+                        "a spilled block is shorter than it was written",
+                    )));
+                }
+            }
+            (Slot::File(_), None) => return Ok(false),
+        }
+        Ok(true)
     }
 
     /// Calls `f` on each block of list `key` in order, one in memory at a time.

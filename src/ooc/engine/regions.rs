@@ -158,18 +158,29 @@ impl Engine<'_> {
             let mut since_release = 0u64;
             let states = &mut states;
             let (stats, terms) = (&mut stats, &mut terms);
-            // States are encoded, compressed and written by their own
-            // thread, beside the next region's k-NN work; a bounded channel
-            // of one keeps at most two copies in memory.
+            // States are encoded here, then compressed and written by
+            // their own thread, beside the next region's k-NN work; a
+            // bounded channel of one keeps at most two encodings in memory,
+            // and their buffers come back to be reused.
             std::thread::scope(|s| -> Result<()> {
-                let (tx, rx) = crossbeam::channel::bounded::<RegionState>(1);
+                let (tx, rx) = crossbeam::channel::bounded::<Vec<u8>>(1);
+                let (give_back, taken_back) = crossbeam::channel::unbounded::<Vec<u8>>();
                 let writer = s.spawn(move || -> Result<()> {
-                    for st in rx {
+                    let mut packed = Vec::new();
+                    for bytes in rx {
                         let key = states.add_key();
-                        states.append(key, st.encode())?;
+                        states.append_from(key, &bytes, &mut packed)?;
+                        // The consumer may be gone after an error: then
+                        // the buffer is simply dropped.
+                        let _ = give_back.send(bytes);
                     }
                     Ok(())
                 });
+                let send = |st: &RegionState| {
+                    let mut bytes = taken_back.try_recv().unwrap_or_default();
+                    st.encode_into(&mut bytes);
+                    tx.send(bytes).map_err(|_| writer_gone())
+                };
                 // The loader thread reads a tile and builds its regions (the
                 // k-NN work, fallbacks included) while this one finishes the
                 // previous tile's: their serial parts overlap each other's
@@ -191,10 +202,10 @@ impl Engine<'_> {
                                 for i in 0..st.n_interior {
                                     normals[st.ids[i] as usize] = r[i].n;
                                 }
-                                tx.send(st).map_err(|_| writer_gone())?;
+                                send(&st)?;
                                 continue;
                             }
-                            tx.send(st.stored_copy()).map_err(|_| writer_gone())?;
+                            send(&st)?;
                             since_release += st.ids.len() as u64;
                             let mut r = st.into_region(pos0);
                             r.set_sample(in_sample);

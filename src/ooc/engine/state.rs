@@ -43,6 +43,28 @@ pub(super) struct RegionState {
     pub graph: KnnGraph,
 }
 
+/// The memory of a region a sweep is done with, which the next region's
+/// state decodes into ([`RegionState::decode_into`]): at k = 128 a region's
+/// graph is about 100 MB, and fresh memory of that size costs a page fault
+/// and a zeroing per page, every region of every sweep.
+#[derive(Default)]
+pub(super) struct Spare {
+    ids: Vec<u64>,
+    neighbors: Vec<u32>,
+    radius2: Vec<f64>,
+}
+
+impl Spare {
+    /// The buffers of a region's ids and graph.
+    pub fn from_parts(ids: Vec<u64>, graph: KnnGraph) -> Spare {
+        Spare {
+            ids,
+            neighbors: graph.neighbors,
+            radius2: graph.radius2,
+        }
+    }
+}
+
 /// Appends `v` as `W` byte planes (all first bytes, then all second bytes,
 /// ...): the high bytes of small numbers are runs of zeros that zstd's
 /// fastest levels compress to almost nothing.
@@ -122,43 +144,47 @@ impl RegionState {
         }
     }
 
-    /// What is stored of the state: all but the input positions.
-    pub fn stored_copy(&self) -> RegionState {
-        RegionState {
-            ids: self.ids.clone(),
-            pos0: Vec::new(),
-            n_interior: self.n_interior,
-            hop_ends: self.hop_ends.clone(),
-            graph: self.graph.clone(),
-        }
+    #[cfg(test)]
+    pub fn encode(&self) -> Vec<u8> {
+        let mut b = Vec::new();
+        self.encode_into(&mut b);
+        b
     }
 
-    pub fn encode(&self) -> Vec<u8> {
+    /// The stored bytes of the state into `b` (emptied first; its memory
+    /// reused: see [`Spare`]).
+    pub fn encode_into(&self, b: &mut Vec<u8>) {
         let n = self.ids.len();
         let k = self.graph.k;
         let head = 32 + 8 * self.hop_ends.len();
-        let mut b = Vec::with_capacity(head + n * (9 + 4 * k));
-        codec::put_u64(&mut b, n as u64);
-        codec::put_u64(&mut b, self.n_interior as u64);
-        codec::put_u64(&mut b, k as u64);
-        codec::put_u64(&mut b, self.hop_ends.len() as u64);
+        b.clear();
+        b.reserve(head + n * (9 + 4 * k));
+        codec::put_u64(b, n as u64);
+        codec::put_u64(b, self.n_interior as u64);
+        codec::put_u64(b, k as u64);
+        codec::put_u64(b, self.hop_ends.len() as u64);
         for &e in &self.hop_ends {
-            codec::put_u64(&mut b, e as u64);
+            codec::put_u64(b, e as u64);
         }
-        put_planes(&mut b, self.ids.iter().map(|id| id.to_le_bytes()));
+        put_planes(b, self.ids.iter().map(|id| id.to_le_bytes()));
         b.extend(self.graph.radius2.iter().map(|r| r.is_finite() as u8));
         put_planes(
-            &mut b,
+            b,
             self.graph
                 .neighbors
                 .iter()
                 .enumerate()
                 .map(|(x, &j)| zigzag(x / k.max(1), j).to_le_bytes()),
         );
-        b
     }
 
+    #[cfg(test)]
     pub fn decode(buf: &[u8]) -> Result<RegionState> {
+        RegionState::decode_into(buf, Spare::default())
+    }
+
+    /// [`RegionState::decode`] into the memory of a region done with.
+    pub fn decode_into(buf: &[u8], spare: Spare) -> Result<RegionState> {
         let bad = || Error::InvalidParameter {
             name: "tmp-dir",
             what: "a region state file in the temp directory is corrupt".into(),
@@ -189,18 +215,28 @@ impl RegionState {
         {
             return Err(bad());
         }
+        let Spare {
+            mut ids,
+            mut neighbors,
+            mut radius2,
+        } = spare;
         let body = &buf[head..];
-        let ids: Vec<u64> = get_planes(body, n).map(u64::from_le_bytes).collect();
+        ids.clear();
+        ids.extend(get_planes(body, n).map(u64::from_le_bytes));
         let body = &body[8 * n..];
-        let radius2: Vec<f64> = body[..n]
-            .iter()
-            .map(|&f| if f != 0 { 0.0 } else { f64::INFINITY })
-            .collect();
+        radius2.clear();
+        radius2.extend(
+            body[..n]
+                .iter()
+                .map(|&f| if f != 0 { 0.0 } else { f64::INFINITY }),
+        );
         let body = &body[n..];
-        let neighbors: Vec<u32> = get_planes(body, n * k)
-            .enumerate()
-            .map(|(x, z)| unzigzag(x / k.max(1), u32::from_le_bytes(z)))
-            .collect();
+        neighbors.clear();
+        neighbors.extend(
+            get_planes(body, n * k)
+                .enumerate()
+                .map(|(x, z)| unzigzag(x / k.max(1), u32::from_le_bytes(z))),
+        );
         if neighbors.iter().any(|&j| j as usize >= n) {
             return Err(bad());
         }

@@ -10,13 +10,14 @@
 //! in the last pass, the next pass's ranges and bandwidth terms, and in the
 //! last pass the normals, labels and the label pairs of its halo.
 
+use super::super::spill::ReadBuffers;
 use super::super::store::release_pages;
 use super::arrays::{pack_range, unpack_range, PointArrays, StatusByte};
 use super::labels::{LabelPairs, PairWriter};
 use super::part;
 use super::prefetch::prefetch;
 use super::regions::Regions;
-use super::state::RegionState;
+use super::state::{RegionState, Spare};
 use super::Engine;
 use crate::core::geom::Vec3;
 use crate::core::range::{Bandwidth, BandwidthSum};
@@ -24,6 +25,7 @@ use crate::core::{Region, Settings, Status};
 use crate::ooc::cache::PageCache;
 use crate::progress::Progress;
 use crate::{Error, Result};
+use std::sync::Mutex;
 use std::time::Instant;
 
 /// Every interior point of a region must give its bandwidth terms: a
@@ -133,6 +135,23 @@ impl SweepArrays<'_> {
     }
 }
 
+/// A region's memory after its pass, for the next region to reuse.
+#[derive(Default)]
+struct Recycled {
+    state: Spare,
+    positions: Vec<Vec3>,
+}
+
+/// The memory the sweeps reuse from region to region and sweep to sweep
+/// (fresh buffers of a region's size are page faults and zeroing, a
+/// quarter of the out-of-core run's CPU at k = 128): as many regions' as
+/// are in flight (consumed, queued, loading), and the reads' buffers.
+#[derive(Default)]
+struct SweepMemory {
+    regions: Mutex<Vec<Recycled>>,
+    read: Mutex<ReadBuffers>,
+}
+
 /// One sweep: the pass's settings, bandwidth, its index (from 0) and
 /// whether it is the last.
 struct Sweep<'a> {
@@ -154,6 +173,7 @@ impl Sweep<'_> {
         states: &super::super::spill::Blocks,
         arrays: &mut PointArrays,
         pairs: &mut PairWriter<'_>,
+        memory: &SweepMemory,
         progress: &dyn Progress,
     ) -> Result<BandwidthSum> {
         let mut a = SweepArrays {
@@ -169,20 +189,33 @@ impl Sweep<'_> {
         };
         let mut next_terms = BandwidthSum::default();
         let mut since_release = 0u64;
+        let (spares, read) = (&memory.regions, &memory.read);
         prefetch(
             states.keys(),
             |i| {
-                let blocks = states.read(i)?;
-                let block = blocks.first().ok_or_else(|| Error::InvalidParameter {
-                    name: "tmp-dir",
-                    what: "a region state is missing from the temp directory".into(),
-                })?;
-                RegionState::decode(block)
+                let mut bufs = read.lock().unwrap_or_else(|p| p.into_inner());
+                if !states.read_first_into(i, &mut bufs)? {
+                    return Err(Error::InvalidParameter {
+                        name: "tmp-dir",
+                        what: "a region state is missing from the temp directory".into(),
+                    });
+                }
+                let spare = spares
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .pop()
+                    .unwrap_or_default();
+                Ok((
+                    RegionState::decode_into(&bufs.raw, spare.state)?,
+                    spare.positions,
+                ))
             },
-            |_, st| {
+            |_, (st, positions)| {
                 let n_interior = st.n_interior as u64;
                 since_release += st.ids.len() as u64;
-                if let Some(terms) = self.region(st, &mut a, pairs)? {
+                let (terms, spare) = self.region(st, positions, &mut a, pairs)?;
+                spares.lock().unwrap_or_else(|p| p.into_inner()).push(spare);
+                if let Some(terms) = terms {
                     next_terms = next_terms.merge(terms);
                 }
                 if since_release >= RELEASE_EVERY {
@@ -215,13 +248,15 @@ impl Sweep<'_> {
         }
     }
 
-    /// The pass on one region; its next pass's terms, but in the last pass.
+    /// The pass on one region, its positions gathered into `positions`;
+    /// its next pass's terms (but in the last pass) and its memory.
     fn region(
         &self,
         mut st: RegionState,
+        mut positions: Vec<Vec3>,
         a: &mut SweepArrays<'_>,
         pairs: &mut PairWriter<'_>,
-    ) -> Result<Option<BandwidthSum>> {
+    ) -> Result<(Option<BandwidthSum>, Recycled)> {
         if !self.last {
             // Every result this sweep keeps (interior positions, ranges and
             // bandwidth terms) reads only rows the region was built to trust
@@ -231,7 +266,8 @@ impl Sweep<'_> {
             // labels must come from complete rows only.
             st.graph.radius2.iter_mut().for_each(|r| *r = 0.0);
         }
-        let positions = st.ids.iter().map(|&id| a.cur[id as usize]).collect();
+        positions.clear();
+        positions.extend(st.ids.iter().map(|&id| a.cur[id as usize]));
         let n_interior = st.n_interior;
         let ranges = st
             .ids
@@ -281,22 +317,31 @@ impl Sweep<'_> {
                 a.status[id] = StatusByte::sorted(a.status[id], st);
             }
         }
-        if !self.last {
-            return pass_terms(&mut r, a.ranges_next).map(Some);
-        }
-        for i in 0..n_interior {
-            a.normals[r.ids[i] as usize] = r.normals[i];
-        }
-        if let (Some(ls), Some(rl)) = (a.labels.as_mut(), r.labels.as_ref()) {
+        let terms = if !self.last {
+            Some(pass_terms(&mut r, a.ranges_next)?)
+        } else {
             for i in 0..n_interior {
-                ls[r.ids[i] as usize] = rl[i];
+                a.normals[r.ids[i] as usize] = r.normals[i];
             }
-            for i in n_interior..r.ids.len() {
-                pairs.add(r.ids[i], rl[i]);
+            if let (Some(ls), Some(rl)) = (a.labels.as_mut(), r.labels.as_ref()) {
+                for i in 0..n_interior {
+                    ls[r.ids[i] as usize] = rl[i];
+                }
+                for i in n_interior..r.ids.len() {
+                    pairs.add(r.ids[i], rl[i]);
+                }
+                pairs.end_region()?;
             }
-            pairs.end_region()?;
-        }
-        Ok(None)
+            None
+        };
+        let (positions, ids, graph) = r.into_buffers();
+        Ok((
+            terms,
+            Recycled {
+                state: Spare::from_parts(ids, graph),
+                positions,
+            },
+        ))
     }
 }
 
@@ -325,6 +370,7 @@ impl Engine<'_> {
             )));
         }
         let mut terms = regions.terms;
+        let memory = SweepMemory::default();
         for pass in 0..iterations {
             let t = Instant::now();
             let sweep = Sweep {
@@ -345,7 +391,7 @@ impl Engine<'_> {
             );
             arrays.before_sweep(pass, iterations)?;
             let mut writer = pairs.writer();
-            terms = sweep.run(&regions.states, arrays, &mut writer, progress)?;
+            terms = sweep.run(&regions.states, arrays, &mut writer, &memory, progress)?;
             writer.finish()?;
             progress.end("pass");
             arrays.advance();
