@@ -85,6 +85,61 @@ fn get_planes<const W: usize>(buf: &[u8], n: usize) -> impl Iterator<Item = [u8;
     (0..n).map(move |i| std::array::from_fn(|b| buf[b * n + i]))
 }
 
+/// The graph's neighbours (rows of `k`) as four byte planes of their
+/// zigzag deltas ([`zigzag`]): [`put_planes`] for the graph, row by row so
+/// that no index is divided by `k` (a region's graph is tens of millions of
+/// entries, encoded once and decoded every sweep).
+fn put_neighbor_planes(out: &mut Vec<u8>, neighbors: &[u32], k: usize) {
+    let m = neighbors.len();
+    let at = out.len();
+    out.resize(at + 4 * m, 0);
+    if k == 0 {
+        return;
+    }
+    let (p0, rest) = out[at..].split_at_mut(m);
+    let (p1, rest) = rest.split_at_mut(m);
+    let (p2, p3) = rest.split_at_mut(m);
+    let rows = neighbors
+        .chunks_exact(k)
+        .zip(p0.chunks_exact_mut(k))
+        .zip(p1.chunks_exact_mut(k))
+        .zip(p2.chunks_exact_mut(k))
+        .zip(p3.chunks_exact_mut(k));
+    for (i, ((((row, a), b), c), d)) in rows.enumerate() {
+        let planes = a.iter_mut().zip(b.iter_mut()).zip(c.iter_mut()).zip(d.iter_mut());
+        for (&j, (((a, b), c), d)) in row.iter().zip(planes) {
+            [*a, *b, *c, *d] = zigzag(i, j).to_le_bytes();
+        }
+    }
+}
+
+/// The inverse of [`put_neighbor_planes`]: `n` rows of `k` from the front
+/// of `buf`, appended to `out`.
+fn get_neighbor_planes(buf: &[u8], n: usize, k: usize, out: &mut Vec<u32>) {
+    let m = n * k;
+    if k == 0 {
+        return;
+    }
+    let (p0, rest) = buf.split_at(m);
+    let (p1, rest) = rest.split_at(m);
+    let (p2, p3) = rest.split_at(m);
+    let rows = p0
+        .chunks_exact(k)
+        .zip(p1.chunks_exact(k))
+        .zip(p2.chunks_exact(k))
+        .zip(p3[..m].chunks_exact(k));
+    out.reserve(m);
+    for (i, (((a, b), c), d)) in rows.enumerate() {
+        out.extend(
+            a.iter()
+                .zip(b)
+                .zip(c)
+                .zip(d)
+                .map(|(((&a, &b), &c), &d)| unzigzag(i, u32::from_le_bytes([a, b, c, d]))),
+        );
+    }
+}
+
 /// Neighbour `j` of row `i` as a zigzag delta: rows are in spatial order,
 /// so neighbours are near in index and the deltas small.
 #[inline]
@@ -168,14 +223,7 @@ impl RegionState {
         }
         put_planes(b, self.ids.iter().map(|id| id.to_le_bytes()));
         b.extend(self.graph.radius2.iter().map(|r| r.is_finite() as u8));
-        put_planes(
-            b,
-            self.graph
-                .neighbors
-                .iter()
-                .enumerate()
-                .map(|(x, &j)| zigzag(x / k.max(1), j).to_le_bytes()),
-        );
+        put_neighbor_planes(b, &self.graph.neighbors, k);
     }
 
     #[cfg(test)]
@@ -232,11 +280,7 @@ impl RegionState {
         );
         let body = &body[n..];
         neighbors.clear();
-        neighbors.extend(
-            get_planes(body, n * k)
-                .enumerate()
-                .map(|(x, z)| unzigzag(x / k.max(1), u32::from_le_bytes(z))),
-        );
+        get_neighbor_planes(body, n, k, &mut neighbors);
         if neighbors.iter().any(|&j| j as usize >= n) {
             return Err(bad());
         }
