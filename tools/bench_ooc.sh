@@ -80,13 +80,18 @@ for n in "${sizes[@]}"; do
     cpu() { awk '/User time|System time/ {s += $NF} END {print s}' "$1"; }
     ratio="$(python3 -c "print(f'{$ms / $secs:.2f}× (CPU {$(cpu "$work/time-mem-$n.txt") / $(cpu "$tv"):.2f}×)')")"
   fi
-  python3 - "$rep" "$ratio" "$same" >>"$rows" <<'PY'
+  # Time per point against the first size's, in this run: linear in n is 1.00×.
+  [ -n "${first_per_point:-}" ] || first_per_point=$(python3 -c "print($secs / $n)")
+  python3 - "$rep" "$ratio" "$same" "$first_per_point" >>"$rows" <<'PY'
 import json, sys
 r, ratio, same = json.load(open(sys.argv[1])), sys.argv[2], sys.argv[3]
 m, t = r["memory"], r["tiled"]
 mib = lambda b: f"{b / 2**20:.0f} MiB"
 count = f"{r['points']:,}".replace(",", " ")
-print(f"| {count} | {t['tiles']} | {ratio} | {same} | {mib(m['peak_rss_anon_bytes'])} | "
+wall = r["seconds"]["wall"]
+wall_s = f"{wall:.1f}" if wall < 100 else f"{wall:.0f}"
+per_point = f"{wall / r['points'] / float(sys.argv[4]):.2f}×"
+print(f"| {count} | {t['tiles']} | {wall_s} s | {per_point} | {ratio} | {same} | {mib(m['peak_rss_anon_bytes'])} | "
       f"{mib(m['peak_rss_file_bytes'])} | {mib(m['peak_page_cache_bytes'])} | {mib(m['temp_bytes_peak'])} | "
       f"{100 * t['halo_overhead']:.1f} % | "
       f"{t['reprocessed_points']} |")
@@ -113,8 +118,12 @@ echo "every out-of-core run above ran under prlimit --data=$limit (budget $memor
   echo "kernel reclaims under pressure; *page cache* is all of the run's files' pages in the cache,"
   echo "mapped or not (at stage ends, before the run trims them once the files outgrow the budget)."
   echo
-  echo "| points | tiles | throughput, out of core ÷ in memory (wall; CPU) | output against in memory | peak anonymous RSS | peak file-backed RSS | page cache | temp disk | halo overhead | re-processed points |"
-  echo "| ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |"
+  echo "*Wall* is the out-of-core run's (seconds on this machine, which drifts: compare rows, not"
+  echo "runs of other days); *per point* is its time per point over the first row's, in the same run"
+  echo "(time linear in n: 1.00×)."
+  echo
+  echo "| points | tiles | wall | per point | throughput, out of core ÷ in memory (wall; CPU) | output against in memory | peak anonymous RSS | peak file-backed RSS | page cache | temp disk | halo overhead | re-processed points |"
+  echo "| ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |"
   cat "$rows"
 } >"$work/section.md"
 if [ "$dense" = 1 ]; then name=bench_ooc.sh-dense title="Out of core: dense scans"
