@@ -122,15 +122,15 @@ fn bad_memory_sizes_are_refused() {
 }
 
 #[test]
-fn files_larger_than_the_budget_have_their_page_cache_measured_and_trimmed() {
+fn files_larger_than_the_page_cache_limit_are_measured_and_trimmed() {
     // 200 000 points: the input, its decoded positions and the engine's
-    // temp files outgrow a 16 MiB budget, so the run trims their page
-    // cache as it goes; a 1 GiB budget leaves it. Same bytes either way.
+    // temp files outgrow a 16 MiB page cache limit, so the run trims their
+    // page cache as it goes; a 16 GiB limit leaves it. Same bytes either way.
     let dir = tempfile::tempdir().unwrap();
     let d = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
     let case = common::sphere(200_000, 0.01, 5);
     write_ply(Path::new(&d("in.ply")), &case.noisy);
-    let run = |memory: &str, out: &str| {
+    let run = |page_cache: &str, out: &str| {
         msdenoise(&[
             "denoise",
             &d("in.ply"),
@@ -142,8 +142,8 @@ fn files_larger_than_the_budget_have_their_page_cache_measured_and_trimmed() {
             "--iterations",
             "1",
             "--out-of-core",
-            "--memory",
-            memory,
+            "--page-cache",
+            page_cache,
             "--report",
             &d(&format!("{out}.json")),
         ]);
@@ -156,7 +156,7 @@ fn files_larger_than_the_budget_have_their_page_cache_measured_and_trimmed() {
         )
     };
     let (trimmed_small, seen_small) = run("16M", "small.ply");
-    let (trimmed_large, seen_large) = run("1G", "large.ply");
+    let (trimmed_large, seen_large) = run("16G", "large.ply");
     assert!(trimmed_small && !trimmed_large);
     assert!(
         seen_small > 0 && seen_large > 0,

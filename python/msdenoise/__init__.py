@@ -96,6 +96,10 @@ _FILE_PARAMETERS = """
     tmp_dir : str or path, optional
         Directory for the tiled engine's temp files [default: next to the
         output].
+    page_cache : str or int, optional
+        Trim the page cache of the input and temp files once they are larger
+        than this together [default: the budget inside a container with a
+        memory limit, else the memory available at the start].
     tile_points : int, optional
         Interior points per tile, forced (implies out_of_core).
     out_of_core : bool, default False

@@ -218,6 +218,13 @@ fn request(
             ("write_noise", Call::Array) => write_noise = flag(name, &v)?,
             ("memory", Call::File) => job.memory = parsed(name, &v, job::parse_size)?,
             ("tmp_dir", Call::File) => job.tmp_dir = if none { None } else { Some(v.extract()?) },
+            ("page_cache", Call::File) => {
+                job.page_cache = if none {
+                    None
+                } else {
+                    Some(parsed(name, &v, job::parse_size)?)
+                }
+            }
             ("tile_points", Call::File) => {
                 tile_points = if none { None } else { Some(number(name, &v)?) }
             }

@@ -37,20 +37,26 @@ pub fn memory_limit() -> Option<Limit> {
             });
         }
     }
-    for path in [
-        "/sys/fs/cgroup/memory.max",
-        "/sys/fs/cgroup/memory/memory.limit_in_bytes",
-    ] {
-        if let Some(bytes) = cgroup_limit(path) {
-            limits.push(Limit {
-                bytes,
-                source: format!("the cgroup's {path}"),
-                budget: bytes / 2,
-            });
-        }
-    }
+    limits.extend(cgroup_memory_limit());
     limits.into_iter().min_by_key(|l| l.budget)
 }
+
+/// The cgroup's memory limit, if any (it counts the page cache too).
+pub fn cgroup_memory_limit() -> Option<Limit> {
+    CGROUP_MEMORY_FILES.iter().find_map(|path| {
+        cgroup_limit(path).map(|bytes| Limit {
+            bytes,
+            source: format!("the cgroup's {path}"),
+            budget: bytes / 2,
+        })
+    })
+}
+
+/// cgroup v2's and v1's memory limit files.
+const CGROUP_MEMORY_FILES: [&str; 2] = [
+    "/sys/fs/cgroup/memory.max",
+    "/sys/fs/cgroup/memory/memory.limit_in_bytes",
+];
 
 /// The soft limit of `resource`, when finite.
 fn rlimit(resource: libc::__rlimit_resource_t) -> Option<u64> {

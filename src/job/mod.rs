@@ -115,6 +115,9 @@ pub struct Job {
     pub tiling: Tiling,
     /// Where the tiled engine's temp directory goes; `None`: next to the output.
     pub tmp_dir: Option<PathBuf>,
+    /// Bytes of the run's files (input, temp files) above which the tiled
+    /// engine trims their page cache; `None`: [`ooc::cache::trim_limit`].
+    pub page_cache: Option<u64>,
 }
 
 impl Job {
@@ -131,6 +134,7 @@ impl Job {
             memory: 1 << 30,
             tiling: Tiling::Auto,
             tmp_dir: None,
+            page_cache: None,
         }
     }
 
@@ -217,6 +221,7 @@ impl Job {
             },
             spill_dir: Some(spill),
             part: None,
+            page_cache: self.page_cache,
         }
     }
 }

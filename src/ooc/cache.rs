@@ -6,11 +6,11 @@
 //! the kernel's, reclaimed under pressure, but a container's memory limit
 //! counts them, and a 100 M-point run left about 10 GiB of them cached.
 //! So the run measures them (pages resident, by `mincore`, reported beside
-//! the anonymous RSS) and, once the files outgrow the budget, *trims* them:
-//! `posix_fadvise(DONTNEED)` drops the clean pages no one maps (dirty pages
-//! are written back first, by the `msync` the releases start, and go at a
-//! later trim). Below the budget nothing is dropped: there the cache is
-//! what makes the next pass fast.
+//! the anonymous RSS) and, once the files outgrow their limit
+//! ([`trim_limit`]), *trims* them: `posix_fadvise(DONTNEED)` drops the
+//! clean pages no one maps (dirty pages are written back first, by the
+//! `msync` the releases start, and go at a later trim). Below the limit
+//! nothing is dropped: there the cache is what makes the next pass fast.
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -27,18 +27,45 @@ pub struct CachedFiles {
     pub temp_base: Option<PathBuf>,
 }
 
-/// [`CachedFiles`] against a budget: trimmed only once they outgrow it.
+/// [`CachedFiles`] against a limit: trimmed only once they outgrow it.
 #[derive(Clone, Debug)]
 pub struct PageCache {
     pub files: CachedFiles,
-    pub budget: u64,
+    /// Bytes of files above which they are trimmed ([`trim_limit`]).
+    pub limit: u64,
+}
+
+/// The size of a run's files above which their page cache is trimmed to
+/// near the budget: the budget itself where the cache counts against a
+/// limit (a cgroup's `memory.max`, as in a container); elsewhere the
+/// memory the machine has available at the start (`MemAvailable`), since
+/// the kernel reclaims clean cache before anything else and only files
+/// larger than what it can hold push other programs' pages out. Trimming
+/// below that costs the sweeps their reads from memory: on a 30 M-point
+/// LiDAR scene (0.9 GB of LAS, 4.3 GB of temp files, 24 GB machine) the
+/// run took 1.25x as long trimmed to its 1 GiB budget (279 s against 223 s;
+/// system time 57.6 against 28.2 s), for a cache peak of 1.6 GiB against
+/// 5.0 GiB.
+pub fn trim_limit(budget: u64) -> u64 {
+    if crate::job::limits::cgroup_memory_limit().is_some() {
+        return budget;
+    }
+    mem_available().map_or(budget, |a| a.max(budget))
+}
+
+/// `MemAvailable` of `/proc/meminfo`, in bytes.
+fn mem_available() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
 }
 
 impl PageCache {
-    /// Trims the files when they are larger than the budget together;
+    /// Trims the files when they are larger than the limit together;
     /// whether they were.
     pub fn trim_if_over(&self) -> bool {
-        let over = self.files.size() > self.budget;
+        let over = self.files.size() > self.limit;
         if over {
             self.files.trim();
         }

@@ -224,6 +224,11 @@ pub struct DenoiseArgs {
     /// Always use the out-of-core (tiled) engine; same result, bounded memory.
     #[arg(long)]
     pub out_of_core: bool,
+    /// Trim the page cache of the input and temp files once they are larger
+    /// than this together (e.g. 2G) [default: the budget inside a container
+    /// with a memory limit, else the memory available at the start].
+    #[arg(long, value_name = "SIZE", value_parser = job::parse_size)]
+    pub page_cache: Option<u64>,
 }
 
 /// `I/N`, 1 ≤ I ≤ N, as (I - 1, N).
@@ -300,6 +305,7 @@ impl DenoiseArgs {
             memory: self.memory,
             tiling: Tiling::of(self.tile_points, self.out_of_core),
             tmp_dir: self.tmp_dir.clone(),
+            page_cache: self.page_cache,
         }
     }
 }

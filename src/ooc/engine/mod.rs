@@ -134,6 +134,9 @@ pub struct Options {
     /// The source's files (inputs, decoded caches), whose page cache the
     /// run measures and trims with its own temp files ([`crate::ooc::cache`]).
     pub cached: CachedFiles,
+    /// Bytes of those files above which they are trimmed; `None`:
+    /// [`crate::ooc::cache::trim_limit`] of the budget.
+    pub page_cache: Option<u64>,
 }
 
 impl Default for Options {
@@ -144,6 +147,7 @@ impl Default for Options {
             spill_dir: None,
             part: None,
             cached: CachedFiles::default(),
+            page_cache: None,
         }
     }
 }
@@ -321,6 +325,9 @@ impl<'a> Engine<'a> {
             Some(p) => (p.sample.clone(), p.local_trusted()),
             None => (BandwidthSample::choose(&scan.grid), Vec::new()),
         };
+        report.page_cache_limit_bytes = options
+            .page_cache
+            .unwrap_or_else(|| crate::ooc::cache::trim_limit(options.memory));
         let mut cached = options.cached.clone();
         if cached.temp_base.is_none() {
             cached.temp_base = options.spill_dir.clone();
@@ -330,7 +337,7 @@ impl<'a> Engine<'a> {
             trusted,
             page_cache: PageCache {
                 files: cached,
-                budget: options.memory,
+                limit: report.page_cache_limit_bytes,
             },
             params,
             options,

@@ -58,9 +58,12 @@ pub struct OocReport {
     /// Peak bytes of the run's files (inputs, temp files) in the page cache,
     /// mapped or not, seen at stage ends ([`crate::ooc::cache`]).
     pub peak_page_cache_bytes: u64,
-    /// Whether the files outgrew the budget and their page cache was
+    /// Whether the files outgrew their limit and their page cache was
     /// trimmed.
     pub page_cache_trimmed: bool,
+    /// That limit, in bytes ([`crate::ooc::cache::trim_limit`], or
+    /// `--page-cache`).
+    pub page_cache_limit_bytes: u64,
 }
 
 impl OocReport {

@@ -106,7 +106,11 @@ fn put_neighbor_planes(out: &mut Vec<u8>, neighbors: &[u32], k: usize) {
         .zip(p2.chunks_exact_mut(k))
         .zip(p3.chunks_exact_mut(k));
     for (i, ((((row, a), b), c), d)) in rows.enumerate() {
-        let planes = a.iter_mut().zip(b.iter_mut()).zip(c.iter_mut()).zip(d.iter_mut());
+        let planes = a
+            .iter_mut()
+            .zip(b.iter_mut())
+            .zip(c.iter_mut())
+            .zip(d.iter_mut());
         for (&j, (((a, b), c), d)) in row.iter().zip(planes) {
             [*a, *b, *c, *d] = zigzag(i, j).to_le_bytes();
         }
