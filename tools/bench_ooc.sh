@@ -14,11 +14,13 @@
 #        DENSE=1: dense scans instead of LiDAR, fandisk sampled at noise 0.5 % of its
 #        diagonal (msdenoise-gen; at 1 M points about 3 spacings, automatic k = 128),
 #        PLY, into a section of their own.
+#        SECTION=NAME: into the section bench_ooc.sh-NAME instead (e.g. one run at the
+#        largest sizes beside the usual 1 M and 10 M).
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 # shellcheck source=tools/common.sh
 . "$here/tools/common.sh"
-cmdline="$(command_line "$0" MEMORY MARGIN_MB INMEM DENSE -- "$@")"
+cmdline="$(command_line "$0" MEMORY MARGIN_MB INMEM DENSE SECTION -- "$@")"
 work="${1:-/tmp/msdenoise-bench}"; shift || true
 sizes=("${@:-1000000 10000000 100000000}")
 read -r -a sizes <<<"${sizes[*]}"
@@ -128,6 +130,7 @@ echo "every out-of-core run above ran under prlimit --data=$limit (budget $memor
 } >"$work/section.md"
 if [ "$dense" = 1 ]; then name=bench_ooc.sh-dense title="Out of core: dense scans"
 else name=bench_ooc.sh title="Out of core: airborne LiDAR scenes"; fi
+if [ -n "${SECTION:-}" ]; then name="bench_ooc.sh-$SECTION" title="$title (${sizes[*]} points)"; fi
 bench_section "$here" "$name" "$title" "$cmdline" "$work/section.md" \
   "$(revision "$here" src tools/src Cargo.toml Cargo.lock)"
 rm -f "$rows" "$work/section.md"
