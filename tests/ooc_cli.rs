@@ -158,6 +158,34 @@ fn files_larger_than_the_page_cache_limit_are_measured_and_trimmed() {
     let (trimmed_small, seen_small) = run("16M", "small.ply");
     let (trimmed_large, seen_large) = run("16G", "large.ply");
     assert!(trimmed_small && !trimmed_large);
+    // By default the limit is the budget only inside a container with a
+    // memory limit (it counts the cache); elsewhere files far below the
+    // free memory keep their cache even when they outgrow a 16 MiB budget.
+    msdenoise(&[
+        "denoise",
+        &d("in.ply"),
+        "-o",
+        &d("default.ply"),
+        "-q",
+        "--k",
+        "12",
+        "--iterations",
+        "1",
+        "--out-of-core",
+        "--memory",
+        "16M",
+        "--report",
+        &d("default.json"),
+    ]);
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d("default.json")).unwrap()).unwrap();
+    let in_container = msdenoise::job::limits::cgroup_memory_limit().is_some();
+    assert_eq!(
+        r["tiled"]["page_cache_trimmed"].as_bool(),
+        Some(in_container),
+        "{}",
+        r["tiled"]
+    );
     assert!(
         seen_small > 0 && seen_large > 0,
         "{seen_small} {seen_large}"
