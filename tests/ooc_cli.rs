@@ -130,7 +130,9 @@ fn files_larger_than_the_page_cache_limit_are_measured_and_trimmed() {
     let d = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
     let case = common::sphere(200_000, 0.01, 5);
     write_ply(Path::new(&d("in.ply")), &case.noisy);
-    let run = |page_cache: &str, out: &str| {
+    // A tiled run with one more option; whether it trimmed, and the cache
+    // it saw.
+    let run = |option: &str, value: &str, out: &str| {
         msdenoise(&[
             "denoise",
             &d("in.ply"),
@@ -142,8 +144,8 @@ fn files_larger_than_the_page_cache_limit_are_measured_and_trimmed() {
             "--iterations",
             "1",
             "--out-of-core",
-            "--page-cache",
-            page_cache,
+            option,
+            value,
             "--report",
             &d(&format!("{out}.json")),
         ]);
@@ -155,37 +157,15 @@ fn files_larger_than_the_page_cache_limit_are_measured_and_trimmed() {
             r["memory"]["peak_page_cache_bytes"].as_u64().unwrap(),
         )
     };
-    let (trimmed_small, seen_small) = run("16M", "small.ply");
-    let (trimmed_large, seen_large) = run("16G", "large.ply");
+    let (trimmed_small, seen_small) = run("--page-cache", "16M", "small.ply");
+    let (trimmed_large, seen_large) = run("--page-cache", "16G", "large.ply");
     assert!(trimmed_small && !trimmed_large);
     // By default the limit is the budget only inside a container with a
     // memory limit (it counts the cache); elsewhere files far below the
     // free memory keep their cache even when they outgrow a 16 MiB budget.
-    msdenoise(&[
-        "denoise",
-        &d("in.ply"),
-        "-o",
-        &d("default.ply"),
-        "-q",
-        "--k",
-        "12",
-        "--iterations",
-        "1",
-        "--out-of-core",
-        "--memory",
-        "16M",
-        "--report",
-        &d("default.json"),
-    ]);
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d("default.json")).unwrap()).unwrap();
+    let (trimmed_default, _) = run("--memory", "16M", "default.ply");
     let in_container = msdenoise::job::limits::cgroup_memory_limit().is_some();
-    assert_eq!(
-        r["tiled"]["page_cache_trimmed"].as_bool(),
-        Some(in_container),
-        "{}",
-        r["tiled"]
-    );
+    assert_eq!(trimmed_default, in_container);
     assert!(
         seen_small > 0 && seen_large > 0,
         "{seen_small} {seen_large}"

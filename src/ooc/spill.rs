@@ -224,10 +224,10 @@ impl Blocks {
             (Slot::Memory(v), _) => Ok(v.clone()),
             (Slot::File(index), Some(file)) => {
                 let mut out = Vec::with_capacity(index.len());
-                for &(at, len, raw) in index.iter() {
-                    let mut buf = vec![0u8; len as usize];
-                    read_at(file, &mut buf, at).map_err(|e| self.err(e))?;
-                    out.push(zstd::bulk::decompress(&buf, raw as usize).map_err(|e| self.err(e))?);
+                let mut bufs = ReadBuffers::default();
+                for &frame in index.iter() {
+                    self.unpack_into(file, frame, &mut bufs)?;
+                    out.push(std::mem::take(&mut bufs.raw));
                 }
                 Ok(out)
             }
@@ -248,25 +248,38 @@ impl Blocks {
                 None => return Ok(false),
             },
             (Slot::File(index), Some(file)) => {
-                let Some(&(at, len, raw)) = index.first() else {
+                let Some(&frame) = index.first() else {
                     return Ok(false);
                 };
-                bufs.packed.resize(len as usize, 0);
-                read_at(file, &mut bufs.packed, at).map_err(|e| self.err(e))?;
-                bufs.raw.reserve(raw as usize);
-                let n = zstd::bulk::Decompressor::new()
-                    .and_then(|mut d| d.decompress_to_buffer(&bufs.packed, &mut bufs.raw))
-                    .map_err(|e| self.err(e))?;
-                if n != raw as usize {
-                    return Err(self.err(std::io::Error::new(
-                        std::io::ErrorKind::InvalidData,
-                        "a spilled block is shorter than it was written",
-                    )));
-                }
+                self.unpack_into(file, frame, bufs)?;
             }
             (Slot::File(_), None) => return Ok(false),
         }
         Ok(true)
+    }
+
+    /// The block of one indexed frame `(offset, compressed length, raw
+    /// length)` into `bufs.raw`, reusing the buffers' memory.
+    fn unpack_into(
+        &self,
+        file: &File,
+        (at, len, raw): (u64, u64, u64),
+        bufs: &mut ReadBuffers,
+    ) -> Result<()> {
+        bufs.packed.resize(len as usize, 0);
+        read_at(file, &mut bufs.packed, at).map_err(|e| self.err(e))?;
+        bufs.raw.clear();
+        bufs.raw.reserve(raw as usize);
+        let n = zstd::bulk::Decompressor::new()
+            .and_then(|mut d| d.decompress_to_buffer(&bufs.packed, &mut bufs.raw))
+            .map_err(|e| self.err(e))?;
+        if n != raw as usize {
+            return Err(self.err(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                "a spilled block is shorter than it was written",
+            )));
+        }
+        Ok(())
     }
 
     /// Calls `f` on each block of list `key` in order, one in memory at a time.
@@ -286,11 +299,10 @@ impl Blocks {
         let Some(file) = &self.file else {
             return Ok(());
         };
-        for (at, len, raw) in index {
-            let mut buf = vec![0u8; len as usize];
-            read_at(file, &mut buf, at).map_err(|e| self.err(e))?;
-            let block = zstd::bulk::decompress(&buf, raw as usize).map_err(|e| self.err(e))?;
-            f(&block)?;
+        let mut bufs = ReadBuffers::default();
+        for frame in index {
+            self.unpack_into(file, frame, &mut bufs)?;
+            f(&bufs.raw)?;
         }
         Ok(())
     }
