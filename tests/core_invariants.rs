@@ -250,7 +250,10 @@ fn steps_computed_only_as_far_out_as_they_are_read_give_the_same_interior() {
             None,
             graph.clone(),
         );
-        r.set_ranges(order.iter().map(|&e| everywhere.ranges()[e]).collect());
+        r.set_ranges(
+            order.iter().map(|&e| everywhere.ranges()[e]).collect(),
+            None,
+        );
         r.set_hop_ends(ends);
         r
     };

@@ -246,3 +246,25 @@ fn segment_labels_only_when_asked_for() {
     assert!(t.labels.is_none() && t.report.tiles > 1);
     assert_same("no labels", &mem_without, &t);
 }
+
+/// A thin plate, its two faces in one neighbourhood: from the second pass
+/// on the side test keeps each point to its own face (core::sides), and the
+/// tiles must make the same decisions for the points of their halos as
+/// the whole cloud makes.
+#[test]
+fn thin_parts_split_the_same_in_tiles() {
+    let case = common::thin_plate(40_000, 0.004, 6.0, 31);
+    let params = Params {
+        k: Some(40),
+        iterations: Some(3),
+        ..Params::default()
+    };
+    let mem = memory(&case.noisy, &params);
+    let split: usize = mem.report.passes.iter().map(|p| p.thin_part_points).sum();
+    assert!(split > 1_000, "only {split} neighbourhoods split");
+    for threads in [1, 2] {
+        let t = tiled(&case.noisy, &params, 3_000, threads);
+        assert!(t.report.tiles >= 10, "{} tiles", t.report.tiles);
+        assert_same(&format!("thin plate, threads={threads}"), &mem, &t);
+    }
+}

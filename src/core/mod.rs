@@ -390,6 +390,12 @@ impl Region {
         self.range_valid = first_only(hop(&self.valid, &self.graph), upto);
     }
 
+    /// Whether point `i`'s range, as last estimated, was refitted to its
+    /// own side of a thin part ([`sides::refit_ranges`]).
+    pub fn refitted(&self, i: usize) -> bool {
+        self.refitted.as_ref().is_some_and(|(r, _)| r.split(i))
+    }
+
     /// The range `p_i^r` of each point, as last estimated or set.
     pub fn ranges(&self) -> &[Range] {
         &self.ranges
@@ -400,10 +406,16 @@ impl Region {
     /// neighbourhoods), exact for every point: a range is complete wherever
     /// the point itself is, without the hop [`Region::estimate_range`]
     /// needs. The spacing is derived as there.
-    pub fn set_ranges(&mut self, ranges: Vec<Range>) {
+    ///
+    /// `refitted`: for each point, whether its range was refitted to its
+    /// own side ([`Region::refitted`] where it was estimated), so that the
+    /// next pass's side test tests only those; `None`: not known, every
+    /// point is tested.
+    pub fn set_ranges(&mut self, ranges: Vec<Range>, refitted: Option<Vec<bool>>) {
         assert_eq!(ranges.len(), self.positions.len());
+        assert!(refitted.as_ref().is_none_or(|r| r.len() == ranges.len()));
         self.ranges = ranges;
-        self.refitted = None;
+        self.refitted = refitted.map(|r| (sides::Refitted::from_split(r), self.positions.len()));
         self.spacing = range::mean_neighbor_distance(&self.positions, &self.graph);
         self.range_valid = self.valid.clone();
     }

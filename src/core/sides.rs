@@ -320,6 +320,21 @@ pub struct Refitted {
     split: Vec<bool>,
 }
 
+impl Refitted {
+    /// The refit's decisions made elsewhere at these positions, one a
+    /// point (out of core: by the regions owning the points, each in its
+    /// complete neighbourhood).
+    pub fn from_split(split: Vec<bool>) -> Refitted {
+        Refitted { split }
+    }
+
+    /// Whether point `i`'s range was refitted to its own side.
+    #[inline]
+    pub fn split(&self, i: usize) -> bool {
+        self.split.get(i).is_some_and(|&s| s)
+    }
+}
+
 /// Which slots of `N_k(i)` are on `i`'s side, for every point whose
 /// neighbourhood splits along its range normal.
 ///

@@ -63,6 +63,21 @@ pub fn plane(n: usize, sigma: f64, seed: u64) -> Case {
     with_noise(clean, sigma, &mut rng)
 }
 
+/// `n` points on the two faces of a plate `thickness` σ thick over the unit
+/// square (`z = ±thickness·σ/2`, half on each), isotropic noise `sigma`:
+/// a thin part, whose neighbourhoods hold both faces.
+pub fn thin_plate(n: usize, sigma: f64, thickness: f64, seed: u64) -> Case {
+    let mut rng = Rng::new(seed);
+    let half = thickness * sigma / 2.0;
+    let clean = (0..n)
+        .map(|i| {
+            let z = if i % 2 == 0 { half } else { -half };
+            [rng.uniform(), rng.uniform(), z]
+        })
+        .collect();
+    with_noise(clean, sigma, &mut rng)
+}
+
 /// `n` points uniform on the unit sphere.
 pub fn sphere(n: usize, sigma: f64, seed: u64) -> Case {
     let mut rng = Rng::new(seed);

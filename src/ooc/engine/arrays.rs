@@ -73,14 +73,24 @@ pub(super) struct PointArrays {
     /// Each point's [`Status`] as its region decided it ([`StatusByte`]):
     /// with a surface test, else empty.
     pub status: Store<u8>,
-    /// Each point's sample and taint bits ([`super::part`]), written by its
-    /// own region: with a bandwidth sample or in a part run, else empty.
+    /// Each point's sample and taint bits ([`super::part`]) and refit bits
+    /// ([`refit_bit`]), written by its own region: with a bandwidth sample,
+    /// in a part run or where a pass makes the side test, else empty.
     pub flags: Store<u8>,
     pub file_backed: bool,
     /// Where the arrays made later go ([`PointArrays::before_sweep`]).
     dir: Option<std::path::PathBuf>,
     n: usize,
     with_labels: bool,
+}
+
+/// The flag bit of a point whose range sweep `s` (0: the regions stage)
+/// refitted to its own side of a thin part, read by sweep `s + 1` for
+/// every point it holds while the owners write the next (two bits, as
+/// taint's, [`super::part::taint_bit`]).
+#[inline]
+pub(super) fn refit_bit(s: usize) -> u8 {
+    8 << (s & 1)
 }
 
 /// A point's status as stored: the low nibble before the first pass

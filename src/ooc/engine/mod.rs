@@ -176,6 +176,26 @@ pub struct Outcome {
 }
 
 /// Whether `MSDENOISE_DEBUG_OOC` asks for diagnostics on stderr.
+/// What the per-point flags carry besides taint (see [`arrays::PointArrays::flags`]).
+#[derive(Clone, Copy)]
+struct FlagBits {
+    /// The bandwidth-sample bit (and, in a part run, taint).
+    sample: bool,
+    /// Which points' ranges the side test refitted ([`arrays::refit_bit`]).
+    refits: bool,
+}
+
+/// Whether a run's sweeps carry the side test's refits from the regions
+/// that estimate the ranges to the regions that read them: where a later
+/// pass makes the test (see [`crate::core::sides::Refitted`]). The next
+/// pass then tests only the refitted points, as in memory, instead of
+/// every point it holds (the test was a tenth of a dense run out of core).
+fn tracks_refits(settings: &Settings) -> bool {
+    settings.iterations > 1
+        && settings.k >= crate::core::sides::MIN_NEIGHBOURS
+        && settings.params.method != crate::core::Method::Laplacian
+}
+
 fn debug() -> bool {
     std::env::var_os("MSDENOISE_DEBUG_OOC").is_some()
 }
@@ -361,15 +381,21 @@ impl<'a> Engine<'a> {
         self.plan_tiles(&settings);
 
         let n = self.report.points as usize;
-        let flagged = self.sample.is_some() || self.options.part.is_some();
-        let mut arrays = PointArrays::new(self.temp.as_ref(), n, &settings, flagged)?;
+        let sample_bits = self.sample.is_some() || self.options.part.is_some();
+        let refit_bits = tracks_refits(&settings);
+        let mut arrays =
+            PointArrays::new(self.temp.as_ref(), n, &settings, sample_bits || refit_bits)?;
         let t = Instant::now();
         let regions = self.build_regions(&settings, &mut arrays, progress)?;
         self.report_regions(&regions, t);
         self.bins.discard()?;
 
         let pairs = LabelPairs::new(self.temp.as_ref().map(|t| t.path()))?;
-        self.sweeps(&settings, &regions, &mut arrays, &pairs, progress)?;
+        let bits = FlagBits {
+            sample: sample_bits,
+            refits: refit_bits,
+        };
+        self.sweeps(&settings, bits, &regions, &mut arrays, &pairs, progress)?;
         drop(regions);
         let mut results = arrays.into_results();
 

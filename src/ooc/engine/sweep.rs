@@ -12,13 +12,13 @@
 
 use super::super::spill::ReadBuffers;
 use super::super::store::release_pages;
-use super::arrays::{pack_range, unpack_range, PointArrays, StatusByte};
+use super::arrays::{pack_range, refit_bit, unpack_range, PointArrays, StatusByte};
 use super::labels::{LabelPairs, PairWriter};
 use super::part;
 use super::prefetch::prefetch;
 use super::regions::Regions;
 use super::state::{RegionState, Spare};
-use super::Engine;
+use super::{Engine, FlagBits};
 use crate::core::geom::Vec3;
 use crate::core::range::{Bandwidth, BandwidthSum};
 use crate::core::{Region, Settings, Status};
@@ -161,6 +161,8 @@ struct Sweep<'a> {
     last: bool,
     /// Whether taint is spread (a part run).
     part: bool,
+    /// What the flags carry.
+    bits: FlagBits,
     /// Trimmed with each release of the arrays' pages.
     page_cache: &'a PageCache,
 }
@@ -274,9 +276,17 @@ impl Sweep<'_> {
             .iter()
             .map(|&id| unpack_range(&a.ranges[id as usize]))
             .collect();
+        // Which ranges their owners refitted, for this pass's side test.
+        let read = refit_bit(self.pass);
+        let refitted = self.bits.refits.then(|| {
+            st.ids
+                .iter()
+                .map(|&id| a.flags[id as usize] & read != 0)
+                .collect()
+        });
         let mut r = st.into_region(positions);
-        r.set_ranges(ranges);
-        if !a.flags.is_empty() {
+        r.set_ranges(ranges, refitted);
+        if self.bits.sample {
             let flags = &a.flags;
             r.set_sample(
                 r.ids
@@ -318,7 +328,15 @@ impl Sweep<'_> {
             }
         }
         let terms = if !self.last {
-            Some(pass_terms(&mut r, a.ranges_next)?)
+            let terms = pass_terms(&mut r, a.ranges_next)?;
+            if self.bits.refits {
+                let write = refit_bit(self.pass + 1);
+                for i in 0..n_interior {
+                    let f = &mut a.flags[r.ids[i] as usize];
+                    *f = (*f & !write) | if r.refitted(i) { write } else { 0 };
+                }
+            }
+            Some(terms)
         } else {
             for i in 0..n_interior {
                 a.normals[r.ids[i] as usize] = r.normals[i];
@@ -352,6 +370,7 @@ impl Engine<'_> {
     pub(super) fn sweeps(
         &mut self,
         settings: &Settings,
+        bits: FlagBits,
         regions: &Regions,
         arrays: &mut PointArrays,
         pairs: &LabelPairs,
@@ -382,6 +401,7 @@ impl Engine<'_> {
                 pass,
                 last: pass + 1 == iterations,
                 part: self.options.part.is_some(),
+                bits,
                 page_cache: &self.page_cache,
             };
             self.report.bandwidths.push(sweep.bandwidth);
