@@ -117,6 +117,33 @@ fn automatic_settings_spilled_to_disk() {
     );
 }
 
+/// Noise above the spacing: the estimate grows k over several rounds, and
+/// the tiled engine answers the rounds after a retake from the
+/// neighbourhoods it copied out at the retake's larger k (a prefix at each
+/// smaller k), in fewer sweeps over the bins than rounds.
+#[test]
+fn the_noise_estimate_retakes_the_same_in_tiles() {
+    let case = common::cube(40_000, 0.02, 8);
+    let params = Params {
+        iterations: Some(1),
+        ..Params::default()
+    };
+    let mem = memory(&case.noisy, &params);
+    let e = mem.report.settings.noise.expect("an estimate");
+    assert!(e.k > 2 * msdenoise::core::noise::START_K, "k {}", e.k);
+    let options = Options {
+        tile_points: Some(4_000),
+        ..Options::default()
+    };
+    let t = pool(2).install(|| ooc::denoise_slice(&case.noisy, &params, &options).unwrap());
+    assert!(
+        t.report.noise_sweeps >= 2,
+        "{} sweeps",
+        t.report.noise_sweeps
+    );
+    assert_same("noise retaken", &mem, &t);
+}
+
 #[test]
 fn tiles_smaller_than_the_knn_radius() {
     let case = common::plane(12_000, 0.003, 9);

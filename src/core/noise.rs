@@ -119,6 +119,17 @@ pub fn sample_terms(positions: &[Vec3], graph: &KnnGraph, row: usize, centre: us
     terms_of(positions, graph.of(row), centre)
 }
 
+/// [`sample_terms`] of a sample whose neighbourhood was copied out:
+/// `neighbourhood[0]` is the sample, then its neighbours in row order, of
+/// which the first `k` are taken (a neighbourhood at a smaller k is a
+/// prefix of one at a larger k). The same bits as [`sample_terms`] on the
+/// cloud the neighbourhood was copied from.
+pub fn copied_terms(neighbourhood: &[Vec3], k: usize) -> (f64, f64) {
+    let k = k.min(neighbourhood.len().saturating_sub(1));
+    let nb: Vec<u32> = (1..=k as u32).collect();
+    terms_of(neighbourhood, &nb, 0)
+}
+
 /// [`sample_terms`] for the point `centre` with neighbours `nb`.
 fn terms_of(positions: &[Vec3], nb: &[u32], centre: usize) -> (f64, f64) {
     if nb.is_empty() {
@@ -221,6 +232,12 @@ pub fn next_k(e: &NoiseEstimate) -> Option<usize> {
         .then(|| (needed.ceil() as usize).min(MAX_K))
 }
 
+/// The neighbourhood size a retake at `k` asks for: twice `k`, up to
+/// [`MAX_K`] (see [`estimate`]).
+pub fn retake_k(k: usize) -> usize {
+    (2 * k).min(MAX_K).max(k)
+}
+
 /// Estimates noise and spacing of a region whose points are all present
 /// (the in-memory case): the sample is the points [`in_sample`] at
 /// `sample_stride(n_total)`.
@@ -241,7 +258,7 @@ pub fn estimate(positions: &[Vec3], index: &NeighborIndex, n_total: u64) -> Nois
     loop {
         let kk = k.min(positions.len().saturating_sub(1));
         if kk > graph.k {
-            graph = index.graph_of(&sample, (2 * k).min(MAX_K).max(k));
+            graph = index.graph_of(&sample, retake_k(k));
         }
         let (sig, sp): (Vec<f64>, Vec<f64>) = sample
             .par_iter()

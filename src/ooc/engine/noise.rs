@@ -28,18 +28,51 @@ struct BinSamples {
     shape: Option<Shape>,
 }
 
-/// The noise terms `(σ_i, s_i)` of the samples seen so far.
-#[derive(Default)]
-struct Terms {
-    sigma: Vec<f64>,
-    spacing: Vec<f64>,
+/// Every sample's neighbourhood from one sweep: for each, the sample and
+/// its `k` neighbours' positions in row order (`k + 1` a sample), copied
+/// out of the bins, so that any smaller k is answered without another
+/// sweep (the neighbourhood at a smaller k is a prefix).
+struct Neighbourhoods {
+    k: usize,
+    points: Vec<Vec3>,
 }
 
-impl Terms {
-    fn push(&mut self, (s, d): (f64, f64)) {
-        self.sigma.push(s);
-        self.spacing.push(d);
+impl Neighbourhoods {
+    fn new(k: usize) -> Neighbourhoods {
+        Neighbourhoods {
+            k,
+            points: Vec::new(),
+        }
     }
+
+    /// Appends a sample at `centre` with neighbours `nb` (local indices
+    /// into `positions`).
+    fn push(&mut self, positions: &[Vec3], centre: usize, nb: &[u32]) {
+        debug_assert_eq!(nb.len(), self.k);
+        self.points.push(positions[centre]);
+        self.points
+            .extend(nb.iter().map(|&j| positions[j as usize]));
+    }
+
+    fn samples(&self) -> usize {
+        self.points.len() / (self.k + 1)
+    }
+
+    /// The terms `(σ_i, s_i)` of every sample at size `k` (at most
+    /// `self.k`).
+    fn terms(&self, k: usize) -> (Vec<f64>, Vec<f64>) {
+        use rayon::prelude::*;
+        debug_assert!(k <= self.k);
+        self.points
+            .par_chunks(self.k + 1)
+            .map(|n| noise::copied_terms(n, k))
+            .unzip()
+    }
+}
+
+/// Bytes of one sample's neighbourhood at size `k`.
+fn neighbourhood_bytes(k: usize) -> u64 {
+    ((k + 1) * std::mem::size_of::<Vec3>()) as u64
 }
 
 impl Engine<'_> {
@@ -58,17 +91,41 @@ impl Engine<'_> {
     }
 
     /// The noise estimate of [`noise::estimate`], over tiles: each sample
-    /// point's terms from a region where its k0-neighbourhood is complete;
-    /// one sweep over the bins per neighbourhood size tried.
+    /// point's terms from a region where its k0-neighbourhood is complete.
+    /// As in memory, the first sweep over the bins asks for exactly
+    /// [`noise::START_K`] neighbours and a retake for [`noise::retake_k`],
+    /// whose prefixes answer the rounds after it without a sweep (fandisk
+    /// at 1 M points, k = 128: 4 sweeps became 2), while the copied
+    /// neighbourhoods fit an eighth of the budget (else a retake asks for
+    /// exactly the k it needs).
     fn noise_estimate(&mut self) -> Result<NoiseEstimate> {
         let stride = noise::sample_stride(self.scan.taking_part);
         let n_finite = self.scan.taking_part as usize;
         let mut k = noise::START_K;
+        let mut held: Option<Neighbourhoods> = None;
         loop {
-            self.report.noise_sweeps += 1;
             let kk = self.k_eff(k);
-            let terms = self.noise_sweep(kk, stride)?;
-            let e = NoiseEstimate::from_terms(terms.sigma, terms.spacing, kk);
+            let answered = held.as_ref().is_some_and(|h| h.k >= kk);
+            if !answered {
+                let ask = match &held {
+                    None => kk,
+                    Some(h) => {
+                        let generous = self.k_eff(noise::retake_k(k));
+                        let bytes = h.samples() as u64 * neighbourhood_bytes(generous);
+                        if bytes <= self.options.memory / 8 {
+                            generous
+                        } else {
+                            kk
+                        }
+                    }
+                };
+                drop(held.take());
+                self.report.noise_sweeps += 1;
+                held = Some(self.noise_sweep(ask, stride)?);
+            }
+            let h = held.as_ref().expect("a sweep answered this k");
+            let (sigma, spacing) = h.terms(kk);
+            let e = NoiseEstimate::from_terms(sigma, spacing, kk);
             match noise::next_k(&e) {
                 Some(bigger) if bigger < n_finite => k = bigger,
                 _ => return Ok(e),
@@ -76,24 +133,24 @@ impl Engine<'_> {
         }
     }
 
-    /// The terms of every sample at neighbourhood size `kk`: each bin's
-    /// samples from the bin and its halo, the ones that fail there alone.
-    fn noise_sweep(&self, kk: usize, stride: u64) -> Result<Terms> {
-        let mut terms = Terms::default();
+    /// Every sample's neighbourhood at size `kk`: each bin's samples from
+    /// the bin and its halo, the ones that fail there alone.
+    fn noise_sweep(&self, kk: usize, stride: u64) -> Result<Neighbourhoods> {
+        let mut held = Neighbourhoods::new(kk);
         prefetch(
             self.bin_plan.tiles.len(),
             |t| self.bin_samples(t, kk, stride),
             |_, bin| {
-                let failed = self.bin_terms(bin, kk, &mut terms);
+                let failed = self.bin_neighbourhoods(bin, kk, &mut held);
                 // Each failed sample alone, in a ball around it: an
                 // outlier's ball crosses little of the surface.
                 for f in failed {
-                    terms.push(self.isolated_sample_terms(&f, kk)?);
+                    self.isolated_neighbourhood(&f, kk, &mut held)?;
                 }
                 Ok(())
             },
         )?;
-        Ok(terms)
+        Ok(held)
     }
 
     /// Bin `t`'s samples and its points with a halo of twice the estimated
@@ -132,10 +189,15 @@ impl Engine<'_> {
         })
     }
 
-    /// Adds the terms of the bin's samples whose neighbourhood is complete
-    /// in what it loaded; returns the others, with their k-NN radius there
+    /// Adds the neighbourhoods of the bin's samples that are complete in
+    /// what it loaded; returns the others, with their k-NN radius there
     /// (0 if unknown).
-    fn bin_terms(&self, bin: BinSamples, kk: usize, terms: &mut Terms) -> Vec<Failed> {
+    fn bin_neighbourhoods(
+        &self,
+        bin: BinSamples,
+        kk: usize,
+        held: &mut Neighbourhoods,
+    ) -> Vec<Failed> {
         let BinSamples {
             samples,
             loaded: Points { ids: li, pos: lp },
@@ -157,7 +219,7 @@ impl Engine<'_> {
         let mut failed = Vec::new();
         for (row, &i) in rows.iter().enumerate() {
             if graph.k == kk && shape.contains_ball(lp[i as usize], graph.radius2[row]) {
-                terms.push(noise::sample_terms(&lp, &graph, row, i as usize));
+                held.push(&lp, i as usize, graph.of(row));
             } else {
                 let radius = if graph.k == kk {
                     graph.radius2[row].sqrt()
@@ -171,9 +233,14 @@ impl Engine<'_> {
         failed
     }
 
-    /// The terms of one sample from a ball around it, doubled until it
-    /// holds the sample's neighbourhood.
-    fn isolated_sample_terms(&self, f: &Failed, kk: usize) -> Result<(f64, f64)> {
+    /// Adds the neighbourhood of one sample, from a ball around it doubled
+    /// until it holds the sample's neighbourhood.
+    fn isolated_neighbourhood(
+        &self,
+        f: &Failed,
+        kk: usize,
+        held: &mut Neighbourhoods,
+    ) -> Result<()> {
         let mut radius =
             (f.radius * (1.0 + 1e-6)).max(2.0 * self.radius_for(self.bin_spacing[0], kk));
         let skip: HashSet<u64> = [f.id].into_iter().collect();
@@ -188,7 +255,8 @@ impl Engine<'_> {
             self.load_shape(&shape, only_others, &mut loaded)?;
             let graph = NeighborIndex::new(&loaded.pos, &loaded.ids).graph_of(&[0], kk);
             if graph.k == kk && shape.contains_ball(loaded.pos[0], graph.radius2[0]) {
-                return Ok(noise::sample_terms(&loaded.pos, &graph, 0, 0));
+                held.push(&loaded.pos, 0, graph.of(0));
+                return Ok(());
             }
             radius = (2.0 * radius).max(self.diagonal() * 1e-9);
         }
