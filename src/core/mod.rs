@@ -190,8 +190,6 @@ pub struct StepSeconds {
     pub filter: f64,
 }
 
-/// All `i` where `ok[i]` holds and `ok[j]` holds for every `j ∈ N_k(i)`:
-/// one hop of dependency.
 /// `ok` with every point from `upto` on marked incomplete: a step computed
 /// only for the first `upto` points.
 fn first_only(mut ok: Vec<bool>, upto: usize) -> Vec<bool> {
@@ -201,16 +199,9 @@ fn first_only(mut ok: Vec<bool>, upto: usize) -> Vec<bool> {
     ok
 }
 
+/// One hop of completeness ([`KnnGraph::hop`]).
 fn hop(ok: &[bool], graph: &KnnGraph) -> Vec<bool> {
-    // The whole cloud in memory is complete everywhere: skip the k reads
-    // per point.
-    if ok.par_iter().all(|&v| v) {
-        return ok.to_vec();
-    }
-    (0..ok.len())
-        .into_par_iter()
-        .map(|i| ok[i] && graph.of(i).iter().all(|&j| ok[j as usize]))
-        .collect()
+    graph.hop(ok)
 }
 
 /// A region: the points of one tile with its halo, or the whole cloud.
@@ -615,6 +606,7 @@ impl Region {
                 &regions,
                 &self.spacing,
                 &self.status,
+                filter_upto,
             );
         }
 

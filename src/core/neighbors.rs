@@ -90,6 +90,35 @@ impl KnnGraph {
         self.radius2[i].sqrt()
     }
 
+    /// All `i` where `ok[i]` holds and `ok[j]` holds for every
+    /// `j ∈ N_k(i)`: one hop of dependency (completeness spreads so).
+    ///
+    /// Cost: nothing beyond a scan of `ok` where every point is complete
+    /// (the whole cloud in memory); else a read of each complete point's
+    /// row. A region's complete points are mostly a leading run (a step
+    /// computed for the points within some hops of the interior, which come
+    /// first): a row whose neighbours all lie in that run is taken by its
+    /// largest index, which vectorises, instead of k look-ups of flags.
+    pub fn hop(&self, ok: &[bool]) -> Vec<bool> {
+        debug_assert_eq!(ok.len() * self.k, self.neighbors.len());
+        let run = ok.iter().position(|&v| !v).unwrap_or(ok.len());
+        if run == ok.len() {
+            return ok.to_vec();
+        }
+        let run32 = run as u32;
+        (0..ok.len())
+            .into_par_iter()
+            .map(|i| {
+                if !ok[i] {
+                    return false;
+                }
+                let row = self.of(i);
+                (i < run && row.iter().fold(0u32, |m, &j| m.max(j)) < run32)
+                    || row.iter().all(|&j| ok[j as usize])
+            })
+            .collect()
+    }
+
     /// Builds `N_k(i)` for every point of a region with the given positions
     /// and global ids, in parallel. Every position must be finite. `k` is
     /// clamped to `positions.len() - 1`.
@@ -1054,6 +1083,45 @@ impl NeighborIndex<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_hop_is_its_definition() {
+        // Rows of mostly near indices (a region in hop order), some far;
+        // complete points a leading run, then stragglers.
+        let (n, k) = (2_000usize, 9usize);
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let neighbors: Vec<u32> = (0..n * k)
+            .map(|e| {
+                let i = e / k;
+                let r = next();
+                if r % 10 == 0 {
+                    (r >> 8) as u32 % n as u32
+                } else {
+                    ((i + (r >> 8) as usize % 60).saturating_sub(30)).min(n - 1) as u32
+                }
+            })
+            .collect();
+        let graph = KnnGraph {
+            k,
+            neighbors,
+            radius2: vec![0.0; n],
+        };
+        for run in [0, 1, 700, 1_500, n] {
+            let ok: Vec<bool> = (0..n)
+                .map(|i| i < run || (i > run && next() % 3 == 0))
+                .collect();
+            let want: Vec<bool> = (0..n)
+                .map(|i| ok[i] && graph.of(i).iter().all(|&j| ok[j as usize]))
+                .collect();
+            assert_eq!(graph.hop(&ok), want, "run {run}");
+        }
+    }
 
     fn brute(positions: &[Vec3], ids: &[u64], i: usize, k: usize) -> Vec<u32> {
         let q = tree_coords(positions[i]);

@@ -151,7 +151,11 @@ impl SurfaceTest {
     /// Steps 2 and 3 of the module docs, for every point: `normals` are the
     /// filtered normals `n_i*`, `regions` the influence regions `Q_i`,
     /// `spacing` each point's mean neighbour distance and `before` the
-    /// statuses step 1 gave (volume or surface; empty: all surface).
+    /// statuses step 1 gave (volume or surface; empty: all surface). Only
+    /// the first `upto` points are sorted, the rest keep their status
+    /// before: a region's points whose filtered positions no kept result
+    /// reads (see `Region::set_hop_ends`; in memory `upto` is every point).
+    #[allow(clippy::too_many_arguments)]
     pub fn classify(
         &self,
         positions: &[Vec3],
@@ -160,10 +164,14 @@ impl SurfaceTest {
         regions: &InfluenceRegions,
         spacing: &[f64],
         before: &[Status],
+        upto: usize,
     ) -> Vec<Status> {
         (0..positions.len())
             .into_par_iter()
             .map_init(Vec::new, |scratch, i| {
+                if i >= upto {
+                    return before.get(i).copied().unwrap_or(Status::Surface);
+                }
                 self.status(
                     positions, normals, graph, regions, spacing, before, i, scratch,
                 )
@@ -364,6 +372,7 @@ mod tests {
             &InfluenceRegions::all(g),
             &spacing,
             &before,
+            pts.len(),
         )
     }
 

@@ -91,15 +91,6 @@ pub(super) struct Regions {
     pub stats: RegionStats,
 }
 
-/// `ok[i]` and `ok[j]` for every neighbour `j`: one hop of completeness
-/// (the core's rule).
-fn hop(ok: &[bool], graph: &KnnGraph) -> Vec<bool> {
-    (0..ok.len())
-        .into_par_iter()
-        .map(|i| ok[i] && graph.of(i).iter().all(|&j| ok[j as usize]))
-        .collect()
-}
-
 /// Sorts the interior (`..n_int`) of loaded points by Morton code: k-NN
 /// queries in spatial order run about three times faster than in scan-line
 /// order, and every later step reads neighbours that are near in memory.
@@ -383,7 +374,7 @@ impl Engine<'_> {
             radius2: Vec::new(),
         };
         for _ in 0..ROW_HOPS {
-            need = hop(&need, &hop_graph);
+            need = hop_graph.hop(&need);
         }
         // What the failing points lack: the k-NN balls of the incomplete
         // rows within ROW_HOPS hops of them (radii here bound the true ones).
