@@ -25,6 +25,7 @@ use crate::core::{Region, Settings, Status};
 use crate::ooc::cache::PageCache;
 use crate::progress::Progress;
 use crate::{Error, Result};
+use rayon::prelude::*;
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -268,29 +269,36 @@ impl Sweep<'_> {
             // labels must come from complete rows only.
             st.graph.radius2.iter_mut().for_each(|r| *r = 0.0);
         }
+        // The region's values gathered from the arrays, in parallel: reads
+        // spread over the arrays (ids are input order), each a cache miss
+        // or a page fault; serial, the positions' alone took 0.04-0.07 s of
+        // a dense region's 0.3-0.6 s on one core while the other waited.
+        // (Scattering the results back in parallel, each thread writing its
+        // part of the array, gained nothing: 1.03x, 3 pairs at 10 M.)
+        let (cur, flags) = (a.cur, &*a.flags);
         positions.clear();
-        positions.extend(st.ids.iter().map(|&id| a.cur[id as usize]));
+        positions.par_extend(st.ids.par_iter().map(|&id| cur[id as usize]));
         let n_interior = st.n_interior;
+        let ranges = a.ranges;
         let ranges = st
             .ids
-            .iter()
-            .map(|&id| unpack_range(&a.ranges[id as usize]))
+            .par_iter()
+            .map(|&id| unpack_range(&ranges[id as usize]))
             .collect();
         // Which ranges their owners refitted, for this pass's side test.
         let read = refit_bit(self.pass);
         let refitted = self.bits.refits.then(|| {
             st.ids
-                .iter()
-                .map(|&id| a.flags[id as usize] & read != 0)
+                .par_iter()
+                .map(|&id| flags[id as usize] & read != 0)
                 .collect()
         });
         let mut r = st.into_region(positions);
         r.set_ranges(ranges, refitted);
         if self.bits.sample {
-            let flags = &a.flags;
             r.set_sample(
                 r.ids
-                    .iter()
+                    .par_iter()
                     .map(|&id| flags[id as usize] & part::IN_SAMPLE != 0)
                     .collect(),
             );
@@ -300,10 +308,10 @@ impl Sweep<'_> {
         }
         let sorted = self.settings.sorts_points();
         if sorted {
-            let ids = &r.ids;
+            let (ids, status) = (&r.ids, &*a.status);
             r.set_status(
-                ids.iter()
-                    .map(|&id| StatusByte::read(a.status[id as usize], self.pass))
+                ids.par_iter()
+                    .map(|&id| StatusByte::read(status[id as usize], self.pass))
                     .collect::<Vec<Status>>(),
             );
         }
