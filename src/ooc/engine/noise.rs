@@ -95,7 +95,7 @@ impl Engine<'_> {
     /// As in memory, the first sweep over the bins asks for exactly
     /// [`noise::START_K`] neighbours and a retake for [`noise::retake_k`],
     /// whose prefixes answer the rounds after it without a sweep (fandisk
-    /// at 1 M points, k = 128: 4 sweeps became 2), while the copied
+    /// at 1 M points, k = 128: 4 sweeps became 3), while the copied
     /// neighbourhoods fit an eighth of the budget (else a retake asks for
     /// exactly the k it needs).
     fn noise_estimate(&mut self) -> Result<NoiseEstimate> {
