@@ -27,6 +27,8 @@ mkdir -p "$work"
 cargo build --release -q --manifest-path "$here/Cargo.toml" --bin msdenoise
 cargo build --release -q --manifest-path "$here/Cargo.toml" -p msdenoise-tools \
   --bin msdenoise-lidar --bin msdenoise-tiles
+# The commit of the binaries just built (a run may span commits).
+rev="$(revision "$here" src tools/src Cargo.toml Cargo.lock)"
 bin="$(target_dir "$here")/release"
 
 field() { python3 -c "import json,sys; r=json.load(open(sys.argv[1])); print(eval(sys.argv[2]))" "$@"; }
@@ -131,5 +133,5 @@ met() { python3 -c "print('met' if $1 else 'not met')"; }
 } >"$work/section.md"
 cat "$work/section.md"
 bench_section "$here" bench_catalog.sh "Catalogs: 3×3 tiles against one file" "$cmdline" \
-  "$work/section.md" "$(revision "$here" src tools/src Cargo.toml Cargo.lock)"
+  "$work/section.md" "$rev"
 rm -f "$work/section.md"

@@ -28,6 +28,9 @@ memory="${MEMORY:-1G}"
 margin_mb="${MARGIN_MB:-256}"
 mkdir -p "$work"
 (cd "$here" && cargo build --release -q --bin msdenoise && cargo build --release -q -p msdenoise-tools --bin msdenoise-lidar --bin msdenoise-gen)
+# The commit of the binaries just built: a run of hours may span commits,
+# and the page names what was measured, not what was checked out at its end.
+rev="$(revision "$here" src tools/src Cargo.toml Cargo.lock)"
 bin="$here/target/release/msdenoise"
 dense="${DENSE:-0}"
 if [ "$dense" = 1 ]; then ext=ply; else ext=las; fi
@@ -132,5 +135,5 @@ if [ "$dense" = 1 ]; then name=bench_ooc.sh-dense title="Out of core: dense scan
 else name=bench_ooc.sh title="Out of core: airborne LiDAR scenes"; fi
 if [ -n "${SECTION:-}" ]; then name="bench_ooc.sh-$SECTION" title="$title (${sizes[*]} points)"; fi
 bench_section "$here" "$name" "$title" "$cmdline" "$work/section.md" \
-  "$(revision "$here" src tools/src Cargo.toml Cargo.lock)"
+  "$rev"
 rm -f "$rows" "$work/section.md"
