@@ -131,17 +131,28 @@ fn the_noise_estimate_retakes_the_same_in_tiles() {
     let mem = memory(&case.noisy, &params);
     let e = mem.report.settings.noise.expect("an estimate");
     assert!(e.k > 2 * msdenoise::core::noise::START_K, "k {}", e.k);
-    let options = Options {
-        tile_points: Some(4_000),
-        ..Options::default()
-    };
-    let t = pool(2).install(|| ooc::denoise_slice(&case.noisy, &params, &options).unwrap());
+    // At the default budget the retake's neighbourhoods are copied; at
+    // 4 MiB they do not fit an eighth of it, and every sweep keeps terms.
+    let mut sweeps = Vec::new();
+    for memory in [Options::default().memory, 4 << 20] {
+        let options = Options {
+            tile_points: Some(4_000),
+            memory,
+            ..Options::default()
+        };
+        let t = pool(2).install(|| ooc::denoise_slice(&case.noisy, &params, &options).unwrap());
+        assert!(
+            t.report.noise_sweeps >= 2,
+            "{} sweeps",
+            t.report.noise_sweeps
+        );
+        assert_same(&format!("noise retaken, memory {memory}"), &mem, &t);
+        sweeps.push(t.report.noise_sweeps);
+    }
     assert!(
-        t.report.noise_sweeps >= 2,
-        "{} sweeps",
-        t.report.noise_sweeps
+        sweeps[0] < sweeps[1],
+        "sweeps {sweeps:?}: the copies saved none"
     );
-    assert_same("noise retaken", &mem, &t);
 }
 
 #[test]

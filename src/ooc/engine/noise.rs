@@ -28,41 +28,77 @@ struct BinSamples {
     shape: Option<Shape>,
 }
 
-/// Every sample's neighbourhood from one sweep: for each, the sample and
-/// its `k` neighbours' positions in row order (`k + 1` a sample), copied
-/// out of the bins, so that any smaller k is answered without another
-/// sweep (the neighbourhood at a smaller k is a prefix).
+/// What one sweep keeps of every sample: where a later round may read it
+/// at a smaller k (a retake's sweep), the sample and its `k` neighbours'
+/// positions in row order (`k + 1` a sample), copied out of the bins,
+/// which answer any smaller k without another sweep (the neighbourhood at
+/// a smaller k is a prefix); else only the terms at `k` (two numbers a
+/// sample, whatever k: the copies would be 25 MB at k = 256).
 struct Neighbourhoods {
     k: usize,
+    copied: bool,
     points: Vec<Vec3>,
+    sigma: Vec<f64>,
+    spacing: Vec<f64>,
+    scratch: Vec<Vec3>,
 }
 
 impl Neighbourhoods {
-    fn new(k: usize) -> Neighbourhoods {
+    fn new(k: usize, copied: bool) -> Neighbourhoods {
         Neighbourhoods {
             k,
+            copied,
             points: Vec::new(),
+            sigma: Vec::new(),
+            spacing: Vec::new(),
+            scratch: Vec::new(),
         }
     }
 
-    /// Appends a sample at `centre` with neighbours `nb` (local indices
-    /// into `positions`).
+    /// Adds a sample at `centre` with neighbours `nb` (local indices into
+    /// `positions`).
     fn push(&mut self, positions: &[Vec3], centre: usize, nb: &[u32]) {
         debug_assert_eq!(nb.len(), self.k);
-        self.points.push(positions[centre]);
-        self.points
-            .extend(nb.iter().map(|&j| positions[j as usize]));
+        let out = if self.copied {
+            &mut self.points
+        } else {
+            self.scratch.clear();
+            &mut self.scratch
+        };
+        out.push(positions[centre]);
+        out.extend(nb.iter().map(|&j| positions[j as usize]));
+        if !self.copied {
+            let (s, d) = noise::copied_terms(&self.scratch, self.k);
+            self.sigma.push(s);
+            self.spacing.push(d);
+        }
     }
 
     fn samples(&self) -> usize {
-        self.points.len() / (self.k + 1)
+        if self.copied {
+            self.points.len() / (self.k + 1)
+        } else {
+            self.sigma.len()
+        }
     }
 
-    /// The terms `(σ_i, s_i)` of every sample at size `k` (at most
-    /// `self.k`).
+    /// Whether the terms at size `k` can be read without a sweep.
+    fn answers(&self, k: usize) -> bool {
+        if self.copied {
+            k <= self.k
+        } else {
+            k == self.k
+        }
+    }
+
+    /// The terms `(σ_i, s_i)` of every sample at size `k`, which it must
+    /// [`answer`](Neighbourhoods::answers).
     fn terms(&self, k: usize) -> (Vec<f64>, Vec<f64>) {
         use rayon::prelude::*;
-        debug_assert!(k <= self.k);
+        debug_assert!(self.answers(k));
+        if !self.copied {
+            return (self.sigma.clone(), self.spacing.clone());
+        }
         self.points
             .par_chunks(self.k + 1)
             .map(|n| noise::copied_terms(n, k))
@@ -97,7 +133,8 @@ impl Engine<'_> {
     /// whose prefixes answer the rounds after it without a sweep (fandisk
     /// at 1 M points, k = 128: 4 sweeps became 3), while the copied
     /// neighbourhoods fit an eighth of the budget (else a retake asks for
-    /// exactly the k it needs).
+    /// exactly the k it needs, and every sweep at exactly its round's k
+    /// keeps only the terms).
     fn noise_estimate(&mut self) -> Result<NoiseEstimate> {
         let stride = noise::sample_stride(self.scan.taking_part);
         let n_finite = self.scan.taking_part as usize;
@@ -105,7 +142,7 @@ impl Engine<'_> {
         let mut held: Option<Neighbourhoods> = None;
         loop {
             let kk = self.k_eff(k);
-            let answered = held.as_ref().is_some_and(|h| h.k >= kk);
+            let answered = held.as_ref().is_some_and(|h| h.answers(kk));
             if !answered {
                 let ask = match &held {
                     None => kk,
@@ -121,7 +158,9 @@ impl Engine<'_> {
                 };
                 drop(held.take());
                 self.report.noise_sweeps += 1;
-                held = Some(self.noise_sweep(ask, stride)?);
+                // Copies only where a later round may read them: rounds
+                // only grow k, so a sweep at exactly this k keeps terms.
+                held = Some(self.noise_sweep(ask, ask > kk, stride)?);
             }
             let h = held.as_ref().expect("a sweep answered this k");
             let (sigma, spacing) = h.terms(kk);
@@ -133,10 +172,11 @@ impl Engine<'_> {
         }
     }
 
-    /// Every sample's neighbourhood at size `kk`: each bin's samples from
-    /// the bin and its halo, the ones that fail there alone.
-    fn noise_sweep(&self, kk: usize, stride: u64) -> Result<Neighbourhoods> {
-        let mut held = Neighbourhoods::new(kk);
+    /// Every sample's neighbourhood at size `kk` (copied, or its terms):
+    /// each bin's samples from the bin and its halo, the ones that fail
+    /// there alone.
+    fn noise_sweep(&self, kk: usize, copied: bool, stride: u64) -> Result<Neighbourhoods> {
+        let mut held = Neighbourhoods::new(kk, copied);
         prefetch(
             self.bin_plan.tiles.len(),
             |t| self.bin_samples(t, kk, stride),
