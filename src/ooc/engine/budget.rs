@@ -21,7 +21,10 @@
 //! - the bins' write buffers: an eighth ([`bin_buffer_bytes`]);
 //! - the cache of decoded bins: a sixteenth ([`bin_cache_points`]);
 //! - the rest, about a seventh: the label union-find and what the
-//!   figures below round away.
+//!   figures below round away;
+//! - before the regions stage, in the regions' share: the noise
+//!   estimate's copied neighbourhoods of a retake, at most an eighth
+//!   (25 MB at k = 256; `noise.rs`).
 //!
 //! Both costs are measured: the in-memory path's
 //! ([`in_memory_bytes_per_point`]) and a tiled region's
