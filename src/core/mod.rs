@@ -199,11 +199,6 @@ fn first_only(mut ok: Vec<bool>, upto: usize) -> Vec<bool> {
     ok
 }
 
-/// One hop of completeness ([`KnnGraph::hop`]).
-fn hop(ok: &[bool], graph: &KnnGraph) -> Vec<bool> {
-    graph.hop(ok)
-}
-
 /// A region: the points of one tile with its halo, or the whole cloud.
 ///
 /// Besides results, a region knows which of them are *complete*: computed
@@ -378,7 +373,7 @@ impl Region {
             let r = sides::refit_ranges(&self.positions, &self.graph, &mut self.ranges, upto);
             (r, upto)
         });
-        self.range_valid = first_only(hop(&self.valid, &self.graph), upto);
+        self.range_valid = first_only(self.graph.hop(&self.valid), upto);
     }
 
     /// Whether point `i`'s range, as last estimated, was refitted to its
@@ -456,7 +451,7 @@ impl Region {
     /// bandwidths until the mean shift no longer told the faces of an edge
     /// apart.
     pub fn bandwidth_terms(&self) -> BandwidthSum {
-        let complete = hop(&self.range_valid, &self.graph);
+        let complete = self.graph.hop(&self.range_valid);
         let selected = (0..self.n_interior)
             .into_par_iter()
             .filter(move |&i| complete[i] && self.is_surface(i) && self.sampled(i));
@@ -511,7 +506,7 @@ impl Region {
             let next = filter::laplacian(&self.positions, &self.graph);
             stats.displacement_rms = rms_moved(&self.positions, &next);
             self.positions = next;
-            self.valid = hop(&self.valid, &self.graph);
+            self.valid = self.graph.hop(&self.valid);
             self.normals = self.ranges.iter().map(|r| r.n).collect();
             stats.seconds.filter = t.elapsed().as_secs_f64();
             self.passes += 1;
@@ -546,7 +541,7 @@ impl Region {
                 .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1.max(b.1)));
             stats.shift_steps_mean = steps as f64 / modes.len().max(1) as f64;
             stats.shift_steps_max = max;
-            let valid = first_only(hop(&self.range_valid, &self.graph), mode_upto);
+            let valid = first_only(self.graph.hop(&self.range_valid), mode_upto);
             (Some(modes), valid)
         };
         stats.seconds.mean_shift = t.elapsed().as_secs_f64();
@@ -573,7 +568,7 @@ impl Region {
                 if let Some(m) = &sides {
                     regions.keep_sides(m);
                 }
-                let q_valid = first_only(hop(&mode_valid, &self.graph), filter_upto);
+                let q_valid = first_only(self.graph.hop(&mode_valid), filter_upto);
                 if last && p.segment_labels {
                     self.labels = Some(Segments::labels(&self.graph, &regions, &self.ids, |i| {
                         q_valid[i]

@@ -119,18 +119,14 @@ pub fn sample_terms(positions: &[Vec3], graph: &KnnGraph, row: usize, centre: us
     terms_of(positions, graph.of(row), centre)
 }
 
-/// [`sample_terms`] of a sample whose neighbourhood was copied out:
-/// `neighbourhood[0]` is the sample, then its neighbours in row order, of
-/// which the first `k` are taken (a neighbourhood at a smaller k is a
-/// prefix of one at a larger k). The same bits as [`sample_terms`] on the
-/// cloud the neighbourhood was copied from.
-pub fn copied_terms(neighbourhood: &[Vec3], k: usize) -> (f64, f64) {
-    let k = k.min(neighbourhood.len().saturating_sub(1));
-    let nb: Vec<u32> = (1..=k as u32).collect();
-    terms_of(neighbourhood, &nb, 0)
+/// [`sample_terms`] for the point `centre` with neighbours `nb` (local
+/// indices into `positions`): the tiled engine's samples, whose
+/// neighbourhoods it copies out (the sample, then its neighbours in row
+/// order, a prefix at every smaller k) or reads where they were loaded.
+pub fn neighbourhood_terms(positions: &[Vec3], centre: usize, nb: &[u32]) -> (f64, f64) {
+    terms_of(positions, nb, centre)
 }
 
-/// [`sample_terms`] for the point `centre` with neighbours `nb`.
 fn terms_of(positions: &[Vec3], nb: &[u32], centre: usize) -> (f64, f64) {
     if nb.is_empty() {
         return (0.0, 0.0);

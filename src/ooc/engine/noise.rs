@@ -28,66 +28,65 @@ struct BinSamples {
     shape: Option<Shape>,
 }
 
-/// What one sweep keeps of every sample: where a later round may read it
-/// at a smaller k (a retake's sweep), the sample and its `k` neighbours'
-/// positions in row order (`k + 1` a sample), copied out of the bins,
-/// which answer any smaller k without another sweep (the neighbourhood at
-/// a smaller k is a prefix); else only the terms at `k` (two numbers a
-/// sample, whatever k: the copies would be 25 MB at k = 256).
+/// What one sweep keeps of every sample at size `k`: where a later round
+/// may read it at a smaller k (a retake's sweep), the sample and its `k`
+/// neighbours' positions in row order (`k + 1` a sample), copied out of the
+/// bins, which answer any smaller k without another sweep (the
+/// neighbourhood at a smaller k is a prefix); else only the terms at `k`
+/// (two numbers a sample, whatever k: the copies would be 25 MB at
+/// k = 256).
 struct Neighbourhoods {
     k: usize,
-    copied: bool,
-    points: Vec<Vec3>,
-    sigma: Vec<f64>,
-    spacing: Vec<f64>,
-    scratch: Vec<Vec3>,
+    kept: Kept,
+}
+
+enum Kept {
+    Copies(Vec<Vec3>),
+    Terms { sigma: Vec<f64>, spacing: Vec<f64> },
 }
 
 impl Neighbourhoods {
     fn new(k: usize, copied: bool) -> Neighbourhoods {
-        Neighbourhoods {
-            k,
-            copied,
-            points: Vec::new(),
-            sigma: Vec::new(),
-            spacing: Vec::new(),
-            scratch: Vec::new(),
-        }
+        let kept = if copied {
+            Kept::Copies(Vec::new())
+        } else {
+            Kept::Terms {
+                sigma: Vec::new(),
+                spacing: Vec::new(),
+            }
+        };
+        Neighbourhoods { k, kept }
     }
 
     /// Adds a sample at `centre` with neighbours `nb` (local indices into
     /// `positions`).
     fn push(&mut self, positions: &[Vec3], centre: usize, nb: &[u32]) {
         debug_assert_eq!(nb.len(), self.k);
-        let out = if self.copied {
-            &mut self.points
-        } else {
-            self.scratch.clear();
-            &mut self.scratch
-        };
-        out.push(positions[centre]);
-        out.extend(nb.iter().map(|&j| positions[j as usize]));
-        if !self.copied {
-            let (s, d) = noise::copied_terms(&self.scratch, self.k);
-            self.sigma.push(s);
-            self.spacing.push(d);
+        match &mut self.kept {
+            Kept::Copies(points) => {
+                points.push(positions[centre]);
+                points.extend(nb.iter().map(|&j| positions[j as usize]));
+            }
+            Kept::Terms { sigma, spacing } => {
+                let (s, d) = noise::neighbourhood_terms(positions, centre, nb);
+                sigma.push(s);
+                spacing.push(d);
+            }
         }
     }
 
     fn samples(&self) -> usize {
-        if self.copied {
-            self.points.len() / (self.k + 1)
-        } else {
-            self.sigma.len()
+        match &self.kept {
+            Kept::Copies(points) => points.len() / (self.k + 1),
+            Kept::Terms { sigma, .. } => sigma.len(),
         }
     }
 
     /// Whether the terms at size `k` can be read without a sweep.
     fn answers(&self, k: usize) -> bool {
-        if self.copied {
-            k <= self.k
-        } else {
-            k == self.k
+        match self.kept {
+            Kept::Copies(_) => k <= self.k,
+            Kept::Terms { .. } => k == self.k,
         }
     }
 
@@ -96,13 +95,17 @@ impl Neighbourhoods {
     fn terms(&self, k: usize) -> (Vec<f64>, Vec<f64>) {
         use rayon::prelude::*;
         debug_assert!(self.answers(k));
-        if !self.copied {
-            return (self.sigma.clone(), self.spacing.clone());
+        match &self.kept {
+            Kept::Copies(points) => {
+                // The first k neighbours of each copy, after its sample.
+                let nb: Vec<u32> = (1..=k as u32).collect();
+                points
+                    .par_chunks(self.k + 1)
+                    .map(|n| noise::neighbourhood_terms(n, 0, &nb))
+                    .unzip()
+            }
+            Kept::Terms { sigma, spacing } => (sigma.clone(), spacing.clone()),
         }
-        self.points
-            .par_chunks(self.k + 1)
-            .map(|n| noise::copied_terms(n, k))
-            .unzip()
     }
 }
 
