@@ -1,22 +1,23 @@
 //! The per-point arrays a run keeps by global index, between and across
-//! sweeps: current and next positions, current and next ranges, output
-//! normals and segment labels. Out of core they are file-backed maps in the
-//! temp directory (page cache, written back and dropped under pressure,
-//! released after each sweep); else anonymous memory.
+//! sweeps: positions, ranges, output normals and segment labels, status and
+//! flags. Out of core they are file-backed maps in the temp directory (page
+//! cache, written back and dropped under pressure, released after each
+//! sweep); else anonymous memory.
 //!
 //! Each point's entries are written by its own region only (the one where
 //! it is interior), where its results are complete; every region holding
 //! the point reads them in the next sweep. So all loaded positions and
-//! ranges are exact at the start of a sweep.
+//! ranges are exact at the start of a sweep. One copy of each: a sweep
+//! writes in place, and holds back the results of the points other
+//! regions still read ([`super::deferred`]).
 //!
 //! Temp disk: an array is made when it is first written and its file goes
 //! when it is dropped, so the arrays never all exist at once: the regions
 //! stage writes the input positions and first ranges (beside the bins and
-//! region states); the sweeps add the next positions and ranges (the bins
-//! gone); the last sweep, which writes no ranges, has the normals in their
-//! place. On the 10 M-point LiDAR scene (286 MiB of LAS) the temp disk at its
-//! peak went from 1 811 to 1 421 MiB, with the bins and region states gone
-//! when done with too.
+//! region states); the last sweep has the normals and labels too. On the
+//! 10 M-point LiDAR scene (286 MiB of LAS) the temp disk at its peak went
+//! from 1 811 to 1 421 MiB with the bins and region states gone when done
+//! with, and to 1 115 MiB with one copy of the positions and ranges.
 
 use super::super::spill::TempDir;
 use super::super::store::Store;
@@ -53,19 +54,15 @@ pub(super) fn unpack_range(v: &[f64; 4]) -> Range {
 
 /// The per-point arrays of a run.
 pub(super) struct PointArrays {
-    /// Positions at the start of the current pass (local coordinates).
-    pub cur: Store<Vec3>,
-    /// Positions the current pass writes.
-    pub next: Store<Vec3>,
+    /// Positions at the start of the current pass (local coordinates),
+    /// replaced by the pass's output during its sweep.
+    pub positions: Store<Vec3>,
     /// The ranges of the current positions, written by each point's own
     /// region (where its neighbourhood is complete) at the end of a sweep,
     /// read by every region holding the point in the next: step 1 is
     /// computed once per pass, as in memory, not again at the start of
     /// each sweep. Empty without passes.
-    pub ranges_cur: Store<[f64; 4]>,
-    /// The ranges the current sweep writes for the next one; empty with
-    /// fewer than two passes.
-    pub ranges_next: Store<[f64; 4]>,
+    pub ranges: Store<[f64; 4]>,
     pub normals: Store<Vec3>,
     /// Segment labels: for the mean-shift method with at least one pass,
     /// when asked for.
@@ -73,9 +70,10 @@ pub(super) struct PointArrays {
     /// Each point's [`Status`] as its region decided it ([`StatusByte`]):
     /// with a surface test, else empty.
     pub status: Store<u8>,
-    /// Each point's sample and taint bits ([`super::part`]) and refit bits
-    /// ([`refit_bit`]), written by its own region: with a bandwidth sample,
-    /// in a part run or where a pass makes the side test, else empty.
+    /// Each point's sample and taint bits ([`super::part`]), refit bits
+    /// ([`refit_bit`]), written by its own region, and whether a region
+    /// after its own holds it ([`super::deferred::HELD_BY_LATER`]); with passes
+    /// or a bandwidth sample or in a part run, else empty.
     pub flags: Store<u8>,
     pub file_backed: bool,
     /// Where the arrays made later go ([`PointArrays::before_sweep`]).
@@ -122,7 +120,7 @@ pub(super) struct Results {
 
 impl PointArrays {
     /// Arrays for `n` points: files in `temp`, else anonymous memory; the
-    /// flags when `flagged`.
+    /// flags with passes or when `flagged`.
     pub fn new(
         temp: Option<&TempDir>,
         n: usize,
@@ -135,9 +133,7 @@ impl PointArrays {
             && iterations > 0
             && settings.params.segment_labels;
         Ok(PointArrays {
-            cur: store(dir, "positions-a", n)?,
-            // Made by the sweeps (below).
-            next: Store::anon(0)?,
+            positions: store(dir, "positions", n)?,
             // Written by the regions stage only without passes, else by the
             // last sweep.
             normals: if iterations == 0 {
@@ -147,18 +143,17 @@ impl PointArrays {
             },
             // Written by the last sweep.
             labels: None,
-            ranges_cur: if iterations > 0 {
-                store(dir, "ranges-a", n)?
+            ranges: if iterations > 0 {
+                store(dir, "ranges", n)?
             } else {
                 Store::anon(0)?
             },
-            ranges_next: Store::anon(0)?,
             status: if settings.surface.is_some() {
                 store(dir, "status", n)?
             } else {
                 Store::anon(0)?
             },
-            flags: if flagged {
+            flags: if iterations > 0 || flagged {
                 store(dir, "flags", n)?
             } else {
                 Store::anon(0)?
@@ -171,21 +166,10 @@ impl PointArrays {
     }
 
     /// Before the sweep of pass `pass` (from 0) of `iterations`: the arrays
-    /// it writes made, and the ones no sweep reads again dropped. The next
-    /// positions from the first sweep on; the next ranges while another
-    /// pass follows; in the last sweep the normals (and labels), in the
-    /// next ranges' place.
+    /// it writes made. The last sweep writes the normals (and labels).
     pub fn before_sweep(&mut self, pass: usize, iterations: usize) -> Result<()> {
         let dir = self.dir.as_deref();
-        if self.next.len() != self.n {
-            self.next = store(dir, "positions-b", self.n)?;
-        }
-        if pass + 1 < iterations {
-            if self.ranges_next.len() != self.n {
-                self.ranges_next = store(dir, "ranges-b", self.n)?;
-            }
-        } else {
-            self.ranges_next = Store::anon(0)?;
+        if pass + 1 == iterations {
             if self.normals.len() != self.n {
                 self.normals = store(dir, "normals", self.n)?;
             }
@@ -196,21 +180,16 @@ impl PointArrays {
         Ok(())
     }
 
-    /// After a sweep: what it wrote becomes current; the mapped pages are
-    /// released.
-    pub fn advance(&mut self) {
-        std::mem::swap(&mut self.cur, &mut self.next);
-        std::mem::swap(&mut self.ranges_cur, &mut self.ranges_next);
-        self.ranges_cur.release(self.file_backed);
-        self.ranges_next.release(self.file_backed);
-        self.cur.release(self.file_backed);
-        self.next.release(self.file_backed);
+    /// After a sweep: the mapped pages are released.
+    pub fn after_sweep(&mut self) {
+        self.positions.release(self.file_backed);
+        self.ranges.release(self.file_backed);
     }
 
     /// The outputs, once no sweep is left; the other arrays are dropped.
     pub fn into_results(self) -> Results {
         Results {
-            positions: self.cur,
+            positions: self.positions,
             normals: self.normals,
             labels: self.labels,
             status: self.status,
@@ -242,30 +221,23 @@ mod tests {
         };
         let settings = Settings::explicit(params, 8, 3, 0.01);
         let mut a = PointArrays::new(Some(&dir), 100, &settings, false).unwrap();
-        // The regions stage: input positions and first ranges.
-        assert_eq!(files(&dir), ["positions-a", "ranges-a"]);
+        // The regions stage: input positions, first ranges, flags.
+        assert_eq!(files(&dir), ["flags", "positions", "ranges"]);
         for pass in 0..3 {
             a.before_sweep(pass, 3).unwrap();
-            a.next.as_mut_slice()[7] = [pass as f64; 3];
+            a.positions.as_mut_slice()[7] = [pass as f64; 3];
             let want: &[&str] = if pass < 2 {
-                &["positions-a", "positions-b", "ranges-a", "ranges-b"]
+                &["flags", "positions", "ranges"]
             } else {
-                &[
-                    "labels",
-                    "normals",
-                    "positions-a",
-                    "positions-b",
-                    "ranges-a",
-                ]
+                &["flags", "labels", "normals", "positions", "ranges"]
             };
             assert_eq!(files(&dir), want, "pass {pass}");
-            a.advance();
-            assert_eq!(a.cur.as_slice()[7], [pass as f64; 3]);
+            a.after_sweep();
         }
         let results = a.into_results();
         assert_eq!(results.positions.as_slice()[7], [2.0; 3]);
         assert_eq!(results.normals.len(), 100);
         // What the results do not hold is gone.
-        assert_eq!(files(&dir).len(), 3, "{:?}", files(&dir));
+        assert_eq!(files(&dir).len(), 4, "{:?}", files(&dir));
     }
 }

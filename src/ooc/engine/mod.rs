@@ -25,7 +25,8 @@
 //! positions of all its points from the array — exact for every point,
 //! since each was written by its own region in the previous sweep — runs
 //! the filter with the pass's bandwidth, writes its interior's new
-//! positions to the next array, and sums the next pass's bandwidth terms.
+//! positions back (those other regions hold at the sweep's end,
+//! [`deferred`]), and sums the next pass's bandwidth terms.
 //! Because all loaded positions are exact at the start of a sweep, the halo
 //! needs the reach of one pass (plus the terms), not of all passes, and
 //! the k-NN search is done once, as in memory.
@@ -57,6 +58,7 @@
 //! - [`state`]: a region as stored between sweeps, and its codec;
 //! - [`arrays`]: the per-point arrays (positions, ranges, normals, labels);
 //! - [`sweep`]: one sweep per pass;
+//! - [`deferred`]: the writes a sweep holds back until its end;
 //! - [`labels`]: the cross-tile label merge (a union-find over labels);
 //! - [`finalize`]: global coordinates, the points that took no part as
 //!   they were;
@@ -66,6 +68,7 @@
 mod arrays;
 mod bin;
 pub mod budget;
+mod deferred;
 mod fallback;
 mod finalize;
 mod halo;
@@ -383,8 +386,7 @@ impl<'a> Engine<'a> {
         let n = self.report.points as usize;
         let sample_bits = self.sample.is_some() || self.options.part.is_some();
         let refit_bits = tracks_refits(&settings);
-        let mut arrays =
-            PointArrays::new(self.temp.as_ref(), n, &settings, sample_bits || refit_bits)?;
+        let mut arrays = PointArrays::new(self.temp.as_ref(), n, &settings, sample_bits)?;
         let t = Instant::now();
         let regions = self.build_regions(&settings, &mut arrays, progress)?;
         self.report_regions(&regions, t);

@@ -14,6 +14,7 @@
 use super::super::spill::Blocks;
 use super::super::store::release_pages;
 use super::arrays::PointArrays;
+use super::deferred::HELD_BY_LATER;
 use super::halo::{Points, Shape, Skip, RADIUS_SLACK};
 use super::part;
 use super::prefetch::prefetch;
@@ -140,8 +141,8 @@ impl Engine<'_> {
         let mut stats = RegionStats::default();
         let mut terms = BandwidthSum::default();
         {
-            let cur = arrays.cur.as_mut_slice();
-            let ranges = arrays.ranges_cur.as_mut_slice();
+            let cur = arrays.positions.as_mut_slice();
+            let ranges = arrays.ranges.as_mut_slice();
             let normals = arrays.normals.as_mut_slice();
             let status = arrays.status.as_mut_slice();
             let flags = arrays.flags.as_mut_slice();
@@ -188,6 +189,13 @@ impl Engine<'_> {
                             }
                             progress.advance(st.n_interior as u64);
                             let in_sample = self.first_flags(&st, &pos0, flags);
+                            // Its halo points, whose owners (if stored
+                            // before) must hold their results back.
+                            if !flags.is_empty() {
+                                for &id in &st.ids[st.n_interior..] {
+                                    flags[id as usize] |= HELD_BY_LATER;
+                                }
+                            }
                             if settings.iterations == 0 {
                                 let r = range::estimate(&pos0, &st.graph);
                                 for i in 0..st.n_interior {
@@ -250,6 +258,8 @@ impl Engine<'_> {
             if taint.get(i) == Some(&true) {
                 b |= part::taint_bit(0);
             }
+            // Clears a mark by a region stored before: a sweep runs the
+            // regions in this order, so they will have read the point.
             flags[st.ids[i] as usize] = b;
         }
         in_sample

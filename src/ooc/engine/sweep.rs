@@ -8,11 +8,14 @@
 //! written by its own region in the previous sweep), runs the filter with
 //! the pass's bandwidth and writes its interior's new positions; then, but
 //! in the last pass, the next pass's ranges and bandwidth terms, and in the
-//! last pass the normals, labels and the label pairs of its halo.
+//! last pass the normals, labels and the label pairs of its halo. New
+//! positions and ranges of points that later regions hold are held back
+//! until the sweep ends ([`Deferred`]); the rest are written in place.
 
 use super::super::spill::ReadBuffers;
 use super::super::store::release_pages;
 use super::arrays::{pack_range, refit_bit, unpack_range, PointArrays, StatusByte};
+use super::deferred::{Deferred, HELD_BY_LATER};
 use super::labels::{LabelPairs, PairWriter};
 use super::part;
 use super::prefetch::prefetch;
@@ -52,12 +55,19 @@ fn check_terms(terms: &BandwidthSum, r: &Region) -> Result<()> {
 }
 
 /// Step 1 of the next pass on a region whose positions are this pass's
-/// output: the interior's ranges to `ranges` (by global id) and its
-/// bandwidth terms, checked complete. Bandwidth sums are exact integers,
-/// so the caller may merge them in any order.
-pub(super) fn pass_terms(r: &mut Region, ranges: &mut [[f64; 4]]) -> Result<BandwidthSum> {
+/// output: its bandwidth terms, checked complete (the interior's ranges are
+/// the region's). Bandwidth sums are exact integers, so the caller may
+/// merge them in any order.
+fn pass_terms(r: &mut Region) -> Result<BandwidthSum> {
     r.estimate_range();
-    range_terms(r, ranges)
+    checked_terms(r)
+}
+
+/// The region's bandwidth terms, checked complete.
+fn checked_terms(r: &Region) -> Result<BandwidthSum> {
+    let terms = r.bandwidth_terms();
+    check_terms(&terms, r)?;
+    Ok(terms)
 }
 
 /// Sweep 0's step 1, at the input positions: [`pass_terms`], the volumes
@@ -76,13 +86,7 @@ pub(super) fn first_terms(
             status[r.ids[i] as usize] = st[i] as u8;
         }
     }
-    range_terms(r, ranges)
-}
-
-/// The interior's ranges to `ranges` and the region's bandwidth terms.
-fn range_terms(r: &Region, ranges: &mut [[f64; 4]]) -> Result<BandwidthSum> {
-    let terms = r.bandwidth_terms();
-    check_terms(&terms, r)?;
+    let terms = checked_terms(r)?;
     let rs = r.ranges();
     for i in 0..r.n_interior {
         ranges[r.ids[i] as usize] = pack_range(&rs[i]);
@@ -91,12 +95,11 @@ fn range_terms(r: &Region, ranges: &mut [[f64; 4]]) -> Result<BandwidthSum> {
 }
 
 /// The per-point arrays as one sweep sees them: read the current, write the
-/// next.
+/// next in place (but what others hold, [`Deferred`]).
 struct SweepArrays<'s> {
-    cur: &'s [Vec3],
-    ranges: &'s [[f64; 4]],
-    next: &'s mut [Vec3],
-    ranges_next: &'s mut [[f64; 4]],
+    positions: &'s mut [Vec3],
+    ranges: &'s mut [[f64; 4]],
+    held: Deferred,
     normals: &'s mut [Vec3],
     labels: Option<&'s mut [u64]>,
     /// Read for every point of a region, written for its interior.
@@ -123,10 +126,8 @@ impl SweepArrays<'_> {
         if !self.file_backed {
             return;
         }
-        release_pages(self.cur);
+        release_pages(self.positions);
         release_pages(self.ranges);
-        release_pages(self.next);
-        release_pages(self.ranges_next);
         release_pages(self.normals);
         if let Some(l) = &self.labels {
             release_pages(l);
@@ -166,6 +167,8 @@ struct Sweep<'a> {
     bits: FlagBits,
     /// Trimmed with each release of the arrays' pages.
     page_cache: &'a PageCache,
+    /// Where held-back results spill (`None`: memory).
+    temp_dir: Option<&'a std::path::Path>,
 }
 
 impl Sweep<'_> {
@@ -180,10 +183,9 @@ impl Sweep<'_> {
         progress: &dyn Progress,
     ) -> Result<BandwidthSum> {
         let mut a = SweepArrays {
-            cur: arrays.cur.as_slice(),
-            ranges: arrays.ranges_cur.as_slice(),
-            next: arrays.next.as_mut_slice(),
-            ranges_next: arrays.ranges_next.as_mut_slice(),
+            positions: arrays.positions.as_mut_slice(),
+            ranges: arrays.ranges.as_mut_slice(),
+            held: Deferred::new(self.temp_dir, !self.last)?,
             normals: arrays.normals.as_mut_slice(),
             labels: arrays.labels.as_mut().map(|l| l.as_mut_slice()),
             status: arrays.status.as_mut_slice(),
@@ -232,6 +234,7 @@ impl Sweep<'_> {
                 Ok(())
             },
         )?;
+        a.held.apply(a.positions, a.ranges)?;
         Ok(next_terms)
     }
 
@@ -275,11 +278,11 @@ impl Sweep<'_> {
         // a dense region's 0.3-0.6 s on one core while the other waited.
         // (Scattering the results back in parallel, each thread writing its
         // part of the array, gained nothing: 1.03x, 3 pairs at 10 M.)
-        let (cur, flags) = (a.cur, &*a.flags);
+        let (cur, flags) = (&*a.positions, &*a.flags);
         positions.clear();
         positions.par_extend(st.ids.par_iter().map(|&id| cur[id as usize]));
         let n_interior = st.n_interior;
-        let ranges = a.ranges;
+        let ranges = &*a.ranges;
         let ranges = st
             .ids
             .par_iter()
@@ -326,9 +329,6 @@ impl Sweep<'_> {
                 ),
             });
         }
-        for i in 0..n_interior {
-            a.next[r.ids[i] as usize] = r.positions[i];
-        }
         if sorted && self.pass == 0 {
             for (i, &st) in r.status()[..n_interior].iter().enumerate() {
                 let id = r.ids[i] as usize;
@@ -336,7 +336,7 @@ impl Sweep<'_> {
             }
         }
         let terms = if !self.last {
-            let terms = pass_terms(&mut r, a.ranges_next)?;
+            let terms = pass_terms(&mut r)?;
             if self.bits.refits {
                 let write = refit_bit(self.pass + 1);
                 for i in 0..n_interior {
@@ -349,6 +349,25 @@ impl Sweep<'_> {
             for i in 0..n_interior {
                 a.normals[r.ids[i] as usize] = r.normals[i];
             }
+            None
+        };
+        // The new positions and (but in the last pass) ranges, once this
+        // region no longer reads the current ones.
+        let ranges = r.ranges();
+        for i in 0..n_interior {
+            let id = r.ids[i] as usize;
+            let range = (!self.last).then(|| pack_range(&ranges[i]));
+            if a.flags[id] & HELD_BY_LATER != 0 {
+                a.held.hold(id as u64, r.positions[i], range.as_ref());
+            } else {
+                a.positions[id] = r.positions[i];
+                if let Some(range) = range {
+                    a.ranges[id] = range;
+                }
+            }
+        }
+        a.held.end_region()?;
+        if self.last {
             if let (Some(ls), Some(rl)) = (a.labels.as_mut(), r.labels.as_ref()) {
                 for i in 0..n_interior {
                     ls[r.ids[i] as usize] = rl[i];
@@ -358,8 +377,7 @@ impl Sweep<'_> {
                 }
                 pairs.end_region()?;
             }
-            None
-        };
+        }
         let (positions, ids, graph) = r.into_buffers();
         Ok((
             terms,
@@ -411,6 +429,7 @@ impl Engine<'_> {
                 part: self.options.part.is_some(),
                 bits,
                 page_cache: &self.page_cache,
+                temp_dir: self.temp.as_ref().map(|t| t.path()),
             };
             self.report.bandwidths.push(sweep.bandwidth);
             progress.begin(
@@ -422,7 +441,7 @@ impl Engine<'_> {
             terms = sweep.run(&regions.states, arrays, &mut writer, &memory, progress)?;
             writer.finish()?;
             progress.end("pass");
-            arrays.advance();
+            arrays.after_sweep();
             self.report.seconds_sweeps.push(t.elapsed().as_secs_f64());
             self.sample_memory();
         }
