@@ -5,7 +5,7 @@
 use crate::common;
 
 use msdenoise::core::{self, Params, Silent};
-use msdenoise::ooc::{self, Options};
+use msdenoise::ooc::{self, Options, TempSpace};
 
 type Vec3 = [f64; 3];
 
@@ -192,6 +192,61 @@ fn isolated_outliers_are_finished_in_small_fallback_regions() {
         "{} re-processed",
         t.report.reprocessed_points
     );
+}
+
+#[test]
+fn a_small_temp_space_rebuilds_the_same_regions() {
+    // Every sweep builds its regions again from the bins, fallback regions
+    // for the outliers included, instead of reading them back: the same bits
+    // as in memory, and no region states on disk.
+    let mut pts = common::plane(40_000, 0.002, 8).noisy;
+    let mut rng = common::Rng::new(78);
+    for _ in 0..8 {
+        pts.push([rng.uniform(), rng.uniform(), 0.2 + 0.5 * rng.uniform()]);
+    }
+    let params = Params {
+        k: Some(12),
+        iterations: Some(3),
+        segment_labels: true,
+        ..Params::default()
+    };
+    let mem = memory(&pts, &params);
+    let run = |temp_space, threads, normals| {
+        let dir = tempfile::tempdir().unwrap();
+        let options = Options {
+            tile_points: Some(3_000),
+            spill_dir: Some(dir.path().to_path_buf()),
+            temp_space,
+            normals,
+            ..Options::default()
+        };
+        pool(threads).install(|| ooc::denoise_slice(&pts, &params, &options).unwrap())
+    };
+    let fast = run(TempSpace::Fast, 2, true);
+    for threads in [1, 2] {
+        let small = run(TempSpace::Small, threads, true);
+        assert_same(&format!("small, {threads} threads"), &mem, &small);
+        let (s, f) = (&small.report, &fast.report);
+        assert!(s.regions_rebuilt && !f.regions_rebuilt);
+        assert!(s.fallback_regions > 0, "outliers need wider regions");
+        assert_eq!(
+            (s.regions, s.fallback_regions),
+            (f.regions, f.fallback_regions)
+        );
+        assert!(
+            s.temp_bytes_peak < f.temp_bytes_peak,
+            "temp disk {} against {} stored",
+            s.temp_bytes_peak,
+            f.temp_bytes_peak
+        );
+    }
+    // Without the output normals, no array of them either.
+    let bare = run(TempSpace::Small, 2, false);
+    assert!(bare.normals.is_empty());
+    assert_eq!(bits(&bare.positions), bits(&mem.positions));
+    assert_eq!(bare.labels, mem.labels);
+    let with = run(TempSpace::Small, 2, true).report.temp_bytes_peak;
+    assert!(bare.report.temp_bytes_peak < with);
 }
 
 #[test]

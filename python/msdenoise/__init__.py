@@ -104,6 +104,10 @@ _FILE_PARAMETERS = """
         Interior points per tile, forced (implies out_of_core).
     out_of_core : bool, default False
         Always use the tiled engine.
+    temp_space : {"fast", "small"}, default "fast"
+        What the tiled engine's passes read back from temp disk: "fast"
+        stores each region's neighbour graph once; "small" rebuilds it in
+        every pass (less temp disk, more time; the same result).
 """
 
 

@@ -229,6 +229,7 @@ fn request(
                 tile_points = if none { None } else { Some(number(name, &v)?) }
             }
             ("out_of_core", Call::File) => out_of_core = flag(name, &v)?,
+            ("temp_space", Call::File) => job.temp_space = parsed(name, &v, parse_choice)?,
             _ => {
                 return Err(PyTypeError::new_err(format!(
                     "{function}() got an unexpected keyword argument '{name}'"

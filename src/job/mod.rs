@@ -118,6 +118,8 @@ pub struct Job {
     /// Bytes of the run's files (input, temp files) above which the tiled
     /// engine trims their page cache; `None`: [`ooc::cache::trim_limit`].
     pub page_cache: Option<u64>,
+    /// What the tiled engine keeps on temp disk ([`ooc::TempSpace`]).
+    pub temp_space: ooc::TempSpace,
 }
 
 impl Job {
@@ -135,6 +137,7 @@ impl Job {
             tiling: Tiling::Auto,
             tmp_dir: None,
             page_cache: None,
+            temp_space: ooc::TempSpace::Fast,
         }
     }
 
@@ -222,6 +225,8 @@ impl Job {
             spill_dir: Some(spill),
             part: None,
             page_cache: self.page_cache,
+            temp_space: self.temp_space,
+            normals: self.fields.normal,
         }
     }
 }

@@ -55,7 +55,7 @@
 //! - **Memory.** Anonymous memory holds: bin buffers (1/8 of the budget), up
 //!   to three regions (one loading, one queued in a bounded crossbeam
 //!   channel, one computing), the label union-find. The per-point arrays
-//!   (positions ×2, normals, labels: 80 bytes a point) and the input are
+//!   (positions, ranges, normals and labels when asked for, status, flags) and the input are
 //!   file-backed maps, released with `madvise(DONTNEED)` after each sweep or
 //!   scan; they are page cache, written back and dropped under pressure.
 //! - **Input and output** ([`crate::job`], [`crate::io::stream`]): LAS and binary
@@ -80,7 +80,7 @@ pub mod source;
 pub mod spill;
 pub mod store;
 
-pub use engine::{run, OocReport, Options, Outcome};
+pub use engine::{run, OocReport, Options, Outcome, TempSpace};
 pub use source::PointSource;
 
 use crate::core::geom::Vec3;

@@ -229,6 +229,9 @@ pub struct DenoiseArgs {
     /// with a memory limit, else the memory available at the start].
     #[arg(long, value_name = "SIZE", value_parser = job::parse_size)]
     pub page_cache: Option<u64>,
+    /// Out of core, what the passes read back from temp disk: `fast` stores each region's neighbour graph once; `small` rebuilds it in every pass from the binned points (the temp disk about two thirds, a k-NN search per region and pass more). Same result.
+    #[arg(long, value_enum, default_value = "fast")]
+    pub temp_space: msdenoise::ooc::TempSpace,
 }
 
 /// `I/N`, 1 ≤ I ≤ N, as (I - 1, N).
@@ -306,6 +309,7 @@ impl DenoiseArgs {
             tiling: Tiling::of(self.tile_points, self.out_of_core),
             tmp_dir: self.tmp_dir.clone(),
             page_cache: self.page_cache,
+            temp_space: self.temp_space,
         }
     }
 }

@@ -601,7 +601,8 @@ impl<'a> Run<'a> {
             let range = s as usize..s as usize + n;
             let results = Results {
                 positions: &outcome.positions.as_slice()[range.clone()],
-                normals: &outcome.normals.as_slice()[range.clone()],
+                // Empty unless asked for.
+                normals: outcome.normals.as_slice().get(range.clone()).unwrap_or(&[]),
                 labels: outcome
                     .labels
                     .as_ref()

@@ -63,6 +63,7 @@ pub(super) struct PointArrays {
     /// computed once per pass, as in memory, not again at the start of
     /// each sweep. Empty without passes.
     pub ranges: Store<[f64; 4]>,
+    /// Output normals, when kept.
     pub normals: Store<Vec3>,
     /// Segment labels: for the mean-shift method with at least one pass,
     /// when asked for.
@@ -80,6 +81,7 @@ pub(super) struct PointArrays {
     dir: Option<std::path::PathBuf>,
     n: usize,
     with_labels: bool,
+    with_normals: bool,
 }
 
 /// The flag bit of a point whose range sweep `s` (0: the regions stage)
@@ -120,12 +122,13 @@ pub(super) struct Results {
 
 impl PointArrays {
     /// Arrays for `n` points: files in `temp`, else anonymous memory; the
-    /// flags with passes or when `flagged`.
+    /// flags with passes or when `flagged`, the normals `with_normals`.
     pub fn new(
         temp: Option<&TempDir>,
         n: usize,
         settings: &Settings,
         flagged: bool,
+        with_normals: bool,
     ) -> Result<PointArrays> {
         let dir = temp.map(|t| t.path());
         let iterations = settings.iterations;
@@ -136,7 +139,7 @@ impl PointArrays {
             positions: store(dir, "positions", n)?,
             // Written by the regions stage only without passes, else by the
             // last sweep.
-            normals: if iterations == 0 {
+            normals: if iterations == 0 && with_normals {
                 store(dir, "normals", n)?
             } else {
                 Store::anon(0)?
@@ -162,6 +165,7 @@ impl PointArrays {
             dir: dir.map(|d| d.to_path_buf()),
             n,
             with_labels,
+            with_normals,
         })
     }
 
@@ -170,7 +174,7 @@ impl PointArrays {
     pub fn before_sweep(&mut self, pass: usize, iterations: usize) -> Result<()> {
         let dir = self.dir.as_deref();
         if pass + 1 == iterations {
-            if self.normals.len() != self.n {
+            if self.with_normals && self.normals.len() != self.n {
                 self.normals = store(dir, "normals", self.n)?;
             }
             if self.with_labels && self.labels.is_none() {
@@ -220,7 +224,7 @@ mod tests {
             ..Params::default()
         };
         let settings = Settings::explicit(params, 8, 3, 0.01);
-        let mut a = PointArrays::new(Some(&dir), 100, &settings, false).unwrap();
+        let mut a = PointArrays::new(Some(&dir), 100, &settings, false, true).unwrap();
         // The regions stage: input positions, first ranges, flags.
         assert_eq!(files(&dir), ["flags", "positions", "ranges"]);
         for pass in 0..3 {

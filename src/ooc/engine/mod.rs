@@ -121,6 +121,20 @@ pub const HOPS: usize = 4;
 /// `HOPS` hops and a ring beyond held 2.08 M).
 pub(super) const ROW_HOPS: usize = HOPS - 1;
 
+/// What the tiled engine keeps on temp disk for the sweeps: the choice
+/// between disk and time. Both give the same bits.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum TempSpace {
+    /// Each region's k-NN graph is stored once (compressed, about 44 bytes
+    /// a point at k = 24) and read back by every sweep.
+    #[default]
+    Fast,
+    /// Nothing per region is stored: every sweep rebuilds each region from
+    /// the bins as the regions stage built it (a k-NN search per region and
+    /// pass), and the bins stay until the last sweep.
+    Small,
+}
+
 /// Settings of the tiled engine.
 #[derive(Clone, Debug)]
 pub struct Options {
@@ -140,6 +154,11 @@ pub struct Options {
     /// Bytes of those files above which they are trimmed; `None`:
     /// [`crate::ooc::cache::trim_limit`] of the budget.
     pub page_cache: Option<u64>,
+    /// Region states stored or rebuilt in every sweep.
+    pub temp_space: TempSpace,
+    /// Whether the output normals are kept; else [`Outcome::normals`] is
+    /// empty (a temp array of 24 bytes a point saved).
+    pub normals: bool,
 }
 
 impl Default for Options {
@@ -151,6 +170,8 @@ impl Default for Options {
             part: None,
             cached: CachedFiles::default(),
             page_cache: None,
+            temp_space: TempSpace::Fast,
+            normals: true,
         }
     }
 }
@@ -161,7 +182,8 @@ pub struct Outcome {
     pub report: OocReport,
     /// New positions (the points that took no part as they were).
     pub positions: Store<Vec3>,
-    /// Output normals (zero for the points that took no part).
+    /// Output normals (zero for the points that took no part); empty
+    /// unless [`Options::normals`].
     pub normals: Store<Vec3>,
     /// Segment labels (`u64::MAX` for the points that took no part), for the mean-shift
     /// method with at least one pass.
@@ -386,11 +408,20 @@ impl<'a> Engine<'a> {
         let n = self.report.points as usize;
         let sample_bits = self.sample.is_some() || self.options.part.is_some();
         let refit_bits = tracks_refits(&settings);
-        let mut arrays = PointArrays::new(self.temp.as_ref(), n, &settings, sample_bits)?;
+        let mut arrays = PointArrays::new(
+            self.temp.as_ref(),
+            n,
+            &settings,
+            sample_bits,
+            self.options.normals,
+        )?;
         let t = Instant::now();
         let regions = self.build_regions(&settings, &mut arrays, progress)?;
         self.report_regions(&regions, t);
-        self.bins.discard()?;
+        let rebuilt = self.options.temp_space == TempSpace::Small;
+        if !rebuilt {
+            self.bins.discard()?;
+        }
 
         let pairs = LabelPairs::new(self.temp.as_ref().map(|t| t.path()))?;
         let bits = FlagBits {
@@ -399,6 +430,7 @@ impl<'a> Engine<'a> {
         };
         self.sweeps(&settings, bits, &regions, &mut arrays, &pairs, progress)?;
         drop(regions);
+        self.bins.discard()?;
         let mut results = arrays.into_results();
 
         let t = Instant::now();
@@ -463,7 +495,8 @@ impl<'a> Engine<'a> {
         self.report.reprocessed_points = s.reprocessed_points;
         self.report.fallback_regions = s.fallback_regions;
         self.report.loaded_points = s.loaded_points;
-        self.report.regions = regions.states.keys();
+        self.report.regions = regions.count;
+        self.report.regions_rebuilt = self.options.temp_space == TempSpace::Small;
         self.report.halo_overhead =
             s.loaded_points as f64 / self.scan.taking_part.max(1) as f64 - 1.0;
         self.report.seconds_regions = t.elapsed().as_secs_f64();

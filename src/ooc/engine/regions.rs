@@ -20,7 +20,7 @@ use super::part;
 use super::prefetch::prefetch;
 use super::state::RegionState;
 use super::sweep::first_terms;
-use super::{debug, Engine, HOPS, ROW_HOPS};
+use super::{debug, Engine, TempSpace, HOPS, ROW_HOPS};
 use crate::core::geom::Vec3;
 use crate::core::neighbors::{KnnGraph, NeighborIndex};
 use crate::core::range::{self, BandwidthSum};
@@ -84,10 +84,13 @@ impl TileRegions {
     }
 }
 
-/// What the regions stage leaves: every region stored, the first pass's
+/// What the regions stage leaves: every region stored (none with
+/// [`TempSpace::Small`], whose sweeps rebuild them), the first pass's
 /// bandwidth terms, the counts.
 pub(super) struct Regions {
     pub states: Blocks,
+    /// Regions built (tiles and fallback regions).
+    pub count: usize,
     pub terms: BandwidthSum,
     pub stats: RegionStats,
 }
@@ -140,6 +143,10 @@ impl Engine<'_> {
         progress.begin("regions", self.scan.taking_part);
         let mut stats = RegionStats::default();
         let mut terms = BandwidthSum::default();
+        let mut count = 0;
+        // Stored for the sweeps to read back; with the temp space small,
+        // each sweep builds the same regions again instead.
+        let stored = settings.iterations > 0 && self.options.temp_space == TempSpace::Fast;
         {
             let cur = arrays.positions.as_mut_slice();
             let ranges = arrays.ranges.as_mut_slice();
@@ -149,7 +156,7 @@ impl Engine<'_> {
             let file_backed = arrays.file_backed;
             let mut since_release = 0u64;
             let states = &mut states;
-            let (stats, terms) = (&mut stats, &mut terms);
+            let (stats, terms, count) = (&mut stats, &mut terms, &mut count);
             // States are encoded here, then compressed and written by
             // their own thread, beside the next region's k-NN work; a
             // bounded channel of one keeps at most two encodings in memory,
@@ -169,6 +176,9 @@ impl Engine<'_> {
                     Ok(())
                 });
                 let send = |st: &RegionState| {
+                    if !stored {
+                        return Ok(());
+                    }
                     let mut bytes = taken_back.try_recv().unwrap_or_default();
                     st.encode_into(&mut bytes);
                     tx.send(bytes).map_err(|_| writer_gone())
@@ -183,6 +193,7 @@ impl Engine<'_> {
                     |_, tile| {
                         stats.add(tile.stats);
                         for mut st in tile.states {
+                            *count += 1;
                             let pos0 = std::mem::take(&mut st.pos0);
                             for i in 0..st.n_interior {
                                 cur[st.ids[i] as usize] = pos0[i];
@@ -197,9 +208,11 @@ impl Engine<'_> {
                                 }
                             }
                             if settings.iterations == 0 {
-                                let r = range::estimate(&pos0, &st.graph);
-                                for i in 0..st.n_interior {
-                                    normals[st.ids[i] as usize] = r[i].n;
+                                if !normals.is_empty() {
+                                    let r = range::estimate(&pos0, &st.graph);
+                                    for i in 0..st.n_interior {
+                                        normals[st.ids[i] as usize] = r[i].n;
+                                    }
                                 }
                                 send(&st)?;
                                 continue;
@@ -233,6 +246,7 @@ impl Engine<'_> {
         self.bins.forget();
         Ok(Regions {
             states,
+            count,
             terms,
             stats,
         })
@@ -268,7 +282,7 @@ impl Engine<'_> {
     /// The regions of processing tile `t` at neighbourhood size `k`: its
     /// interior with a halo, from the bins; the tile's region, then
     /// fallback regions for what it could not finish.
-    fn tile_regions(&self, t: usize, k: usize) -> Result<TileRegions> {
+    pub(super) fn tile_regions(&self, t: usize, k: usize) -> Result<TileRegions> {
         let t0 = Instant::now();
         let mut pts = self.read_tile(t)?;
         let n_int = pts.len();

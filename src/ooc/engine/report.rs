@@ -29,6 +29,9 @@ pub struct OocReport {
     pub plan: Vec<([usize; 3], [usize; 3], u64)>,
     /// Regions processed per sweep (tiles and fallback regions).
     pub regions: usize,
+    /// Whether every sweep rebuilt the regions from the bins instead of
+    /// reading them back ([`super::TempSpace::Small`]).
+    pub regions_rebuilt: bool,
     pub fallback_regions: usize,
     /// Interior points whose first region could not finish them.
     pub reprocessed_points: u64,

@@ -21,7 +21,7 @@ use super::part;
 use super::prefetch::prefetch;
 use super::regions::Regions;
 use super::state::{RegionState, Spare};
-use super::{Engine, FlagBits};
+use super::{Engine, FlagBits, TempSpace};
 use crate::core::geom::Vec3;
 use crate::core::range::{Bandwidth, BandwidthSum};
 use crate::core::{Region, Settings, Status};
@@ -137,6 +137,18 @@ impl SweepArrays<'_> {
     }
 }
 
+/// Where a sweep's regions come from, in the regions stage's order.
+pub(super) enum Source<'a> {
+    /// Stored by the regions stage, one a key.
+    Stored(&'a super::super::spill::Blocks),
+    /// Built again from the bins, tile by tile ([`super::TempSpace::Small`]):
+    /// `build(t)` gives tile `t`'s regions, as the regions stage built them.
+    Rebuilt {
+        tiles: usize,
+        build: &'a (dyn Fn(usize) -> Result<Vec<RegionState>> + Sync),
+    },
+}
+
 /// A region's memory after its pass, for the next region to reuse.
 #[derive(Default)]
 struct Recycled {
@@ -172,11 +184,11 @@ struct Sweep<'a> {
 }
 
 impl Sweep<'_> {
-    /// Runs the pass over every stored region of `states`; the next pass's
+    /// Runs the pass over every region of `source`; the next pass's
     /// bandwidth terms (none in the last pass).
     fn run(
         &self,
-        states: &super::super::spill::Blocks,
+        source: &Source<'_>,
         arrays: &mut PointArrays,
         pairs: &mut PairWriter<'_>,
         memory: &SweepMemory,
@@ -195,9 +207,27 @@ impl Sweep<'_> {
         let mut next_terms = BandwidthSum::default();
         let mut since_release = 0u64;
         let (spares, read) = (&memory.regions, &memory.read);
+        let items = match source {
+            Source::Stored(states) => states.keys(),
+            Source::Rebuilt { tiles, .. } => *tiles,
+        };
         prefetch(
-            states.keys(),
-            |i| {
+            items,
+            |i| -> Result<Vec<(RegionState, Vec<Vec3>)>> {
+                let states = match source {
+                    Source::Stored(states) => states,
+                    // The input positions serve as the buffer the current
+                    // ones are gathered into.
+                    Source::Rebuilt { build, .. } => {
+                        return Ok(build(i)?
+                            .into_iter()
+                            .map(|mut st| {
+                                let positions = std::mem::take(&mut st.pos0);
+                                (st, positions)
+                            })
+                            .collect());
+                    }
+                };
                 let mut bufs = read.lock().unwrap_or_else(|p| p.into_inner());
                 if !states.read_first_into(i, &mut bufs)? {
                     return Err(Error::InvalidParameter {
@@ -210,27 +240,31 @@ impl Sweep<'_> {
                     .unwrap_or_else(|p| p.into_inner())
                     .pop()
                     .unwrap_or_default();
-                Ok((
+                Ok(vec![(
                     RegionState::decode_into(&bufs.raw, spare.state)?,
                     spare.positions,
-                ))
+                )])
             },
-            |_, (st, positions)| {
-                let n_interior = st.n_interior as u64;
-                since_release += st.ids.len() as u64;
-                let (terms, spare) = self.region(st, positions, &mut a, pairs)?;
-                spares.lock().unwrap_or_else(|p| p.into_inner()).push(spare);
-                if let Some(terms) = terms {
-                    next_terms = next_terms.merge(terms);
-                }
-                if since_release >= RELEASE_EVERY {
-                    a.release();
-                    if a.file_backed {
-                        self.page_cache.trim_if_over();
+            |_, regions| {
+                for (st, positions) in regions {
+                    let n_interior = st.n_interior as u64;
+                    since_release += st.ids.len() as u64;
+                    let (terms, spare) = self.region(st, positions, &mut a, pairs)?;
+                    if matches!(source, Source::Stored(_)) {
+                        spares.lock().unwrap_or_else(|p| p.into_inner()).push(spare);
                     }
-                    since_release = 0;
+                    if let Some(terms) = terms {
+                        next_terms = next_terms.merge(terms);
+                    }
+                    if since_release >= RELEASE_EVERY {
+                        a.release();
+                        if a.file_backed {
+                            self.page_cache.trim_if_over();
+                        }
+                        since_release = 0;
+                    }
+                    progress.advance(n_interior);
                 }
-                progress.advance(n_interior);
                 Ok(())
             },
         )?;
@@ -346,8 +380,10 @@ impl Sweep<'_> {
             }
             Some(terms)
         } else {
-            for i in 0..n_interior {
-                a.normals[r.ids[i] as usize] = r.normals[i];
+            if !a.normals.is_empty() {
+                for i in 0..n_interior {
+                    a.normals[r.ids[i] as usize] = r.normals[i];
+                }
             }
             None
         };
@@ -416,32 +452,46 @@ impl Engine<'_> {
         }
         let mut terms = regions.terms;
         let memory = SweepMemory::default();
+        let rebuilt = self.options.temp_space == TempSpace::Small;
         for pass in 0..iterations {
             let t = Instant::now();
-            let sweep = Sweep {
-                settings,
-                bandwidth: match given {
-                    Some(b) => b[pass],
-                    None => settings.bandwidth(terms.bandwidth(settings.k)),
-                },
-                pass,
-                last: pass + 1 == iterations,
-                part: self.options.part.is_some(),
-                bits,
-                page_cache: &self.page_cache,
-                temp_dir: self.temp.as_ref().map(|t| t.path()),
+            let bandwidth = match given {
+                Some(b) => b[pass],
+                None => settings.bandwidth(terms.bandwidth(settings.k)),
             };
-            self.report.bandwidths.push(sweep.bandwidth);
             progress.begin(
                 &format!("pass {}/{}", pass + 1, iterations),
                 self.scan.taking_part,
             );
             arrays.before_sweep(pass, iterations)?;
             let mut writer = pairs.writer();
-            terms = sweep.run(&regions.states, arrays, &mut writer, &memory, progress)?;
+            terms = {
+                let engine = &*self;
+                let build = |t: usize| Ok(engine.tile_regions(t, settings.k)?.states);
+                let source = if rebuilt {
+                    Source::Rebuilt {
+                        tiles: engine.plan.tiles.len(),
+                        build: &build,
+                    }
+                } else {
+                    Source::Stored(&regions.states)
+                };
+                let sweep = Sweep {
+                    settings,
+                    bandwidth,
+                    pass,
+                    last: pass + 1 == iterations,
+                    part: engine.options.part.is_some(),
+                    bits,
+                    page_cache: &engine.page_cache,
+                    temp_dir: engine.temp.as_ref().map(|t| t.path()),
+                };
+                sweep.run(&source, arrays, &mut writer, &memory, progress)?
+            };
             writer.finish()?;
             progress.end("pass");
             arrays.after_sweep();
+            self.report.bandwidths.push(bandwidth);
             self.report.seconds_sweeps.push(t.elapsed().as_secs_f64());
             self.sample_memory();
         }
