@@ -329,6 +329,20 @@ fn shards_a_plan_and_a_resumed_run_give_the_bytes_of_one_run() {
         ));
     }
     assert_same_bytes(&d("whole"), &d("shards"), &inputs);
+    // Shards whose sweeps rebuild their regions, one hop wider, and
+    // spread taint as far.
+    for i in 1..=3 {
+        let shard = format!("{i}/3");
+        let flags = [
+            "--classify-noise",
+            "--shard",
+            &shard,
+            "--temp-space",
+            "small",
+        ];
+        assert_ok(&catalog_run(&inputs, &d("small"), &flags));
+    }
+    assert_same_bytes(&d("whole"), &d("small"), &inputs);
 
     let plan = d("plan.json");
     let plan_s = plan.to_string_lossy().into_owned();

@@ -197,8 +197,9 @@ fn isolated_outliers_are_finished_in_small_fallback_regions() {
 #[test]
 fn a_small_temp_space_rebuilds_the_same_regions() {
     // Every sweep builds its regions again from the bins, fallback regions
-    // for the outliers included, instead of reading them back: the same bits
-    // as in memory, and no region states on disk.
+    // for the outliers included, instead of reading them back, and estimates
+    // the ranges instead of reading them: the same bits as in memory, and
+    // neither region states nor ranges on disk.
     let mut pts = common::plane(40_000, 0.002, 8).noisy;
     let mut rng = common::Rng::new(78);
     for _ in 0..8 {
@@ -229,10 +230,8 @@ fn a_small_temp_space_rebuilds_the_same_regions() {
         let (s, f) = (&small.report, &fast.report);
         assert!(s.regions_rebuilt && !f.regions_rebuilt);
         assert!(s.fallback_regions > 0, "outliers need wider regions");
-        assert_eq!(
-            (s.regions, s.fallback_regions),
-            (f.regions, f.fallback_regions)
-        );
+        // One hop wider: each sweep estimates the ranges it reads.
+        assert!(s.halo_overhead > f.halo_overhead);
         assert!(
             s.temp_bytes_peak < f.temp_bytes_peak,
             "temp disk {} against {} stored",
@@ -360,4 +359,12 @@ fn thin_parts_split_the_same_in_tiles() {
         assert!(t.report.tiles >= 10, "{} tiles", t.report.tiles);
         assert_same(&format!("thin plate, threads={threads}"), &mem, &t);
     }
+    // Each sweep refitting the ranges it estimates itself, as in memory.
+    let options = Options {
+        tile_points: Some(3_000),
+        temp_space: TempSpace::Small,
+        ..Options::default()
+    };
+    let t = pool(2).install(|| ooc::denoise_slice(&case.noisy, &params, &options).unwrap());
+    assert_same("thin plate, small temp space", &mem, &t);
 }

@@ -106,8 +106,9 @@ _FILE_PARAMETERS = """
         Always use the tiled engine.
     temp_space : {"fast", "small"}, default "fast"
         What the tiled engine's passes read back from temp disk: "fast"
-        stores each region's neighbour graph once; "small" rebuilds it in
-        every pass (less temp disk, more time; the same result).
+        stores each region's neighbour graph and the ranges once; "small"
+        rebuilds them in every pass (less temp disk, more time; the same
+        result).
 """
 
 

@@ -357,7 +357,21 @@ impl Region {
 
     /// Step 1 at the current positions: ranges and local spacing.
     pub fn estimate_range(&mut self) {
-        let upto = self.within(RANGE_HOPS);
+        self.estimate_range_upto(self.within(RANGE_HOPS));
+    }
+
+    /// Step 1 of pass `pass` (from 0) at the current positions, as far as
+    /// `hops` hops from the interior, for a region whose ranges are not
+    /// kept between passes (out of core, [`crate::ooc::TempSpace::Small`]):
+    /// its points' ranges as the whole cloud's step 1 of that pass gives
+    /// them, thin parts refitted from the second pass on.
+    pub fn estimate_range_of_pass(&mut self, pass: usize, hops: usize) {
+        self.passes = pass;
+        self.estimate_range_upto(self.within(hops));
+    }
+
+    /// Step 1 for the first `upto` points.
+    fn estimate_range_upto(&mut self, upto: usize) {
         (self.ranges, self.spacing) = range::estimate_with_spacing_of_first(
             Isa::detect(),
             &self.positions,

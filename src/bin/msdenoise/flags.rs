@@ -229,7 +229,7 @@ pub struct DenoiseArgs {
     /// with a memory limit, else the memory available at the start].
     #[arg(long, value_name = "SIZE", value_parser = job::parse_size)]
     pub page_cache: Option<u64>,
-    /// Out of core, what the passes read back from temp disk: `fast` stores each region's neighbour graph once; `small` rebuilds it in every pass from the binned points (the temp disk about two thirds, a k-NN search per region and pass more). Same result.
+    /// Out of core, what the passes read back from temp disk: `fast` stores each region's neighbour graph and every point's range once; `small` rebuilds both in every pass from the binned points (on airborne LiDAR about 1.4 times the input's size on disk instead of 3.6, and 1.4 times the time). Same result.
     #[arg(long, value_enum, default_value = "fast")]
     pub temp_space: msdenoise::ooc::TempSpace,
 }

@@ -61,7 +61,8 @@ pub(super) struct PointArrays {
     /// region (where its neighbourhood is complete) at the end of a sweep,
     /// read by every region holding the point in the next: step 1 is
     /// computed once per pass, as in memory, not again at the start of
-    /// each sweep. Empty without passes.
+    /// each sweep. Empty without passes, or where every sweep estimates
+    /// them.
     pub ranges: Store<[f64; 4]>,
     /// Output normals, when kept.
     pub normals: Store<Vec3>,
@@ -122,13 +123,16 @@ pub(super) struct Results {
 
 impl PointArrays {
     /// Arrays for `n` points: files in `temp`, else anonymous memory; the
-    /// flags with passes or when `flagged`, the normals `with_normals`.
+    /// flags with passes or when `flagged`, the normals `with_normals`, the
+    /// ranges with passes when `with_ranges` (else each sweep estimates
+    /// them, [`super::TempSpace::Small`]).
     pub fn new(
         temp: Option<&TempDir>,
         n: usize,
         settings: &Settings,
         flagged: bool,
         with_normals: bool,
+        with_ranges: bool,
     ) -> Result<PointArrays> {
         let dir = temp.map(|t| t.path());
         let iterations = settings.iterations;
@@ -146,7 +150,7 @@ impl PointArrays {
             },
             // Written by the last sweep.
             labels: None,
-            ranges: if iterations > 0 {
+            ranges: if iterations > 0 && with_ranges {
                 store(dir, "ranges", n)?
             } else {
                 Store::anon(0)?
@@ -224,7 +228,7 @@ mod tests {
             ..Params::default()
         };
         let settings = Settings::explicit(params, 8, 3, 0.01);
-        let mut a = PointArrays::new(Some(&dir), 100, &settings, false, true).unwrap();
+        let mut a = PointArrays::new(Some(&dir), 100, &settings, false, true, true).unwrap();
         // The regions stage: input positions, first ranges, flags.
         assert_eq!(files(&dir), ["flags", "positions", "ranges"]);
         for pass in 0..3 {

@@ -29,13 +29,12 @@
 //! Both costs are measured: the in-memory path's
 //! ([`in_memory_bytes_per_point`]) and a tiled region's
 //! ([`bytes_per_point`]). A tile's size follows from its halo, which is
-//! a band of fixed width around the interior (the reach of [`HOPS`] hops),
+//! a band of fixed width around the interior (the reach of [`super::HOPS`] hops),
 //! so the halo's share shrinks as tiles grow: the planner takes the
 //! largest tile whose regions in flight, halos included, fit
 //! ([`tile_points_for_reach`]).
 
 use super::bin::RECORD;
-use super::HOPS;
 use crate::core::noise;
 
 /// Bytes a point of a region costs whatever k is: the per-point arrays of
@@ -96,12 +95,13 @@ pub fn tile_points(memory: u64, k: Option<usize>) -> u64 {
     (per_region / bytes_per_point(planned_k(k)) / 2).max(1000)
 }
 
-/// The reach of a region's kept halo, in point spacings: [`HOPS`] hops
-/// (rows to `HOPS − 1` hops and the ring of their neighbours), a k-NN
-/// radius each (`√(k/π)` spacings on a surface), and one more for the
-/// unevenness of real hops.
-pub fn halo_reach(k: usize) -> f64 {
-    (HOPS + 1) as f64 * (k.max(1) as f64 / std::f64::consts::PI).sqrt()
+/// The reach of a region's kept halo, in point spacings: `hops` hops
+/// ([`super::HOPS`], or one more where each sweep estimates the ranges; rows to
+/// one hop less and the ring of their neighbours), a k-NN radius each
+/// (`√(k/π)` spacings on a surface), and one more for the unevenness of
+/// real hops.
+pub fn halo_reach(k: usize, hops: usize) -> f64 {
+    (hops + 1) as f64 * (k.max(1) as f64 / std::f64::consts::PI).sqrt()
 }
 
 /// Interior points per tile once k and the spacing are known: the largest
@@ -172,7 +172,7 @@ mod tests {
     fn tiles_with_their_halo_bands_fit_the_budget() {
         for memory in [64u64 << 20, 1 << 30, 16 << 30] {
             for k in [8, 24, 64, 128] {
-                let r = halo_reach(k);
+                let r = halo_reach(k, super::super::HOPS);
                 let Some(n) = tile_points_for_reach(memory, k, r) else {
                     continue;
                 };
@@ -190,11 +190,11 @@ mod tests {
         }
         // 1 GiB at k = 128: tiles of about 135 000 points (halo band 32
         // spacings; with a hop more of rows it was 38 and 119 000).
-        let n = tile_points_for_reach(1 << 30, 128, halo_reach(128)).unwrap();
+        let n = tile_points_for_reach(1 << 30, 128, halo_reach(128, super::super::HOPS)).unwrap();
         assert!((110_000..160_000).contains(&n), "{n}");
         // 64 MiB at k = 128 on a surface: tiles of a few hundred points,
         // almost all halo (it was none with the wider halo band).
-        let n = tile_points_for_reach(64 << 20, 128, halo_reach(128)).unwrap();
+        let n = tile_points_for_reach(64 << 20, 128, halo_reach(128, super::super::HOPS)).unwrap();
         assert!((100..1000).contains(&n), "{n}");
     }
 }

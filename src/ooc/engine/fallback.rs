@@ -15,7 +15,7 @@
 
 use super::halo::{bbox_union, covers, Points, Shape, Skip, RADIUS_SLACK};
 use super::regions::{Failed, TileRegions};
-use super::{debug, Engine, HOPS};
+use super::{debug, Engine};
 use crate::core::geom::Vec3;
 use crate::core::neighbors::NeighborIndex;
 use crate::core::Aabb;
@@ -294,7 +294,7 @@ impl Engine<'_> {
         k_eff: usize,
         out: &mut TileRegions,
     ) -> Result<()> {
-        let reach = HOPS as f64 * 1.25 * self.radius_estimate(t, k_eff);
+        let reach = self.reach().hops as f64 * 1.25 * self.radius_estimate(t, k_eff);
         let cell = reach.max(self.diagonal() * 1e-9);
         let mut source = FallbackSource {
             engine: self,

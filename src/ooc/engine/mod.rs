@@ -121,17 +121,47 @@ pub const HOPS: usize = 4;
 /// `HOPS` hops and a ring beyond held 2.08 M).
 pub(super) const ROW_HOPS: usize = HOPS - 1;
 
+/// How far a region reaches, in graph hops: [`HOPS`] of values and
+/// [`ROW_HOPS`] of rows where the sweeps are given the ranges (stored by
+/// the points' own regions), one hop more of each where every sweep
+/// estimates them itself ([`TempSpace::Small`]): the modes `ROW_HOPS` hops
+/// out read ranges one hop further, whose estimates need those points'
+/// rows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) struct Reach {
+    pub hops: usize,
+    pub row_hops: usize,
+}
+
+impl Reach {
+    pub fn of(temp_space: TempSpace) -> Reach {
+        let more = usize::from(temp_space == TempSpace::Small);
+        Reach {
+            hops: HOPS + more,
+            row_hops: ROW_HOPS + more,
+        }
+    }
+
+    /// Whether each sweep estimates the ranges of the points it holds
+    /// (none are stored between sweeps).
+    pub fn estimates_ranges(&self) -> bool {
+        self.hops > HOPS
+    }
+}
+
 /// What the tiled engine keeps on temp disk for the sweeps: the choice
 /// between disk and time. Both give the same bits.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum TempSpace {
-    /// Each region's k-NN graph is stored once (compressed, about 44 bytes
-    /// a point at k = 24) and read back by every sweep.
+    /// Each region's k-NN graph is stored once (compressed, about 35 bytes
+    /// a point at k = 24) and read back by every sweep, and so are the
+    /// ranges (32 bytes a point).
     #[default]
     Fast,
     /// Nothing per region is stored: every sweep rebuilds each region from
     /// the bins as the regions stage built it (a k-NN search per region and
-    /// pass), and the bins stay until the last sweep.
+    /// pass), one hop wider, and estimates the ranges of the points it
+    /// holds; the bins stay until the last sweep.
     Small,
 }
 
@@ -215,8 +245,9 @@ struct FlagBits {
 /// pass makes the test (see [`crate::core::sides::Refitted`]). The next
 /// pass then tests only the refitted points, as in memory, instead of
 /// every point it holds (the test was a tenth of a dense run out of core).
-fn tracks_refits(settings: &Settings) -> bool {
-    settings.iterations > 1
+fn tracks_refits(settings: &Settings, reach: Reach) -> bool {
+    !reach.estimates_ranges()
+        && settings.iterations > 1
         && settings.k >= crate::core::sides::MIN_NEIGHBOURS
         && settings.params.method != crate::core::Method::Laplacian
 }
@@ -407,13 +438,14 @@ impl<'a> Engine<'a> {
 
         let n = self.report.points as usize;
         let sample_bits = self.sample.is_some() || self.options.part.is_some();
-        let refit_bits = tracks_refits(&settings);
+        let refit_bits = tracks_refits(&settings, self.reach());
         let mut arrays = PointArrays::new(
             self.temp.as_ref(),
             n,
             &settings,
             sample_bits,
             self.options.normals,
+            !self.reach().estimates_ranges(),
         )?;
         let t = Instant::now();
         let regions = self.build_regions(&settings, &mut arrays, progress)?;
@@ -522,6 +554,11 @@ impl<'a> Engine<'a> {
             .as_ref()
             .map_or(self.scan.taking_part, |p| p.taking_part);
         k.min(n.saturating_sub(1) as usize)
+    }
+
+    /// How far this run's regions reach.
+    fn reach(&self) -> Reach {
+        Reach::of(self.options.temp_space)
     }
 
     /// The diagonal of the cloud's bounds.

@@ -4,13 +4,13 @@
 //! every point of the whole scan inside its *trusted* boxes. A point whose
 //! k-NN ball leaves them may have a neighbourhood the whole scan would not
 //! give it: it is *tainted*, and so is every point whose results depend on
-//! it. Each sweep spreads taint [`HOPS`] graph hops — the reach of a sweep's
+//! it. Each sweep spreads taint [`super::HOPS`] graph hops (one more with
+//! [`super::TempSpace::Small`]) — the reach of a sweep's
 //! dependencies — exactly as the results themselves spread, through the
 //! owner-written per-point flags. A needed point still clean at the end has
 //! the whole scan's results bit for bit; the caller widens the trusted boxes
 //! when one is not.
 
-use super::HOPS;
 use crate::core::geom::Vec3;
 use crate::core::neighbors::KnnGraph;
 use crate::core::noise::NoiseEstimate;
@@ -74,8 +74,13 @@ impl Part {
 
 /// Sweep 0's taint: the points whose k-NN ball (at the input positions
 /// `pos`) leaves every trusted box (`trusted`, local coordinates), spread
-/// [`HOPS`] hops.
-pub(super) fn first_taint(trusted: &[Aabb], pos: &[Vec3], graph: &KnnGraph) -> Vec<bool> {
+/// `hops` hops (a sweep's reach, [`super::Reach`]).
+pub(super) fn first_taint(
+    trusted: &[Aabb],
+    pos: &[Vec3],
+    graph: &KnnGraph,
+    hops: usize,
+) -> Vec<bool> {
     let t = (0..pos.len())
         .into_par_iter()
         .map(|i| {
@@ -84,13 +89,13 @@ pub(super) fn first_taint(trusted: &[Aabb], pos: &[Vec3], graph: &KnnGraph) -> V
             !trusted.iter().any(|b| b.contains_ball(pos[i], r))
         })
         .collect();
-    spread(t, graph)
+    spread(t, graph, hops)
 }
 
-/// Taint spread [`HOPS`] hops along the graph: a point is tainted when it
-/// or a neighbour was, hop after hop.
-pub(super) fn spread(mut t: Vec<bool>, graph: &KnnGraph) -> Vec<bool> {
-    for _ in 0..HOPS {
+/// Taint spread `hops` hops along the graph: a point is tainted when it or
+/// a neighbour was, hop after hop.
+pub(super) fn spread(mut t: Vec<bool>, graph: &KnnGraph, hops: usize) -> Vec<bool> {
+    for _ in 0..hops {
         if !t.iter().any(|&v| v) {
             break;
         }

@@ -20,7 +20,7 @@ use super::part;
 use super::prefetch::prefetch;
 use super::state::RegionState;
 use super::sweep::first_terms;
-use super::{debug, Engine, TempSpace, HOPS, ROW_HOPS};
+use super::{debug, Engine, TempSpace};
 use crate::core::geom::Vec3;
 use crate::core::neighbors::{KnnGraph, NeighborIndex};
 use crate::core::range::{self, BandwidthSum};
@@ -261,7 +261,7 @@ impl Engine<'_> {
             return in_sample;
         }
         let taint = match self.options.part {
-            Some(_) => part::first_taint(&self.trusted, pos0, &st.graph),
+            Some(_) => part::first_taint(&self.trusted, pos0, &st.graph, self.reach().hops),
             None => Vec::new(),
         };
         for i in 0..st.n_interior {
@@ -298,7 +298,7 @@ impl Engine<'_> {
         // scenes at 1 M points: at 1.25x, 16 % halo and 675 points in 41
         // fallback regions; at 2.5x, 10 % and 3 points in 5 (the kept halo
         // is bounded by the hops, not by the box, from there on).
-        let w = HOPS as f64 * 2.5 * self.radius_estimate(t, k_eff);
+        let w = self.reach().hops as f64 * 2.5 * self.radius_estimate(t, k_eff);
         let shape = Shape::Box(self.expand(&bounds, w));
         let skip = Skip {
             tile: Some(t),
@@ -340,6 +340,7 @@ impl Engine<'_> {
         cap: f64,
     ) -> Built {
         let (li, lp) = (&pts.ids, &pts.pos);
+        let row_hops = self.reach().row_hops;
         let tq = Instant::now();
         let index = NeighborIndex::new(lp, li);
         let t_tree = tq.elapsed().as_secs_f64();
@@ -358,7 +359,7 @@ impl Engine<'_> {
         // Members in breadth-first order: `hop_ends[d]` of them are within
         // `d` hops of the interior.
         let mut hop_ends = vec![n_int];
-        for _level in 0..=ROW_HOPS {
+        for _level in 0..=row_hops {
             let queries: Vec<u32> = members[level_start..].to_vec();
             level_start = members.len();
             if queries.is_empty() {
@@ -397,7 +398,7 @@ impl Engine<'_> {
             neighbors: rows.iter().map(|&j| slot[j as usize]).collect(),
             radius2: Vec::new(),
         };
-        for _ in 0..ROW_HOPS {
+        for _ in 0..row_hops {
             need = hop_graph.hop(&need);
         }
         // What the failing points lack: the k-NN balls of the incomplete
@@ -410,7 +411,7 @@ impl Engine<'_> {
             for &i in &frontier {
                 level[i] = 0;
             }
-            for l in 0..=ROW_HOPS {
+            for l in 0..=row_hops {
                 let mut next = Vec::new();
                 for &m in &frontier {
                     if !exact[m] {
@@ -432,7 +433,7 @@ impl Engine<'_> {
                             });
                         }
                     }
-                    if l < ROW_HOPS {
+                    if l < row_hops {
                         for &j in hop_graph.of(m) {
                             if level[j as usize] == u8::MAX {
                                 level[j as usize] = (l + 1) as u8;

@@ -87,9 +87,12 @@ pub(super) fn first_terms(
         }
     }
     let terms = checked_terms(r)?;
-    let rs = r.ranges();
-    for i in 0..r.n_interior {
-        ranges[r.ids[i] as usize] = pack_range(&rs[i]);
+    // (Not kept where every sweep estimates the ranges itself.)
+    if !ranges.is_empty() {
+        let rs = r.ranges();
+        for i in 0..r.n_interior {
+            ranges[r.ids[i] as usize] = pack_range(&rs[i]);
+        }
     }
     Ok(terms)
 }
@@ -181,6 +184,8 @@ struct Sweep<'a> {
     page_cache: &'a PageCache,
     /// Where held-back results spill (`None`: memory).
     temp_dir: Option<&'a std::path::Path>,
+    /// How far the regions reach, and whether the sweep estimates ranges.
+    reach: super::Reach,
 }
 
 impl Sweep<'_> {
@@ -197,7 +202,7 @@ impl Sweep<'_> {
         let mut a = SweepArrays {
             positions: arrays.positions.as_mut_slice(),
             ranges: arrays.ranges.as_mut_slice(),
-            held: Deferred::new(self.temp_dir, !self.last)?,
+            held: Deferred::new(self.temp_dir, !self.last && !self.reach.estimates_ranges())?,
             normals: arrays.normals.as_mut_slice(),
             labels: arrays.labels.as_mut().map(|l| l.as_mut_slice()),
             status: arrays.status.as_mut_slice(),
@@ -281,7 +286,7 @@ impl Sweep<'_> {
             .iter()
             .map(|&id| flags[id as usize] & read != 0)
             .collect();
-        let t = part::spread(t, r.graph());
+        let t = part::spread(t, r.graph(), self.reach.hops);
         for i in 0..r.n_interior {
             let id = r.ids[i] as usize;
             flags[id] = (flags[id] & !write) | if t[i] { write } else { 0 };
@@ -316,12 +321,14 @@ impl Sweep<'_> {
         positions.clear();
         positions.par_extend(st.ids.par_iter().map(|&id| cur[id as usize]));
         let n_interior = st.n_interior;
-        let ranges = &*a.ranges;
-        let ranges = st
-            .ids
-            .par_iter()
-            .map(|&id| unpack_range(&ranges[id as usize]))
-            .collect();
+        let estimated = self.reach.estimates_ranges();
+        let ranges = (!estimated).then(|| {
+            let ranges = &*a.ranges;
+            st.ids
+                .par_iter()
+                .map(|&id| unpack_range(&ranges[id as usize]))
+                .collect()
+        });
         // Which ranges their owners refitted, for this pass's side test.
         let read = refit_bit(self.pass);
         let refitted = self.bits.refits.then(|| {
@@ -331,7 +338,12 @@ impl Sweep<'_> {
                 .collect()
         });
         let mut r = st.into_region(positions);
-        r.set_ranges(ranges, refitted);
+        match ranges {
+            Some(ranges) => r.set_ranges(ranges, refitted),
+            // As far out as the modes read them (the region is one hop
+            // wider for it, [`super::Reach`]).
+            None => r.estimate_range_of_pass(self.pass, self.reach.row_hops),
+        }
         if self.bits.sample {
             r.set_sample(
                 r.ids
@@ -392,7 +404,7 @@ impl Sweep<'_> {
         let ranges = r.ranges();
         for i in 0..n_interior {
             let id = r.ids[i] as usize;
-            let range = (!self.last).then(|| pack_range(&ranges[i]));
+            let range = (!self.last && !estimated).then(|| pack_range(&ranges[i]));
             if a.flags[id] & HELD_BY_LATER != 0 {
                 a.held.hold(id as u64, r.positions[i], range.as_ref());
             } else {
@@ -485,6 +497,7 @@ impl Engine<'_> {
                     bits,
                     page_cache: &engine.page_cache,
                     temp_dir: engine.temp.as_ref().map(|t| t.path()),
+                    reach: engine.reach(),
                 };
                 sweep.run(&source, arrays, &mut writer, &memory, progress)?
             };

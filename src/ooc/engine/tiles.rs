@@ -73,10 +73,13 @@ impl Engine<'_> {
             // As large as the budget allows with the halo band of this k
             // (at least 100 points: a tiny budget at a large k makes slow
             // progress in small tiles, still within the budget's reach).
-            let target =
-                budget::tile_points_for_reach(self.options.memory, k, budget::halo_reach(k))
-                    .unwrap_or(0)
-                    .max(100);
+            let target = budget::tile_points_for_reach(
+                self.options.memory,
+                k,
+                budget::halo_reach(k, self.reach().hops),
+            )
+            .unwrap_or(0)
+            .max(100);
             self.plan = Plan::new(&self.scan.grid, target);
             self.tile_spacing = spacing_guesses(&self.scan, &self.plan);
         }
