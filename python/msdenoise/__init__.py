@@ -104,11 +104,11 @@ _FILE_PARAMETERS = """
         Interior points per tile, forced (implies out_of_core).
     out_of_core : bool, default False
         Always use the tiled engine.
-    temp_space : {"fast", "small"}, default "fast"
+    temp_space : {"auto", "fast", "small"}, default "auto"
         What the tiled engine's passes read back from temp disk: "fast"
         stores each region's neighbour graph and the ranges once; "small"
         rebuilds them in every pass (less temp disk, more time; the same
-        result).
+        result); "auto" is fast where the temp directory has room for it.
 """
 
 

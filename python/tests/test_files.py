@@ -39,12 +39,13 @@ def test_denoise_file_writes_the_clis_bytes(tmp_path, cli):
 
 def test_a_small_temp_space_writes_the_same_bytes(tmp_path):
     src = cube_files(tmp_path, parts=1)[0]
-    fast = msdenoise.denoise_file(src, tmp_path / "fast.ply", out_of_core=True, tile_points=3000)
+    fast = msdenoise.denoise_file(src, tmp_path / "fast.ply", out_of_core=True, tile_points=3000,
+                                  temp_space="fast")
     small = msdenoise.denoise_file(src, tmp_path / "small.ply", out_of_core=True, tile_points=3000,
                                    temp_space="small")
     assert (tmp_path / "small.ply").read_bytes() == (tmp_path / "fast.ply").read_bytes()
     assert small["tiled"]["regions_rebuilt"] and not fast["tiled"]["regions_rebuilt"]
-    with pytest.raises(ValueError, match="possible values: fast, small"):
+    with pytest.raises(ValueError, match="possible values: auto, fast, small"):
         msdenoise.denoise_file(src, tmp_path / "bad.ply", temp_space="tiny")
 
 

@@ -137,7 +137,7 @@ impl Job {
             tiling: Tiling::Auto,
             tmp_dir: None,
             page_cache: None,
-            temp_space: ooc::TempSpace::Fast,
+            temp_space: ooc::TempSpace::Auto,
         }
     }
 

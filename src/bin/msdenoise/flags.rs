@@ -229,8 +229,8 @@ pub struct DenoiseArgs {
     /// with a memory limit, else the memory available at the start].
     #[arg(long, value_name = "SIZE", value_parser = job::parse_size)]
     pub page_cache: Option<u64>,
-    /// Out of core, what the passes read back from temp disk: `fast` stores each region's neighbour graph and every point's range once; `small` rebuilds both in every pass from the binned points (on airborne LiDAR about 1.4 times the input's size on disk instead of 3.6, and 1.4 times the time). Same result.
-    #[arg(long, value_enum, default_value = "fast")]
+    /// Out of core, what the passes read back from temp disk: `fast` stores each region's neighbour graph and every point's range once; `small` rebuilds both in every pass from the binned points (on airborne LiDAR about 1.4 times the input's size on disk instead of 3.6, and 1.4 times the time); `auto` is fast where the temp directory has room for it. Same result.
+    #[arg(long, value_enum, default_value = "auto")]
     pub temp_space: msdenoise::ooc::TempSpace,
 }
 

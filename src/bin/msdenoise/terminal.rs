@@ -114,10 +114,18 @@ pub fn summary(r: &Report) {
         r.seconds.wall,
     );
     eprintln!(
-        "msdenoise: memory: peak RSS anon {:.0} MiB, file {:.0} MiB; temp disk peak {:.0} MiB",
+        "msdenoise: memory: peak RSS anon {:.0} MiB, file {:.0} MiB; temp disk peak {:.0} MiB{}",
         mb(r.memory.peak_rss_anon_bytes),
         mb(r.memory.peak_rss_file_bytes),
-        mb(r.memory.temp_bytes_peak)
+        mb(r.memory.temp_bytes_peak),
+        if t.regions_rebuilt {
+            format!(
+                " (small: regions rebuilt each pass; {:.0} MiB were free)",
+                mb(t.temp_free_bytes)
+            )
+        } else {
+            String::new()
+        }
     );
 }
 

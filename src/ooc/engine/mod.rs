@@ -150,19 +150,58 @@ impl Reach {
 }
 
 /// What the tiled engine keeps on temp disk for the sweeps: the choice
-/// between disk and time. Both give the same bits.
+/// between disk and time. All give the same bits.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum TempSpace {
+    /// Fast where the temp directory's file system has room for it (free
+    /// space at least [`TempSpace::fast_peak`]), else small.
+    #[default]
+    Auto,
     /// Each region's k-NN graph is stored once (compressed, about 35 bytes
     /// a point at k = 24) and read back by every sweep, and so are the
     /// ranges (32 bytes a point).
-    #[default]
     Fast,
     /// Nothing per region is stored: every sweep rebuilds each region from
     /// the bins as the regions stage built it (a k-NN search per region and
     /// pass), one hop wider, and estimates the ranges of the points it
     /// holds; the bins stay until the last sweep.
     Small,
+}
+
+impl TempSpace {
+    /// The fast layout's temp disk at its peak, estimated generously for `n`
+    /// points at neighbourhood size `k`: the per-point arrays (positions,
+    /// ranges, flags and status, 58 bytes a point; the normals, 24 more,
+    /// when `normals`) and the region states, compressed to about a third
+    /// of their `9 + 4k` bytes for each point a region holds, halos (up to
+    /// the interior's size again) included. Measured: 1 030 MiB at 10 M
+    /// LiDAR points, k = 24, against 1 221 MiB here; 432 MB at 1 M dense
+    /// points, k = 128, normals kept, against 429 MB.
+    pub fn fast_peak(n: u64, k: usize, normals: bool) -> u64 {
+        let arrays = 58 + if normals { 24 } else { 0 };
+        let states = (9 + 4 * k as u64) * 2 / 3;
+        n.saturating_mul(arrays + states)
+    }
+
+    /// Auto resolved with the temp file system's free bytes (`None`: not
+    /// known, fast) against the fast layout's estimated peak `fast`.
+    pub fn resolve(self, free: Option<u64>, fast: u64) -> TempSpace {
+        match (self, free) {
+            (TempSpace::Auto, Some(free)) if free < fast => TempSpace::Small,
+            (TempSpace::Auto, _) => TempSpace::Fast,
+            (chosen, _) => chosen,
+        }
+    }
+}
+
+/// Free bytes for an unprivileged writer on the file system of `dir`.
+fn free_bytes(dir: &std::path::Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let path = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    // SAFETY: a valid NUL-terminated path and a zeroed out-parameter.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    let rc = unsafe { libc::statvfs(path.as_ptr(), &mut st) };
+    (rc == 0).then(|| (st.f_bavail as u64).saturating_mul(st.f_frsize as u64))
 }
 
 /// Settings of the tiled engine.
@@ -184,7 +223,7 @@ pub struct Options {
     /// Bytes of those files above which they are trimmed; `None`:
     /// [`crate::ooc::cache::trim_limit`] of the budget.
     pub page_cache: Option<u64>,
-    /// Region states stored or rebuilt in every sweep.
+    /// Region states and ranges stored, or rebuilt in every sweep.
     pub temp_space: TempSpace,
     /// Whether the output normals are kept; else [`Outcome::normals`] is
     /// empty (a temp array of 24 bytes a point saved).
@@ -200,7 +239,7 @@ impl Default for Options {
             part: None,
             cached: CachedFiles::default(),
             page_cache: None,
-            temp_space: TempSpace::Fast,
+            temp_space: TempSpace::Auto,
             normals: true,
         }
     }
@@ -277,6 +316,8 @@ struct Engine<'a> {
     trusted: Vec<Aabb>,
     /// The source's files and the temp directory, against the budget.
     page_cache: PageCache,
+    /// [`Options::temp_space`], resolved once k is known.
+    temp_space: TempSpace,
 }
 
 /// Runs the tiled engine on every point of `source`.
@@ -425,6 +466,7 @@ impl<'a> Engine<'a> {
             report,
             tile_spacing: bin_spacing.clone(),
             bin_spacing,
+            temp_space: options.temp_space,
         })
     }
 
@@ -434,6 +476,12 @@ impl<'a> Engine<'a> {
         let settings = self.resolve()?;
         self.report.seconds_noise = t.elapsed().as_secs_f64();
         self.sample_memory();
+        let free = self.temp.as_ref().and_then(|t| free_bytes(t.path()));
+        self.report.temp_free_bytes = free.unwrap_or(0);
+        self.temp_space = self.options.temp_space.resolve(
+            free,
+            TempSpace::fast_peak(self.scan.taking_part, settings.k, self.options.normals),
+        );
         self.plan_tiles(&settings);
 
         let n = self.report.points as usize;
@@ -450,7 +498,7 @@ impl<'a> Engine<'a> {
         let t = Instant::now();
         let regions = self.build_regions(&settings, &mut arrays, progress)?;
         self.report_regions(&regions, t);
-        let rebuilt = self.options.temp_space == TempSpace::Small;
+        let rebuilt = self.temp_space == TempSpace::Small;
         if !rebuilt {
             self.bins.discard()?;
         }
@@ -528,7 +576,7 @@ impl<'a> Engine<'a> {
         self.report.fallback_regions = s.fallback_regions;
         self.report.loaded_points = s.loaded_points;
         self.report.regions = regions.count;
-        self.report.regions_rebuilt = self.options.temp_space == TempSpace::Small;
+        self.report.regions_rebuilt = self.temp_space == TempSpace::Small;
         self.report.halo_overhead =
             s.loaded_points as f64 / self.scan.taking_part.max(1) as f64 - 1.0;
         self.report.seconds_regions = t.elapsed().as_secs_f64();
@@ -558,11 +606,36 @@ impl<'a> Engine<'a> {
 
     /// How far this run's regions reach.
     fn reach(&self) -> Reach {
-        Reach::of(self.options.temp_space)
+        Reach::of(self.temp_space)
     }
 
     /// The diagonal of the cloud's bounds.
     fn diagonal(&self) -> f64 {
         geom::norm(self.scan.local_max).max(f64::MIN_POSITIVE)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::TempSpace;
+
+    #[test]
+    fn auto_is_small_only_where_the_fast_layout_does_not_fit() {
+        let fast = TempSpace::fast_peak(10_000_000, 24, false);
+        // The measured peak (1 030 MiB) fits under the estimate.
+        assert!(fast >= 1030 << 20, "{fast}");
+        let auto = TempSpace::Auto;
+        assert_eq!(auto.resolve(Some(fast), fast), TempSpace::Fast);
+        assert_eq!(auto.resolve(Some(fast - 1), fast), TempSpace::Small);
+        assert_eq!(auto.resolve(None, fast), TempSpace::Fast);
+        // A choice made is kept.
+        assert_eq!(TempSpace::Fast.resolve(Some(0), fast), TempSpace::Fast);
+        assert_eq!(
+            TempSpace::Small.resolve(Some(u64::MAX), fast),
+            TempSpace::Small
+        );
+        // Normals and a larger k only add to it.
+        assert!(TempSpace::fast_peak(10_000_000, 24, true) > fast);
+        assert!(TempSpace::fast_peak(10_000_000, 128, false) > fast);
     }
 }

@@ -146,7 +146,7 @@ impl Engine<'_> {
         let mut count = 0;
         // Stored for the sweeps to read back; with the temp space small,
         // each sweep builds the same regions again instead.
-        let stored = settings.iterations > 0 && self.options.temp_space == TempSpace::Fast;
+        let stored = settings.iterations > 0 && self.temp_space != TempSpace::Small;
         {
             let cur = arrays.positions.as_mut_slice();
             let ranges = arrays.ranges.as_mut_slice();

@@ -32,6 +32,9 @@ pub struct OocReport {
     /// Whether every sweep rebuilt the regions from the bins instead of
     /// reading them back ([`super::TempSpace::Small`]).
     pub regions_rebuilt: bool,
+    /// Free bytes on the temp directory's file system before the regions
+    /// stage (0: not known), what `--temp-space auto` went by.
+    pub temp_free_bytes: u64,
     pub fallback_regions: usize,
     /// Interior points whose first region could not finish them.
     pub reprocessed_points: u64,

@@ -464,7 +464,7 @@ impl Engine<'_> {
         }
         let mut terms = regions.terms;
         let memory = SweepMemory::default();
-        let rebuilt = self.options.temp_space == TempSpace::Small;
+        let rebuilt = self.temp_space == TempSpace::Small;
         for pass in 0..iterations {
             let t = Instant::now();
             let bandwidth = match given {
