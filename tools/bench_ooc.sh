@@ -16,15 +16,18 @@
 #        PLY, into a section of their own.
 #        SECTION=NAME: into the section bench_ooc.sh-NAME instead (e.g. one run at the
 #        largest sizes beside the usual 1 M and 10 M).
+#        TEMP_SPACE=fast|small|auto: the runs' --temp-space (default: auto).
+#        The temp disk is also given over the input's size (goal: at most 2×).
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 # shellcheck source=tools/common.sh
 . "$here/tools/common.sh"
-cmdline="$(command_line "$0" MEMORY MARGIN_MB INMEM DENSE SECTION -- "$@")"
+cmdline="$(command_line "$0" MEMORY MARGIN_MB INMEM DENSE SECTION TEMP_SPACE -- "$@")"
 work="${1:-/tmp/msdenoise-bench}"; shift || true
 sizes=("${@:-1000000 10000000 100000000}")
 read -r -a sizes <<<"${sizes[*]}"
 memory="${MEMORY:-1G}"
+temp_space="${TEMP_SPACE:-auto}"
 margin_mb="${MARGIN_MB:-256}"
 mkdir -p "$work"
 (cd "$here" && cargo build --release -q --bin msdenoise && cargo build --release -q -p msdenoise-tools --bin msdenoise-lidar --bin msdenoise-gen)
@@ -59,7 +62,7 @@ for n in "${sizes[@]}"; do
   [ -s "$in" ] || generate "$n" "$in"
   out="$work/out-$n.$ext"; rep="$work/report-$n.json"; tv="$work/time-$n.txt"
   if ! prlimit --data="$limit" /usr/bin/time -v "$bin" denoise "$in" -o "$out" --out-of-core \
-      --memory "$memory" -q --report "$rep" 2>"$tv"; then
+      --memory "$memory" --temp-space "$temp_space" -q --report "$rep" 2>"$tv"; then
     echo "$n points: FAILED under prlimit --data=$limit (budget $memory + ${margin_mb} MiB); see $tv" >&2
     exit 1
   fi
@@ -87,7 +90,7 @@ for n in "${sizes[@]}"; do
   fi
   # Time per point against the first size's, in this run: linear in n is 1.00×.
   [ -n "${first_per_point:-}" ] || first_per_point=$(python3 -c "print($secs / $n)")
-  python3 - "$rep" "$ratio" "$same" "$first_per_point" >>"$rows" <<'PY'
+  python3 - "$rep" "$ratio" "$same" "$first_per_point" "$(stat -c %s "$in")" >>"$rows" <<'PY'
 import json, sys
 r, ratio, same = json.load(open(sys.argv[1])), sys.argv[2], sys.argv[3]
 m, t = r["memory"], r["tiled"]
@@ -97,7 +100,8 @@ wall = r["seconds"]["wall"]
 wall_s = f"{wall:.1f}" if wall < 100 else f"{wall:.0f}"
 per_point = f"{wall / r['points'] / float(sys.argv[4]):.2f}×"
 print(f"| {count} | {t['tiles']} | {wall_s} s | {per_point} | {ratio} | {same} | {mib(m['peak_rss_anon_bytes'])} | "
-      f"{mib(m['peak_rss_file_bytes'])} | {mib(m['peak_page_cache_bytes'])} | {mib(m['temp_bytes_peak'])} | "
+      f"{mib(m['peak_rss_file_bytes'])} | {mib(m['peak_page_cache_bytes'])} | "
+      f"{mib(m['temp_bytes_peak'])} ({m['temp_bytes_peak'] / int(sys.argv[5]):.2f}×{', small' if t['regions_rebuilt'] else ''}) | "
       f"{100 * t['halo_overhead']:.1f} % | "
       f"{t['reprocessed_points']} |")
 PY
@@ -126,6 +130,9 @@ echo "every out-of-core run above ran under prlimit --data=$limit (budget $memor
   echo "*Wall* is the out-of-core run's (seconds on this machine, which drifts: compare rows, not"
   echo "runs of other days); *per point* is its time per point over the first row's, in the same run"
   echo "(time linear in n: 1.00×)."
+  echo
+  echo "*Temp disk* is the peak of the run's temp files, and over the input's size; \`--temp-space $temp_space\`"
+  echo "(*small*: the run rebuilt its regions and ranges in every pass instead of storing them)."
   echo
   echo "| points | tiles | wall | per point | throughput, out of core ÷ in memory (wall; CPU) | output against in memory | peak anonymous RSS | peak file-backed RSS | page cache | temp disk | halo overhead | re-processed points |"
   echo "| ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |"

@@ -305,7 +305,7 @@ impl Sweep<'_> {
         if !self.last {
             // Every result this sweep keeps (interior positions, ranges and
             // bandwidth terms) reads only rows the region was built to trust
-            // (ROW_HOPS hops around the interior); the other rows only feed halo
+            // (the reach's rows around the interior); the other rows only feed halo
             // results, which are dropped. Trusting them all lets the core
             // skip its completeness hops. The last sweep keeps them: halo
             // labels must come from complete rows only.
