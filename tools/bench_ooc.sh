@@ -17,12 +17,15 @@
 #        SECTION=NAME: into the section bench_ooc.sh-NAME instead (e.g. one run at the
 #        largest sizes beside the usual 1 M and 10 M).
 #        TEMP_SPACE=fast|small|auto: the runs' --temp-space (default: auto).
+#        PAIRS=N (with INMEM=1): N alternating out-of-core and in-memory runs per size; the
+#        ratios are their medians, with the range (this machine drifts 2x from minute to
+#        minute, so one run after the other can be off by that much).
 #        The temp disk is also given over the input's size (goal: at most 2×).
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 # shellcheck source=tools/common.sh
 . "$here/tools/common.sh"
-cmdline="$(command_line "$0" MEMORY MARGIN_MB INMEM DENSE SECTION TEMP_SPACE -- "$@")"
+cmdline="$(command_line "$0" MEMORY MARGIN_MB INMEM DENSE SECTION TEMP_SPACE PAIRS -- "$@")"
 work="${1:-/tmp/msdenoise-bench}"; shift || true
 sizes=("${@:-1000000 10000000 100000000}")
 read -r -a sizes <<<"${sizes[*]}"
@@ -84,9 +87,26 @@ for n in "${sizes[@]}"; do
       "$(awk '/Maximum resident/ {print $6/1024}' "$work/time-mem-$n.txt")" - - "in memory; output $same"
     rm -f "$work/mem-$n.$ext"
     # Throughput out of core over throughput in memory = the inverse ratio of the wall times;
-    # and of the CPU times (user + system), steadier on a loaded machine.
+    # and of the CPU times (user + system), steadier on a loaded machine. One pair per round,
+    # the out-of-core run first, as above.
     cpu() { awk '/User time|System time/ {s += $NF} END {print s}' "$1"; }
-    ratio="$(python3 -c "print(f'{$ms / $secs:.2f}× (CPU {$(cpu "$work/time-mem-$n.txt") / $(cpu "$tv"):.2f}×)')")"
+    pairs="$(python3 -c "print($ms / $secs, $(cpu "$work/time-mem-$n.txt") / $(cpu "$tv"))")"
+    for _ in $(seq 2 "${PAIRS:-1}"); do
+      prlimit --data="$limit" /usr/bin/time -v "$bin" denoise "$in" -o "$out" --out-of-core \
+        --memory "$memory" --temp-space "$temp_space" -q --report "$work/pair.json" 2>"$work/time-pair.txt"
+      /usr/bin/time -v "$bin" denoise "$in" -o "$work/mem-$n.$ext" -q --memory 64G \
+        --report "$work/mem-pair.json" 2>"$work/time-mem-pair.txt"
+      rm -f "$work/mem-$n.$ext"
+      pairs="$pairs
+$(python3 -c "print($(field "$work/mem-pair.json" "r['seconds']['wall']") / $(field "$work/pair.json" "r['seconds']['wall']"), $(cpu "$work/time-mem-pair.txt") / $(cpu "$work/time-pair.txt"))")"
+    done
+    ratio="$(python3 -c '
+import statistics, sys
+rows = [tuple(map(float, l.split())) for l in sys.argv[1].splitlines()]
+wall, cpu = [r[0] for r in rows], [r[1] for r in rows]
+span = f" ({min(wall):.2f}–{max(wall):.2f}×, {len(rows)} pairs)" if len(rows) > 1 else ""
+print(f"{statistics.median(wall):.2f}×{span} (CPU {statistics.median(cpu):.2f}×)")' "$pairs")"
+    echo "$n points: throughput out of core ÷ in memory $ratio"
   fi
   # Time per point against the first size's, in this run: linear in n is 1.00×.
   [ -n "${first_per_point:-}" ] || first_per_point=$(python3 -c "print($secs / $n)")
