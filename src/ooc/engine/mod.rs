@@ -25,7 +25,7 @@
 //! positions of all its points from the array — exact for every point,
 //! since each was written by its own region in the previous sweep — runs
 //! the filter with the pass's bandwidth, writes its interior's new
-//! positions back (those other regions hold at the sweep's end,
+//! positions back (those a later region holds, at the sweep's end,
 //! [`deferred`]), and sums the next pass's bandwidth terms.
 //! Because all loaded positions are exact at the start of a sweep, the halo
 //! needs the reach of one pass (plus the terms), not of all passes, and
