@@ -77,9 +77,37 @@ fn cgroup_limit(path: &str) -> Option<u64> {
     (v < 1 << 60).then_some(v)
 }
 
+/// Below this `RLIMIT_DATA` or `RLIMIT_AS`, the allocator keeps its slack
+/// small ([`keep_allocator_slack_small`]).
+const SMALL_LIMIT: u64 = 512 << 20;
+
+/// These limits count address space, touched or not, and glibc's malloc
+/// keeps freed large blocks in its heap once its dynamic mmap threshold has
+/// grown (up to 32 MiB): under a small limit that slack is what ends the
+/// run. A 200 000-point dense scan at 128 MiB (a 64 MiB budget) aborted in
+/// 2 runs of 3 on a failed allocation, its peak RSS 90 MiB; with the
+/// threshold fixed at 1 MiB, so that every large block is mapped and given
+/// back when freed, 4 runs of 4 fit. Above [`SMALL_LIMIT`] the slack is a
+/// small share and the reused large buffers are worth keeping.
+fn keep_allocator_slack_small() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes the allocator's tuning.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 20);
+    }
+}
+
 /// The budget to use for a requested one: lowered to fit the limit, with
-/// the limit when it was lowered.
+/// the limit when it was lowered. Under a small address-space limit the
+/// allocator is tuned to keep its slack small.
 pub fn fit_budget(requested: u64) -> (u64, Option<Limit>) {
+    let space = [libc::RLIMIT_DATA, libc::RLIMIT_AS]
+        .into_iter()
+        .filter_map(rlimit)
+        .min();
+    if space.is_some_and(|l| l < SMALL_LIMIT) {
+        keep_allocator_slack_small();
+    }
     match memory_limit() {
         Some(l) if l.budget < requested => (l.budget.max(16 << 20), Some(l)),
         _ => (requested, None),
