@@ -85,7 +85,7 @@ const SMALL_LIMIT: u64 = 512 << 20;
 /// keeps freed large blocks in its heap once its dynamic mmap threshold has
 /// grown (up to 32 MiB): under a small limit that slack is what ends the
 /// run. A 200 000-point dense scan at 128 MiB (a 64 MiB budget) aborted in
-/// 2 runs of 3 on a failed allocation, its peak RSS 90 MiB; with the
+/// 3 runs of 5 on a failed allocation, its peak RSS 90 MiB; with the
 /// threshold fixed at 1 MiB, so that every large block is mapped and given
 /// back when freed, 4 runs of 4 fit. Above [`SMALL_LIMIT`] the slack is a
 /// small share and the reused large buffers are worth keeping.
