@@ -169,14 +169,20 @@ fn tiles_smaller_than_the_knn_radius() {
     assert_same("tiny tiles", &mem, &t);
 }
 
-/// Isolated points far off the surface: each has a huge k-NN radius.
-#[test]
-fn isolated_outliers_are_finished_in_small_fallback_regions() {
-    let mut pts = common::plane(60_000, 0.002, 3).noisy;
-    let mut rng = common::Rng::new(77);
-    for _ in 0..12 {
+/// A noisy plane of `n` points (`seed`) and `outliers` isolated points far
+/// above it (`outlier_seed`), each with a huge k-NN radius.
+fn plane_with_outliers(n: usize, seed: u64, outliers: usize, outlier_seed: u64) -> Vec<Vec3> {
+    let mut pts = common::plane(n, 0.002, seed).noisy;
+    let mut rng = common::Rng::new(outlier_seed);
+    for _ in 0..outliers {
         pts.push([rng.uniform(), rng.uniform(), 0.2 + 0.5 * rng.uniform()]);
     }
+    pts
+}
+
+#[test]
+fn isolated_outliers_are_finished_in_small_fallback_regions() {
+    let pts = plane_with_outliers(60_000, 3, 12, 77);
     let params = Params {
         k: Some(12),
         iterations: Some(2),
@@ -200,11 +206,7 @@ fn a_small_temp_space_rebuilds_the_same_regions() {
     // for the outliers included, instead of reading them back, and estimates
     // the ranges instead of reading them: the same bits as in memory, and
     // neither region states nor ranges on disk.
-    let mut pts = common::plane(40_000, 0.002, 8).noisy;
-    let mut rng = common::Rng::new(78);
-    for _ in 0..8 {
-        pts.push([rng.uniform(), rng.uniform(), 0.2 + 0.5 * rng.uniform()]);
-    }
+    let pts = plane_with_outliers(40_000, 8, 8, 78);
     let params = Params {
         k: Some(12),
         iterations: Some(3),

@@ -38,6 +38,20 @@ fn store<T: super::super::store::Plain>(
     }
 }
 
+/// [`store`] when `wanted`, else an empty array.
+fn store_if<T: super::super::store::Plain>(
+    wanted: bool,
+    dir: Option<&std::path::Path>,
+    name: &str,
+    n: usize,
+) -> Result<Store<T>> {
+    if wanted {
+        store(dir, name, n)
+    } else {
+        Store::anon(0)
+    }
+}
+
 /// A range as stored between sweeps.
 #[inline]
 pub(super) fn pack_range(r: &Range) -> [f64; 4] {
@@ -143,28 +157,12 @@ impl PointArrays {
             positions: store(dir, "positions", n)?,
             // Written by the regions stage only without passes, else by the
             // last sweep.
-            normals: if iterations == 0 && with_normals {
-                store(dir, "normals", n)?
-            } else {
-                Store::anon(0)?
-            },
+            normals: store_if(iterations == 0 && with_normals, dir, "normals", n)?,
             // Written by the last sweep.
             labels: None,
-            ranges: if iterations > 0 && with_ranges {
-                store(dir, "ranges", n)?
-            } else {
-                Store::anon(0)?
-            },
-            status: if settings.surface.is_some() {
-                store(dir, "status", n)?
-            } else {
-                Store::anon(0)?
-            },
-            flags: if iterations > 0 || flagged {
-                store(dir, "flags", n)?
-            } else {
-                Store::anon(0)?
-            },
+            ranges: store_if(iterations > 0 && with_ranges, dir, "ranges", n)?,
+            status: store_if(settings.surface.is_some(), dir, "status", n)?,
+            flags: store_if(iterations > 0 || flagged, dir, "flags", n)?,
             file_backed: dir.is_some(),
             dir: dir.map(|d| d.to_path_buf()),
             n,

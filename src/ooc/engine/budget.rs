@@ -142,6 +142,7 @@ pub fn bin_cache_points(memory: u64) -> usize {
 
 #[cfg(test)]
 mod tests {
+    use super::super::HOPS;
     use super::*;
 
     #[test]
@@ -172,7 +173,7 @@ mod tests {
     fn tiles_with_their_halo_bands_fit_the_budget() {
         for memory in [64u64 << 20, 1 << 30, 16 << 30] {
             for k in [8, 24, 64, 128] {
-                let r = halo_reach(k, super::super::HOPS);
+                let r = halo_reach(k, HOPS);
                 let Some(n) = tile_points_for_reach(memory, k, r) else {
                     continue;
                 };
@@ -190,11 +191,11 @@ mod tests {
         }
         // 1 GiB at k = 128: tiles of about 135 000 points (halo band 32
         // spacings; with a hop more of rows it was 38 and 119 000).
-        let n = tile_points_for_reach(1 << 30, 128, halo_reach(128, super::super::HOPS)).unwrap();
+        let n = tile_points_for_reach(1 << 30, 128, halo_reach(128, HOPS)).unwrap();
         assert!((110_000..160_000).contains(&n), "{n}");
         // 64 MiB at k = 128 on a surface: tiles of a few hundred points,
         // almost all halo (it was none with the wider halo band).
-        let n = tile_points_for_reach(64 << 20, 128, halo_reach(128, super::super::HOPS)).unwrap();
+        let n = tile_points_for_reach(64 << 20, 128, halo_reach(128, HOPS)).unwrap();
         assert!((100..1000).contains(&n), "{n}");
     }
 }

@@ -498,8 +498,8 @@ impl<'a> Engine<'a> {
         let t = Instant::now();
         let regions = self.build_regions(&settings, &mut arrays, progress)?;
         self.report_regions(&regions, t);
-        let rebuilt = self.temp_space == TempSpace::Small;
-        if !rebuilt {
+        // The small temp space's sweeps build their regions from the bins.
+        if !self.rebuilds_regions() {
             self.bins.discard()?;
         }
 
@@ -576,7 +576,7 @@ impl<'a> Engine<'a> {
         self.report.fallback_regions = s.fallback_regions;
         self.report.loaded_points = s.loaded_points;
         self.report.regions = regions.count;
-        self.report.regions_rebuilt = self.temp_space == TempSpace::Small;
+        self.report.regions_rebuilt = self.rebuilds_regions();
         self.report.halo_overhead =
             s.loaded_points as f64 / self.scan.taking_part.max(1) as f64 - 1.0;
         self.report.seconds_regions = t.elapsed().as_secs_f64();
@@ -607,6 +607,12 @@ impl<'a> Engine<'a> {
     /// How far this run's regions reach.
     fn reach(&self) -> Reach {
         Reach::of(self.temp_space)
+    }
+
+    /// Whether every sweep builds its regions again instead of reading
+    /// them back ([`TempSpace::Small`]).
+    fn rebuilds_regions(&self) -> bool {
+        self.temp_space == TempSpace::Small
     }
 
     /// The diagonal of the cloud's bounds.

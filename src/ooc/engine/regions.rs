@@ -20,7 +20,7 @@ use super::part;
 use super::prefetch::prefetch;
 use super::state::RegionState;
 use super::sweep::first_terms;
-use super::{debug, Engine, TempSpace};
+use super::{debug, Engine};
 use crate::core::geom::Vec3;
 use crate::core::neighbors::{KnnGraph, NeighborIndex};
 use crate::core::range::{self, BandwidthSum};
@@ -85,7 +85,7 @@ impl TileRegions {
 }
 
 /// What the regions stage leaves: every region stored (none with
-/// [`TempSpace::Small`], whose sweeps rebuild them), the first pass's
+/// [`super::TempSpace::Small`], whose sweeps rebuild them), the first pass's
 /// bandwidth terms, the counts.
 pub(super) struct Regions {
     pub states: Blocks,
@@ -146,7 +146,7 @@ impl Engine<'_> {
         let mut count = 0;
         // Stored for the sweeps to read back; with the temp space small,
         // each sweep builds the same regions again instead.
-        let stored = settings.iterations > 0 && self.temp_space != TempSpace::Small;
+        let stored = settings.iterations > 0 && !self.rebuilds_regions();
         {
             let cur = arrays.positions.as_mut_slice();
             let ranges = arrays.ranges.as_mut_slice();

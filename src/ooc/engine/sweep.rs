@@ -21,7 +21,7 @@ use super::part;
 use super::prefetch::prefetch;
 use super::regions::Regions;
 use super::state::{RegionState, Spare};
-use super::{Engine, FlagBits, TempSpace};
+use super::{Engine, FlagBits};
 use crate::core::geom::Vec3;
 use crate::core::range::{Bandwidth, BandwidthSum};
 use crate::core::{Region, Settings, Status};
@@ -189,6 +189,12 @@ struct Sweep<'a> {
 }
 
 impl Sweep<'_> {
+    /// Whether the sweep writes the next pass's ranges: in every pass but
+    /// the last, where the ranges are stored between sweeps.
+    fn writes_ranges(&self) -> bool {
+        !self.last && !self.reach.estimates_ranges()
+    }
+
     /// Runs the pass over every region of `source`; the next pass's
     /// bandwidth terms (none in the last pass).
     fn run(
@@ -202,7 +208,7 @@ impl Sweep<'_> {
         let mut a = SweepArrays {
             positions: arrays.positions.as_mut_slice(),
             ranges: arrays.ranges.as_mut_slice(),
-            held: Deferred::new(self.temp_dir, !self.last && !self.reach.estimates_ranges())?,
+            held: Deferred::new(self.temp_dir, self.writes_ranges())?,
             normals: arrays.normals.as_mut_slice(),
             labels: arrays.labels.as_mut().map(|l| l.as_mut_slice()),
             status: arrays.status.as_mut_slice(),
@@ -224,13 +230,11 @@ impl Sweep<'_> {
                     // The input positions serve as the buffer the current
                     // ones are gathered into.
                     Source::Rebuilt { build, .. } => {
-                        return Ok(build(i)?
-                            .into_iter()
-                            .map(|mut st| {
-                                let positions = std::mem::take(&mut st.pos0);
-                                (st, positions)
-                            })
-                            .collect());
+                        let with_buffer = |mut st: RegionState| {
+                            let positions = std::mem::take(&mut st.pos0);
+                            (st, positions)
+                        };
+                        return Ok(build(i)?.into_iter().map(with_buffer).collect());
                     }
                 };
                 let mut bufs = read.lock().unwrap_or_else(|p| p.into_inner());
@@ -321,8 +325,7 @@ impl Sweep<'_> {
         positions.clear();
         positions.par_extend(st.ids.par_iter().map(|&id| cur[id as usize]));
         let n_interior = st.n_interior;
-        let estimated = self.reach.estimates_ranges();
-        let ranges = (!estimated).then(|| {
+        let ranges = (!self.reach.estimates_ranges()).then(|| {
             let ranges = &*a.ranges;
             st.ids
                 .par_iter()
@@ -404,7 +407,7 @@ impl Sweep<'_> {
         let ranges = r.ranges();
         for i in 0..n_interior {
             let id = r.ids[i] as usize;
-            let range = (!self.last && !estimated).then(|| pack_range(&ranges[i]));
+            let range = self.writes_ranges().then(|| pack_range(&ranges[i]));
             if a.flags[id] & HELD_BY_LATER != 0 {
                 a.held.hold(id as u64, r.positions[i], range.as_ref());
             } else {
@@ -464,7 +467,6 @@ impl Engine<'_> {
         }
         let mut terms = regions.terms;
         let memory = SweepMemory::default();
-        let rebuilt = self.temp_space == TempSpace::Small;
         for pass in 0..iterations {
             let t = Instant::now();
             let bandwidth = match given {
@@ -480,7 +482,7 @@ impl Engine<'_> {
             terms = {
                 let engine = &*self;
                 let build = |t: usize| Ok(engine.tile_regions(t, settings.k)?.states);
-                let source = if rebuilt {
+                let source = if engine.rebuilds_regions() {
                     Source::Rebuilt {
                         tiles: engine.plan.tiles.len(),
                         build: &build,
