@@ -155,6 +155,38 @@ fn the_noise_estimate_retakes_the_same_in_tiles() {
     );
 }
 
+/// A plate 4σ thick, σ 1.5 spacings: most noise samples see both faces, and
+/// the automatic k is held to the faces' distance — the same terms (and
+/// the same limit) from the tiles, at the default budget and at one where
+/// every sweep keeps only the terms.
+#[test]
+fn a_thin_plate_limits_k_the_same_in_tiles() {
+    use msdenoise::core::noise;
+    let case = common::thin_plate(40_000, 0.0106, 4.0, 12);
+    let params = Params {
+        iterations: Some(1),
+        ..Params::default()
+    };
+    let mem = memory(&case.noisy, &params);
+    let e = mem.report.settings.noise.expect("an estimate");
+    assert!(e.thin_share >= noise::THIN_SHARE, "{e:?}");
+    let free = (std::f64::consts::PI * (3.5 * e.ratio()).powi(2)).round() as usize;
+    let k = mem.report.settings.k;
+    assert!(
+        k == noise::thin_part_k(&e) && k < free * 3 / 4,
+        "k {k} against {free}: {e:?}"
+    );
+    for memory in [Options::default().memory, 4 << 20] {
+        let options = Options {
+            tile_points: Some(5_000),
+            memory,
+            ..Options::default()
+        };
+        let t = pool(2).install(|| ooc::denoise_slice(&case.noisy, &params, &options).unwrap());
+        assert_same(&format!("thin plate, memory {memory}"), &mem, &t);
+    }
+}
+
 #[test]
 fn tiles_smaller_than_the_knn_radius() {
     let case = common::plane(12_000, 0.003, 9);

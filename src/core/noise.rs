@@ -42,6 +42,25 @@ pub struct NoiseEstimate {
     /// Sample points left out as not lying on a surface (see
     /// [`NoiseEstimate::from_terms`]).
     pub off_surface: usize,
+    /// Share of the surface samples whose neighbourhood holds the two
+    /// faces of a thin part (`noise/faces.rs`).
+    #[serde(default)]
+    pub thin_share: f64,
+    /// Median distance of the two faces over those samples (0: none), as
+    /// fitted: the far face, cut by the ball, is fitted nearer than it is
+    /// (a plate 4σ thick reads about 2.4σ).
+    #[serde(default)]
+    pub thickness: f64,
+}
+
+/// What one sample point gives the estimate: its noise `σ_i` and spacing
+/// `s_i`, and the distance of the two faces where its neighbourhood holds
+/// both (0: one face).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SampleTerms {
+    pub sigma: f64,
+    pub spacing: f64,
+    pub separation: f64,
 }
 
 /// A sample point whose noise-to-spacing ratio `σ_i / s_i` exceeds this
@@ -58,29 +77,39 @@ impl NoiseEstimate {
     /// quartile are left out (measured on the LiDAR scene with a forest
     /// half: σ 0.075 → 0.046 m for a true 0.05 m; on every fandisk case no
     /// sample is left out). The result does not depend on the terms' order.
-    pub fn from_terms(sigma: Vec<f64>, spacing: Vec<f64>, k: usize) -> NoiseEstimate {
-        let samples = sigma.len();
-        let ratio = |s: f64, d: f64| if d > 0.0 { s / d } else { 0.0 };
-        let mut ratios: Vec<f64> = sigma
-            .iter()
-            .zip(&spacing)
-            .map(|(&s, &d)| ratio(s, d))
-            .collect();
+    pub fn from_terms(terms: Vec<SampleTerms>, k: usize) -> NoiseEstimate {
+        let samples = terms.len();
+        let ratio = |t: &SampleTerms| {
+            if t.spacing > 0.0 {
+                t.sigma / t.spacing
+            } else {
+                0.0
+            }
+        };
+        let mut ratios: Vec<f64> = terms.iter().map(ratio).collect();
         ratios.sort_unstable_by(f64::total_cmp);
         let limit = ratios
             .get(samples / 4)
             .map_or(f64::INFINITY, |&q| OFF_SURFACE_RATIO * q);
-        let (mut sig, mut sp): (Vec<f64>, Vec<f64>) = sigma
+        let surface: Vec<SampleTerms> = terms
             .into_iter()
-            .zip(spacing)
-            .filter(|&(s, d)| limit <= 0.0 || ratio(s, d) <= limit)
-            .unzip();
+            .filter(|t| limit <= 0.0 || ratio(t) <= limit)
+            .collect();
+        let mut sig: Vec<f64> = surface.iter().map(|t| t.sigma).collect();
+        let mut sp: Vec<f64> = surface.iter().map(|t| t.spacing).collect();
+        let mut seps: Vec<f64> = surface
+            .iter()
+            .map(|t| t.separation)
+            .filter(|&d| d > 0.0)
+            .collect();
         NoiseEstimate {
             sigma: median(&mut sig),
             spacing: median(&mut sp),
             k,
             samples,
-            off_surface: samples - sig.len(),
+            off_surface: samples - surface.len(),
+            thin_share: seps.len() as f64 / surface.len().max(1) as f64,
+            thickness: median(&mut seps),
         }
     }
 
@@ -114,8 +143,13 @@ pub fn in_sample(p: Vec3, stride: u64) -> bool {
     h.is_multiple_of(stride)
 }
 
-/// One sample point's contribution: `(σ_i, s_i)`.
-pub fn sample_terms(positions: &[Vec3], graph: &KnnGraph, row: usize, centre: usize) -> (f64, f64) {
+/// One sample point's contribution.
+pub fn sample_terms(
+    positions: &[Vec3],
+    graph: &KnnGraph,
+    row: usize,
+    centre: usize,
+) -> SampleTerms {
     terms_of(positions, graph.of(row), centre)
 }
 
@@ -123,13 +157,13 @@ pub fn sample_terms(positions: &[Vec3], graph: &KnnGraph, row: usize, centre: us
 /// indices into `positions`): the tiled engine's samples, whose
 /// neighbourhoods it copies out (the sample, then its neighbours in row
 /// order, a prefix at every smaller k) or reads where they were loaded.
-pub fn neighbourhood_terms(positions: &[Vec3], centre: usize, nb: &[u32]) -> (f64, f64) {
+pub fn neighbourhood_terms(positions: &[Vec3], centre: usize, nb: &[u32]) -> SampleTerms {
     terms_of(positions, nb, centre)
 }
 
-fn terms_of(positions: &[Vec3], nb: &[u32], centre: usize) -> (f64, f64) {
+fn terms_of(positions: &[Vec3], nb: &[u32], centre: usize) -> SampleTerms {
     if nb.is_empty() {
-        return (0.0, 0.0);
+        return SampleTerms::default();
     }
     let (r, ev) = range::pca(positions, centre, nb);
     let vi = positions[centre];
@@ -145,17 +179,21 @@ fn terms_of(positions: &[Vec3], nb: &[u32], centre: usize) -> (f64, f64) {
         _ => largest_in_plane(positions, vi, r.n, nb, 0.0),
     };
     let spacing = r2max.sqrt() * (std::f64::consts::PI / nb.len() as f64).sqrt();
-    (sigma, spacing)
+    SampleTerms {
+        sigma,
+        spacing,
+        separation: 0.0,
+    }
 }
 
 /// The terms of a neighbourhood that holds two faces of a thin part
 /// ([`faces::fit`] of the offsets along the plane normal `n`): the faces'
-/// shared deviation, and the spacing of the neighbours on the centre's
-/// face alone (`None`: one face). Not tried below [`START_K`] neighbours,
+/// shared deviation, the spacing of the neighbours on the centre's face
+/// alone, and the faces' distance (`None`: one face). Not tried below [`START_K`] neighbours,
 /// the estimate's smallest size: with fewer offsets one noisy face is
 /// split too often (the quick look's per-point noise, at 16, keeps the
 /// one-plane term).
-fn two_face_terms(positions: &[Vec3], nb: &[u32], vi: Vec3, n: Vec3) -> Option<(f64, f64)> {
+fn two_face_terms(positions: &[Vec3], nb: &[u32], vi: Vec3, n: Vec3) -> Option<SampleTerms> {
     if nb.len() < START_K {
         return None;
     }
@@ -175,7 +213,11 @@ fn two_face_terms(positions: &[Vec3], nb: &[u32], vi: Vec3, n: Vec3) -> Option<(
     }
     let r2max = largest_in_plane(positions, vi, n, &own, 0.0);
     let spacing = r2max.sqrt() * (std::f64::consts::PI / own.len() as f64).sqrt();
-    Some((f.variance.sqrt(), spacing))
+    Some(SampleTerms {
+        sigma: f.variance.sqrt(),
+        spacing,
+        separation: f.separation(),
+    })
 }
 
 /// The largest squared in-plane distance from `vi` (plane normal `n`) to a
@@ -256,12 +298,12 @@ pub fn estimate(positions: &[Vec3], index: &NeighborIndex, n_total: u64) -> Nois
         if kk > graph.k {
             graph = index.graph_of(&sample, retake_k(k));
         }
-        let (sig, sp): (Vec<f64>, Vec<f64>) = sample
+        let terms: Vec<SampleTerms> = sample
             .par_iter()
             .enumerate()
             .map(|(row, &i)| terms_of(positions, &graph.of(row)[..kk], i as usize))
-            .unzip();
-        let e = NoiseEstimate::from_terms(sig, sp, kk);
+            .collect();
+        let e = NoiseEstimate::from_terms(terms, kk);
         match next_k(&e) {
             Some(bigger) if bigger < positions.len() => k = bigger,
             _ => return e,
@@ -277,6 +319,28 @@ pub const MIN_AUTO_K: usize = 24;
 /// Largest automatic k.
 pub const MAX_AUTO_K: usize = 128;
 
+/// Share of the surface samples with two faces in their neighbourhood
+/// above which the cloud is taken for mostly thin parts. A single noisy
+/// face splits in 0–2 % of the samples (fandisk, the organic relief, the
+/// fin on its body), a plate 6σ thick in 10 %, 4σ thick in 39 %.
+pub const THIN_SHARE: f64 = 0.2;
+
+/// The largest k for a cloud of mostly thin parts ([`THIN_SHARE`]): a
+/// neighbourhood whose radius on one face is the faces' fitted distance,
+/// `k = π (thickness / s)²`; no limit otherwise. Wider, the ball takes in
+/// much of the far face, and every pass pulls the two faces together
+/// before the side test (from the second pass) can keep them apart: the
+/// plate 4σ thick, at k 115 → 55 (3 passes), p2m RMS 3.64 → 2.69 (see
+/// docs/method.md). It needs no limit at 6σ (k 91 against the noise's
+/// 81).
+pub fn thin_part_k(e: &NoiseEstimate) -> usize {
+    if e.thin_share < THIN_SHARE || e.spacing <= 0.0 || e.thickness <= 0.0 {
+        return usize::MAX;
+    }
+    let k = std::f64::consts::PI * (e.thickness / e.spacing).powi(2);
+    k.round().min(usize::MAX as f64) as usize
+}
+
 /// The automatic neighbourhood size and pass count for a noise-to-spacing
 /// ratio, calibrated on the generator's cases (see the README's table).
 pub fn choose_k_and_iterations(e: &NoiseEstimate) -> (usize, usize) {
@@ -286,7 +350,7 @@ pub fn choose_k_and_iterations(e: &NoiseEstimate) -> (usize, usize) {
     // cap, noise of more than ~3 spacings is not fully averaged out. Below
     // the floor, the neighbourhood is too small for stable normals.
     let k = (std::f64::consts::PI * (3.5 * ratio).powi(2)).round() as usize;
-    let k = k.clamp(MIN_AUTO_K, MAX_AUTO_K);
+    let k = k.min(thin_part_k(e)).clamp(MIN_AUTO_K, MAX_AUTO_K);
     // More passes as the noise grows: each pass averages over the
     // neighbourhood again, reaching further. 2 passes up to noise of about
     // 1.5 spacings, 3 to 2.5, then 4.
@@ -354,12 +418,12 @@ mod tests {
         let mut k = START_K;
         loop {
             let graph = index.graph_of(&sample, k);
-            let (sig, sp): (Vec<f64>, Vec<f64>) = sample
+            let terms: Vec<SampleTerms> = sample
                 .iter()
                 .enumerate()
                 .map(|(row, &i)| sample_terms(pts, &graph, row, i as usize))
-                .unzip();
-            let e = NoiseEstimate::from_terms(sig, sp, graph.k);
+                .collect();
+            let e = NoiseEstimate::from_terms(terms, graph.k);
             match next_k(&e) {
                 Some(bigger) if bigger < pts.len() => k = bigger,
                 _ => return e,
@@ -415,6 +479,34 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn a_thin_plate_caps_the_neighbourhood_and_a_plane_does_not() {
+        // The plate of the test below, 4σ thick (σ 1.5 spacings): most of
+        // its samples see both faces, and k is held to the faces' distance.
+        let sigma = 1.5;
+        let pts = thin_plate(120, sigma, 4.0 * sigma);
+        let ids: Vec<u64> = (0..pts.len() as u64).collect();
+        let e = estimate(&pts, &NeighborIndex::new(&pts, &ids), pts.len() as u64);
+        assert!(e.thin_share >= THIN_SHARE, "{e:?}");
+        assert!(
+            e.thickness > 1.5 * sigma && e.thickness < 4.5 * sigma,
+            "{e:?}"
+        );
+        let free = (std::f64::consts::PI * (3.5 * e.ratio()).powi(2)).round() as usize;
+        let (k, _) = choose_k_and_iterations(&e);
+        assert_eq!(k, thin_part_k(&e).clamp(MIN_AUTO_K, MAX_AUTO_K), "{e:?}");
+        assert!(
+            k < free.min(MAX_AUTO_K) * 3 / 4,
+            "k {k} against {free}: {e:?}"
+        );
+        // One noisy face at the same noise: a few splits, no limit.
+        let pts = noisy_plane(170, 1.0, sigma);
+        let ids: Vec<u64> = (0..pts.len() as u64).collect();
+        let e = estimate(&pts, &NeighborIndex::new(&pts, &ids), pts.len() as u64);
+        assert!(e.thin_share < 0.05, "{e:?}");
+        assert_eq!(thin_part_k(&e), usize::MAX);
     }
 
     #[test]

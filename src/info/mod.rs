@@ -127,6 +127,19 @@ impl fmt::Display for FileInfo {
                 e.spacing, e.samples, e.k
             )?;
             writeln!(f, "noise:   {:.6e} ({:.3} × spacing)", e.sigma, e.ratio())?;
+            if e.thickness > 0.0 {
+                writeln!(
+                    f,
+                    "thin:    {:.1} % of the samples see two faces, {:.6e} apart{}",
+                    100.0 * e.thin_share,
+                    e.thickness,
+                    if e.thin_share >= core::noise::THIN_SHARE {
+                        " (k held to their distance)"
+                    } else {
+                        ""
+                    }
+                )?;
+            }
             let (k, it) = core::noise::choose_k_and_iterations(e);
             writeln!(f, "auto:    k = {k}, iterations = {it}")?;
         }

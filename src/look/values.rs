@@ -49,7 +49,7 @@ pub fn local_noise(points: &[Vec3], queries: &[u32]) -> Vec<f64> {
     let graph = index.graph_of(&asked, NOISE_K);
     let found: Vec<f64> = (0..asked.len())
         .into_par_iter()
-        .map(|row| noise::sample_terms(&local, &graph, row, asked[row] as usize).0)
+        .map(|row| noise::sample_terms(&local, &graph, row, asked[row] as usize).sigma)
         .collect();
     let mut next = found.into_iter();
     queries

@@ -43,6 +43,11 @@ pub struct TwoFaces {
 }
 
 impl TwoFaces {
+    /// The distance of the two faces' means.
+    pub fn separation(&self) -> f64 {
+        (self.means[1] - self.means[0]).abs()
+    }
+
     /// The two faces' weighted densities at offset `d`, up to a common
     /// factor.
     #[inline(always)]

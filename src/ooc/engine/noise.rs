@@ -15,7 +15,7 @@ use super::regions::Failed;
 use super::Engine;
 use crate::core::geom::Vec3;
 use crate::core::neighbors::NeighborIndex;
-use crate::core::noise::{self, NoiseEstimate};
+use crate::core::noise::{self, NoiseEstimate, SampleTerms};
 use crate::core::Settings;
 use crate::Result;
 use std::collections::{HashMap, HashSet};
@@ -33,7 +33,7 @@ struct BinSamples {
 /// neighbours' positions in row order (`k + 1` a sample), copied out of the
 /// bins, which answer any smaller k without another sweep (the
 /// neighbourhood at a smaller k is a prefix); else only the terms at `k`
-/// (two numbers a sample, whatever k: the copies would be 25 MB at
+/// (three numbers a sample, whatever k: the copies would be 25 MB at
 /// k = 256).
 struct Neighbourhoods {
     k: usize,
@@ -42,7 +42,7 @@ struct Neighbourhoods {
 
 enum Kept {
     Copies(Vec<Vec3>),
-    Terms { sigma: Vec<f64>, spacing: Vec<f64> },
+    Terms(Vec<SampleTerms>),
 }
 
 impl Neighbourhoods {
@@ -50,10 +50,7 @@ impl Neighbourhoods {
         let kept = if copied {
             Kept::Copies(Vec::new())
         } else {
-            Kept::Terms {
-                sigma: Vec::new(),
-                spacing: Vec::new(),
-            }
+            Kept::Terms(Vec::new())
         };
         Neighbourhoods { k, kept }
     }
@@ -67,18 +64,14 @@ impl Neighbourhoods {
                 points.push(positions[centre]);
                 points.extend(nb.iter().map(|&j| positions[j as usize]));
             }
-            Kept::Terms { sigma, spacing } => {
-                let (s, d) = noise::neighbourhood_terms(positions, centre, nb);
-                sigma.push(s);
-                spacing.push(d);
-            }
+            Kept::Terms(terms) => terms.push(noise::neighbourhood_terms(positions, centre, nb)),
         }
     }
 
     fn samples(&self) -> usize {
         match &self.kept {
             Kept::Copies(points) => points.len() / (self.k + 1),
-            Kept::Terms { sigma, .. } => sigma.len(),
+            Kept::Terms(terms) => terms.len(),
         }
     }
 
@@ -86,13 +79,13 @@ impl Neighbourhoods {
     fn answers(&self, k: usize) -> bool {
         match self.kept {
             Kept::Copies(_) => k <= self.k,
-            Kept::Terms { .. } => k == self.k,
+            Kept::Terms(_) => k == self.k,
         }
     }
 
-    /// The terms `(σ_i, s_i)` of every sample at size `k`, which it must
+    /// The terms of every sample at size `k`, which it must
     /// [`answer`](Neighbourhoods::answers).
-    fn terms(&self, k: usize) -> (Vec<f64>, Vec<f64>) {
+    fn terms(&self, k: usize) -> Vec<SampleTerms> {
         use rayon::prelude::*;
         debug_assert!(self.answers(k));
         match &self.kept {
@@ -102,9 +95,9 @@ impl Neighbourhoods {
                 points
                     .par_chunks(self.k + 1)
                     .map(|n| noise::neighbourhood_terms(n, 0, &nb))
-                    .unzip()
+                    .collect()
             }
-            Kept::Terms { sigma, spacing } => (sigma.clone(), spacing.clone()),
+            Kept::Terms(terms) => terms.clone(),
         }
     }
 }
@@ -166,8 +159,7 @@ impl Engine<'_> {
                 held = Some(self.noise_sweep(ask, ask > kk, stride)?);
             }
             let h = held.as_ref().expect("a sweep answered this k");
-            let (sigma, spacing) = h.terms(kk);
-            let e = NoiseEstimate::from_terms(sigma, spacing, kk);
+            let e = NoiseEstimate::from_terms(h.terms(kk), kk);
             match noise::next_k(&e) {
                 Some(bigger) if bigger < n_finite => k = bigger,
                 _ => return Ok(e),
