@@ -12,7 +12,8 @@
 # Usage: tools/quality_shapes.sh [--keep DIR] [--no-build] [--no-peers] [-- DENOISE_OPTIONS...]
 #
 #   CASES    the cases, NAME:GENERATOR_OPTIONS with commas for spaces
-#            (default: thin-plate, fin and organic at σ = 0.5 %, fandisk at 0.2 %)
+#            (default: thin plates 4σ and 3σ thick, fin and organic at σ = 0.5 %,
+#            fandisk at 0.2 %)
 #   POINTS   points per cloud (default 100000); SEED generator seed (default 1)
 #   JET_K    CGAL jet smoothing's k values (default "24 48 96")
 #   BIL_K    CGAL bilateral filter's k values (default "24 48 96"; 3 iterations)
@@ -36,7 +37,7 @@ root="$(cd "$here/.." && pwd)"
 . "$here/common.sh"
 cmdline="$(command_line "$0" CASES POINTS SEED JET_K BIL_K PCL_R PEERS_FROM -- "$@")"
 
-cases="${CASES:-thin-plate:--shape,thin-plate,--thickness,4,--noise,0.005 fin:--shape,fin,--thickness,4,--noise,0.005 organic:--shape,organic,--noise,0.005 fandisk:--mesh,$here/data/fandisk.off,--noise,0.002}"
+cases="${CASES:-thin-plate:--shape,thin-plate,--thickness,4,--noise,0.005 thin-plate-3:--shape,thin-plate,--thickness,3,--noise,0.005 fin:--shape,fin,--thickness,4,--noise,0.005 organic:--shape,organic,--noise,0.005 fandisk:--mesh,$here/data/fandisk.off,--noise,0.002}"
 points="${POINTS:-100000}"
 seed="${SEED:-1}"
 jet_k="${JET_K:-24 48 96}"
