@@ -325,19 +325,25 @@ pub const MAX_AUTO_K: usize = 128;
 /// fin on its body), a plate 6σ thick in 10 %, 4σ thick in 39 %.
 pub const THIN_SHARE: f64 = 0.2;
 
+/// The radius of a thin part's neighbourhood on one face, in the faces'
+/// fitted distance (calibrated on plates 3σ, 4σ and 5σ thick: 1.0 gave
+/// k 50, 55, 68 and 0.85 gives 36, 40, 49, with p2m RMS 3.497 → 3.159,
+/// 2.669 → 2.463, 1.712 → 1.604).
+pub const THIN_REACH: f64 = 0.85;
+
 /// The largest k for a cloud of mostly thin parts ([`THIN_SHARE`]): a
-/// neighbourhood whose radius on one face is the faces' fitted distance,
-/// `k = π (thickness / s)²`; no limit otherwise. Wider, the ball takes in
-/// much of the far face, and every pass pulls the two faces together
-/// before the side test (from the second pass) can keep them apart: the
-/// plate 4σ thick, at k 115 → 55 (3 passes), p2m RMS 3.64 → 2.69 (see
-/// docs/method.md). It needs no limit at 6σ (k 91 against the noise's
-/// 81).
+/// neighbourhood whose radius on one face is [`THIN_REACH`] times the
+/// faces' fitted distance `t`, `k = π (THIN_REACH · t / s)²`; no limit
+/// otherwise. Wider, the ball takes in much of the far face, and every
+/// pass pulls the two faces together before the side test (from the
+/// second pass) can keep them apart: the plate 4σ thick, at k 115 → 40
+/// (3 passes), p2m RMS 3.64 → 2.46 (see docs/method.md). A plate 6σ thick
+/// is not mostly thin parts by this test (10 % of its samples split).
 pub fn thin_part_k(e: &NoiseEstimate) -> usize {
     if e.thin_share < THIN_SHARE || e.spacing <= 0.0 || e.thickness <= 0.0 {
         return usize::MAX;
     }
-    let k = std::f64::consts::PI * (e.thickness / e.spacing).powi(2);
+    let k = std::f64::consts::PI * (THIN_REACH * e.thickness / e.spacing).powi(2);
     k.round().min(usize::MAX as f64) as usize
 }
 

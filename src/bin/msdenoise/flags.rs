@@ -125,7 +125,7 @@ pub struct DenoiseArgs {
     /// Filter: the paper's method or one of its comparisons.
     #[arg(long, value_enum, default_value = "meanshift")]
     pub method: Method,
-    /// Neighbourhood size k [default: chosen from the estimated noise-to-spacing ratio r: π (3.5 r)², 24 to 128; on a cloud of mostly thin parts, at most π (t / s)² for faces t apart].
+    /// Neighbourhood size k [default: chosen from the estimated noise-to-spacing ratio r: π (3.5 r)², 24 to 128; on a cloud of mostly thin parts, at most π (0.85 t / s)² for faces t apart].
     #[arg(long)]
     pub k: Option<usize>,
     /// Passes of the four steps [default: from the noise-to-spacing ratio r: round(1 + r), 2 to 4].
