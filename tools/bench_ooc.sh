@@ -10,7 +10,8 @@
 # docs/benchmarks.md (BENCH_DOCS=0: not).
 #
 # Usage: tools/bench_ooc.sh [WORKDIR] [SIZES...]   (default: /tmp/msdenoise-bench 1000000 10000000 100000000)
-# Env:   MEMORY=1G (budget)  MARGIN_MB=256 (prlimit margin)  INMEM=1 (also run in memory up to 10 M)
+# Env:   MEMORY=1G (budget)  MARGIN_MB=256 (prlimit margin)  INMEM=1 (also run in memory up to
+#        INMEM_MAX points, default 10 M; a dense 20 M in memory takes about 19 GB)
 #        DENSE=1: dense scans instead of LiDAR, fandisk sampled at noise 0.5 % of its
 #        diagonal (msdenoise-gen; at 1 M points about 3 spacings, automatic k = 128),
 #        PLY, into a section of their own.
@@ -25,7 +26,7 @@ set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 # shellcheck source=tools/common.sh
 . "$here/tools/common.sh"
-cmdline="$(command_line "$0" MEMORY MARGIN_MB INMEM DENSE SECTION TEMP_SPACE PAIRS -- "$@")"
+cmdline="$(command_line "$0" MEMORY MARGIN_MB INMEM INMEM_MAX DENSE SECTION TEMP_SPACE PAIRS -- "$@")"
 work="${1:-/tmp/msdenoise-bench}"; shift || true
 sizes=("${@:-1000000 10000000 100000000}")
 read -r -a sizes <<<"${sizes[*]}"
@@ -79,7 +80,7 @@ for n in "${sizes[@]}"; do
     "$(field "$rep" "100*r['tiled']['halo_overhead']")" \
     "tiles=$(field "$rep" "r['tiled']['tiles']") reprocessed=$(field "$rep" "r['tiled']['reprocessed_points']")"
   ratio="—"; same="—"
-  if [ "${INMEM:-0}" = 1 ] && [ "$n" -le 10000000 ]; then
+  if [ "${INMEM:-0}" = 1 ] && [ "$n" -le "${INMEM_MAX:-10000000}" ]; then
     /usr/bin/time -v "$bin" denoise "$in" -o "$work/mem-$n.$ext" -q --memory 64G --report "$work/mem-$n.json" 2>"$work/time-mem-$n.txt"
     ms=$(field "$work/mem-$n.json" "r['seconds']['wall']")
     same=$(cmp -s "$out" "$work/mem-$n.$ext" && echo identical || echo DIFFERENT)
