@@ -242,6 +242,12 @@ impl ColumnData {
         each_variant!(self, ColumnData, v => v.len())
     }
 
+    /// Values the column has room for (what it holds of memory).
+    #[cfg(test)]
+    pub(crate) fn capacity(&self) -> usize {
+        each_variant!(self, ColumnData, v => v.capacity())
+    }
+
     /// Appends one value; `false` if it is not exactly representable.
     pub(crate) fn push_num(&mut self, n: Num) -> bool {
         macro_rules! push_int {

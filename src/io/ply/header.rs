@@ -338,7 +338,6 @@ pub(super) fn parse_header(path: &Path, bytes: &[u8]) -> Result<(PlyData, usize)
         .position(|e| e.name == "vertex")
         .ok_or_else(|| malformed(path, "PLY header: expected an 'element vertex <count>'"))?;
     let mut vcols = Vec::new();
-    let n = elements[vertex].count;
     for p in &elements[vertex].props {
         let axis = match p.name.as_str() {
             "x" => Some(0),
@@ -367,9 +366,12 @@ pub(super) fn parse_header(path: &Path, bytes: &[u8]) -> Result<(PlyData, usize)
                     format!("PLY header: vertex property '{}' must be a scalar", p.name),
                 ))
             }
-            (PropKind::Scalar(t, _), None) => {
-                VCol::Scalar(ColumnData::with_capacity(*t, n.min(1 << 24)))
-            }
+            // Empty: the body's readers lay out their own columns
+            // (`empty_vcols`), and a header read only for its counts or
+            // names must not reserve memory (16 M rows a column were 128 MiB
+            // each of address space, which `prlimit --data` counts: a
+            // 20 M-point PLY of nine doubles aborted under a 1.25 GiB limit).
+            (PropKind::Scalar(t, _), None) => VCol::Scalar(ColumnData::with_capacity(*t, 0)),
             (PropKind::List { item, .. }, None) => VCol::List {
                 starts: vec![0],
                 items: ColumnData::with_capacity(*item, 0),
@@ -450,4 +452,34 @@ pub(super) fn empty_vcols(data: &PlyData, m: usize) -> Vec<VCol> {
             },
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A header read for its counts or names holds no room for the body:
+    /// the columns of a 20 M-vertex file with six more doubles were 768 MiB
+    /// of address space, which `prlimit --data` counts (the run aborted).
+    #[test]
+    fn a_header_reserves_nothing_for_the_body() {
+        let head = "ply\nformat binary_little_endian 1.0\nelement vertex 20000000\n\
+                    property double x\nproperty double y\nproperty double z\n\
+                    property double gt_x\nproperty double gt_y\nproperty double gt_z\n\
+                    property float intensity\nproperty uchar label\nend_header\n";
+        let (data, body) = parse_header(Path::new("big.ply"), head.as_bytes()).unwrap();
+        assert_eq!(body, head.len());
+        let scalars: Vec<&ColumnData> = data
+            .vcols
+            .iter()
+            .filter_map(|c| match c {
+                VCol::Scalar(c) => Some(c),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(scalars.len(), 5);
+        for c in scalars {
+            assert_eq!(c.capacity(), 0);
+        }
+    }
 }
