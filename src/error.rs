@@ -62,6 +62,11 @@ pub enum Error {
     /// A parameter is out of its valid range.
     #[error("invalid parameter {name}: {what}")]
     InvalidParameter { name: &'static str, what: String },
+
+    /// A large allocation the run needs could not be made (a system limit
+    /// such as `prlimit --data`, or the machine's memory).
+    #[error("out of memory: {what}")]
+    OutOfMemory { what: String },
 }
 
 impl Error {

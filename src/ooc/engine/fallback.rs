@@ -353,11 +353,11 @@ impl Engine<'_> {
                             }
                             let skip: HashSet<u64> = pts.ids.iter().copied().collect();
                             src.gather_into(&shape, &skip, &mut pts);
-                            let region = self.region_from(&pts, group.len(), &shape, k_eff, cap);
+                            let region = self.region_from(&pts, group.len(), &shape, k_eff, cap)?;
                             // The loaded points go; only the region stays.
-                            (group, shape, pts.len(), region)
+                            Ok((group, shape, pts.len(), region))
                         })
-                        .collect::<Vec<_>>(),
+                        .collect::<Result<Vec<_>>>()?,
                 );
             }
             let mut next = Vec::new();

@@ -307,7 +307,7 @@ impl Engine<'_> {
         self.load_shape(&shape, skip, &mut pts)?;
         morton_sort(&mut pts, n_int);
         let t_load = t0.elapsed().as_secs_f64();
-        let tile = self.region_from(&pts, n_int, &shape, k_eff, f64::INFINITY);
+        let tile = self.region_from(&pts, n_int, &shape, k_eff, f64::INFINITY)?;
         if let Some(st) = tile.state {
             out.keep(st);
         }
@@ -338,8 +338,22 @@ impl Engine<'_> {
         shape: &Shape,
         k_eff: usize,
         cap: f64,
-    ) -> Built {
+    ) -> Result<Built> {
         let (li, lp) = (&pts.ids, &pts.pos);
+        // The region's largest buffers are reserved fallibly: past the
+        // budget (a scan whose halos outgrow the model) the run ends in an
+        // error that says so, and removes its temp files, instead of an
+        // abort.
+        let short = |rows: usize| crate::Error::OutOfMemory {
+            what: format!(
+                "building a region of {n_int} interior points and {rows} k-NN rows of \
+                     {k_eff} ({} MiB), the run needed more memory than this machine or its \
+                     limit allows: this scan's halos are wider than the budget's model; \
+                     raise the limit, or --memory (the budget was {} MiB)",
+                (rows as u64 * k_eff as u64 * 4) >> 20,
+                self.options.memory >> 20
+            ),
+        };
         let row_hops = self.reach().row_hops;
         let tq = Instant::now();
         let index = NeighborIndex::new(lp, li);
@@ -367,6 +381,9 @@ impl Engine<'_> {
             }
             let g = index.graph_of(&queries, k_eff);
             k_got = g.k;
+            let held = rows.len() / k_eff.max(1) + queries.len();
+            rows.try_reserve_exact(queries.len() * g.k)
+                .map_err(|_| short(held))?;
             for (row, &q) in queries.iter().enumerate() {
                 let r2 = g.radius2[row];
                 let ok = g.k == k_eff && shape.contains_ball(lp[q as usize], r2);
@@ -387,15 +404,22 @@ impl Engine<'_> {
         let k = k_got;
         let queried = exact.len();
         // The outer ring: inputs only.
+        rows.try_reserve_exact((members.len() - queried) * k)
+            .map_err(|_| short(members.len()))?;
         for m in queried..members.len() {
             exact.push(false);
             radius2.push(f64::INFINITY);
             rows.extend(std::iter::repeat_n(members[m], k));
         }
         let mut need = exact.clone();
+        let mut neighbors = Vec::new();
+        neighbors
+            .try_reserve_exact(rows.len())
+            .map_err(|_| short(rows.len() / k.max(1)))?;
+        neighbors.extend(rows.iter().map(|&j| slot[j as usize]));
         let hop_graph = KnnGraph {
             k,
-            neighbors: rows.iter().map(|&j| slot[j as usize]).collect(),
+            neighbors,
             radius2: Vec::new(),
         };
         for _ in 0..row_hops {
@@ -466,11 +490,11 @@ impl Engine<'_> {
             );
         }
         if passed == 0 {
-            return Built {
+            return Ok(Built {
                 state: None,
                 failed,
                 lacking,
-            };
+            });
         }
         // Rows the region may not trust get an infinite radius: the core
         // then marks them incomplete (its loaded box is unbounded here).
@@ -500,10 +524,10 @@ impl Engine<'_> {
             order.extend(n_int as u32..members.len() as u32);
             RegionState::permuted(ids, pos, graph, &order, passed, hop_ends)
         };
-        Built {
+        Ok(Built {
             state: Some(state),
             failed,
             lacking,
-        }
+        })
     }
 }
