@@ -189,10 +189,10 @@ fn terms_of(positions: &[Vec3], nb: &[u32], centre: usize) -> SampleTerms {
 /// The terms of a neighbourhood that holds two faces of a thin part
 /// ([`faces::fit`] of the offsets along the plane normal `n`): the faces'
 /// shared deviation, the spacing of the neighbours on the centre's face
-/// alone, and the faces' distance (`None`: one face). Not tried below [`START_K`] neighbours,
-/// the estimate's smallest size: with fewer offsets one noisy face is
-/// split too often (the quick look's per-point noise, at 16, keeps the
-/// one-plane term).
+/// alone, and the faces' distance (`None`: one face). Not tried below
+/// [`START_K`] neighbours, the estimate's smallest size: with fewer
+/// offsets one noisy face is split too often (the quick look's per-point
+/// noise, at 16, keeps the one-plane term).
 fn two_face_terms(positions: &[Vec3], nb: &[u32], vi: Vec3, n: Vec3) -> Option<SampleTerms> {
     if nb.len() < START_K {
         return None;
