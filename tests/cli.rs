@@ -667,6 +667,31 @@ fn info_prints_format_count_bounds_spacing_noise() {
     }
 }
 
+/// `info` says when a cloud is mostly thin parts and its k is held (a
+/// plate 4σ thick, σ 1.5 spacings), and says nothing of it on one face.
+#[test]
+fn info_says_when_thin_parts_hold_k() {
+    let dir = tempfile::tempdir().unwrap();
+    let plate = dir.path().join("plate.ply");
+    write_points(&plate, &common::thin_plate(40_000, 0.0106, 4.0, 12).noisy);
+    let out = stdout(&assert_ok_out(msdenoise(&[&"info", &plate])));
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("thin:"))
+        .unwrap_or_default();
+    assert!(line.contains("(k held to their distance)"), "{out}");
+    let plane = dir.path().join("plane.ply");
+    write_points(&plane, &common::plane(40_000, 0.0106, 12).noisy);
+    let out = stdout(&assert_ok_out(msdenoise(&[&"info", &plane])));
+    assert!(!out.contains("k held"), "{out}");
+}
+
+#[track_caller]
+fn assert_ok_out(o: Output) -> Output {
+    assert_ok(&o);
+    o
+}
+
 // ---------------------------------------------------------------- errors
 
 #[test]
