@@ -170,7 +170,7 @@ fn a_thin_plate_limits_k_the_same_in_tiles() {
     let mem = memory(&case.noisy, &params);
     let e = mem.report.settings.noise.expect("an estimate");
     assert!(e.thin_share >= noise::THIN_SHARE, "{e:?}");
-    let free = (std::f64::consts::PI * (3.5 * e.ratio()).powi(2)).round() as usize;
+    let free = noise::noise_k(&e);
     let k = mem.report.settings.k;
     assert!(
         k == noise::thin_part_k(&e) && k < free * 3 / 4,

@@ -113,6 +113,12 @@ impl NoiseEstimate {
         }
     }
 
+    /// Whether the cloud is mostly thin parts: at least [`THIN_SHARE`] of
+    /// its surface samples see two faces ([`thin_part_k`] holds k).
+    pub fn mostly_thin_parts(&self) -> bool {
+        self.thin_share >= THIN_SHARE && self.thickness > 0.0
+    }
+
     /// Noise in units of spacing.
     pub fn ratio(&self) -> f64 {
         if self.spacing > 0.0 {
@@ -340,23 +346,28 @@ pub const THIN_REACH: f64 = 0.85;
 /// (3 passes), p2m RMS 3.64 → 2.46 (see docs/method.md). A plate 6σ thick
 /// is not mostly thin parts by this test (10 % of its samples split).
 pub fn thin_part_k(e: &NoiseEstimate) -> usize {
-    if e.thin_share < THIN_SHARE || e.spacing <= 0.0 || e.thickness <= 0.0 {
+    if !e.mostly_thin_parts() || e.spacing <= 0.0 {
         return usize::MAX;
     }
     let k = std::f64::consts::PI * (THIN_REACH * e.thickness / e.spacing).powi(2);
     k.round().min(usize::MAX as f64) as usize
 }
 
+/// The neighbourhood size the noise asks for, before the bounds and the
+/// thin-part limit: a radius of about 3.5σ, `k = π (3.5 σ/s)²` points on
+/// the surface.
+pub fn noise_k(e: &NoiseEstimate) -> usize {
+    (std::f64::consts::PI * (3.5 * e.ratio()).powi(2)).round() as usize
+}
+
 /// The automatic neighbourhood size and pass count for a noise-to-spacing
 /// ratio, calibrated on the generator's cases (see the README's table).
 pub fn choose_k_and_iterations(e: &NoiseEstimate) -> (usize, usize) {
     let ratio = e.ratio();
-    // A neighbourhood radius of about 3.5σ (k = π (3.5 σ/s)² points on the
-    // surface), never below MIN_AUTO_K; capped for cost. Above the
-    // cap, noise of more than ~3 spacings is not fully averaged out. Below
-    // the floor, the neighbourhood is too small for stable normals.
-    let k = (std::f64::consts::PI * (3.5 * ratio).powi(2)).round() as usize;
-    let k = k.min(thin_part_k(e)).clamp(MIN_AUTO_K, MAX_AUTO_K);
+    // Never below MIN_AUTO_K; capped for cost. Above the cap, noise of
+    // more than ~3 spacings is not fully averaged out. Below the floor,
+    // the neighbourhood is too small for stable normals.
+    let k = noise_k(e).min(thin_part_k(e)).clamp(MIN_AUTO_K, MAX_AUTO_K);
     // More passes as the noise grows: each pass averages over the
     // neighbourhood again, reaching further. 2 passes up to noise of about
     // 1.5 spacings, 3 to 2.5, then 4.
@@ -500,7 +511,7 @@ mod tests {
             e.thickness > 1.5 * sigma && e.thickness < 4.5 * sigma,
             "{e:?}"
         );
-        let free = (std::f64::consts::PI * (3.5 * e.ratio()).powi(2)).round() as usize;
+        let free = noise_k(&e);
         let (k, _) = choose_k_and_iterations(&e);
         assert_eq!(k, thin_part_k(&e).clamp(MIN_AUTO_K, MAX_AUTO_K), "{e:?}");
         assert!(

@@ -133,7 +133,7 @@ impl fmt::Display for FileInfo {
                     "thin:    {:.1} % of the samples see two faces, {:.6e} apart{}",
                     100.0 * e.thin_share,
                     e.thickness,
-                    if e.thin_share >= core::noise::THIN_SHARE {
+                    if e.mostly_thin_parts() {
                         " (k held to their distance)"
                     } else {
                         ""

@@ -381,7 +381,7 @@ impl Engine<'_> {
             }
             let g = index.graph_of(&queries, k_eff);
             k_got = g.k;
-            let held = rows.len() / k_eff.max(1) + queries.len();
+            let held = rows.len() / g.k.max(1) + queries.len();
             rows.try_reserve_exact(queries.len() * g.k)
                 .map_err(|_| short(held))?;
             for (row, &q) in queries.iter().enumerate() {
