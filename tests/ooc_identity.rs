@@ -232,6 +232,47 @@ fn isolated_outliers_are_finished_in_small_fallback_regions() {
     );
 }
 
+/// A tile whose region is larger than the regions' whole share of the
+/// budget is built as regions of its parts (Morton halves, the other half
+/// among the halo), stored and rebuilt alike: the same bits as in memory,
+/// and the regions' leases never held more than their share.
+#[test]
+fn a_tile_larger_than_the_budget_is_built_in_parts() {
+    let pts = plane_with_outliers(40_000, 8, 8, 78);
+    let params = Params {
+        k: Some(12),
+        iterations: Some(2),
+        segment_labels: true,
+        ..Params::default()
+    };
+    let mem = memory(&pts, &params);
+    for (temp_space, threads) in [(TempSpace::Fast, 2), (TempSpace::Small, 1)] {
+        let dir = tempfile::tempdir().unwrap();
+        let options = Options {
+            // Tiles of up to the whole cloud, at 8 MiB: the regions' share
+            // holds a region of about 17 000 points at k = 12.
+            tile_points: Some(40_000),
+            memory: 8 << 20,
+            spill_dir: Some(dir.path().to_path_buf()),
+            temp_space,
+            ..Options::default()
+        };
+        let t = pool(threads).install(|| ooc::denoise_slice(&pts, &params, &options).unwrap());
+        let r = &t.report;
+        let what = format!("{temp_space:?}, {threads} threads");
+        // Every tile is split (the planner's bisection made one or two).
+        assert!(r.tiles <= 2 && r.split_tiles == r.tiles, "{what}: {r:?}");
+        assert!(r.regions >= 2 * r.tiles, "{what}: {} regions", r.regions);
+        assert!(
+            r.peak_region_memory_bytes <= r.region_memory_bytes,
+            "{what}: leases held {} of {}",
+            r.peak_region_memory_bytes,
+            r.region_memory_bytes
+        );
+        assert_same(&what, &mem, &t);
+    }
+}
+
 #[test]
 fn a_small_temp_space_rebuilds_the_same_regions() {
     // Every sweep builds its regions again from the bins, fallback regions

@@ -87,14 +87,10 @@ const SMALL_LIMIT: u64 = 512 << 20;
 /// run. A 200 000-point dense scan at 128 MiB (a 64 MiB budget) aborted in
 /// 3 runs of 5 on a failed allocation, its peak RSS 90 MiB; with the
 /// threshold fixed at 1 MiB, so that every large block is mapped and given
-/// back when freed, 4 runs of 4 fit. Above [`SMALL_LIMIT`] the slack is a
-/// small share and the reused large buffers are worth keeping.
+/// back when freed, 4 runs of 4 fit. The tiled engine fixes it on every
+/// run; this is for the in-memory path under such a limit.
 fn keep_allocator_slack_small() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only changes the allocator's tuning.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 20);
-    }
+    crate::ooc::engine::give_back_large_blocks();
 }
 
 /// The budget to use for a requested one: lowered to fit the limit, with

@@ -33,6 +33,12 @@
 //! so the halo's share shrinks as tiles grow: the planner takes the
 //! largest tile whose regions in flight, halos included, fit
 //! ([`tile_points_for_reach`]).
+//!
+//! The model plans; it does not enforce. The regions' share is held by the
+//! ledger ([`super::ledger`]): each region leases its points at
+//! [`bytes_per_point`] as it is built, so where the halos are wider than
+//! the model's band fewer regions are in flight, and a tile whose region
+//! would not fit the share at all is built as regions of its parts.
 
 use super::bin::RECORD;
 use crate::core::noise;
@@ -91,7 +97,7 @@ pub fn fits_in_memory(points: u64, memory: u64, k: Option<usize>) -> bool {
 /// each region's halo is taken as large as its interior; at least 1000
 /// points, so that a tiny budget still makes progress.
 pub fn tile_points(memory: u64, k: Option<usize>) -> u64 {
-    let per_region = memory.saturating_mul(2) / 3 / IN_FLIGHT;
+    let per_region = regions_bytes(memory) / IN_FLIGHT;
     (per_region / bytes_per_point(planned_k(k)) / 2).max(1000)
 }
 
@@ -122,9 +128,17 @@ pub fn tile_points_for_reach(memory: u64, k: usize, reach: f64) -> Option<u64> {
     (x >= 1.0).then_some((x * x) as u64)
 }
 
-/// The points one region in flight may hold (interior and halo).
+/// The points one region in flight may hold (interior and halo), when
+/// [`IN_FLIGHT`] regions share [`regions_bytes`].
 pub fn region_points(memory: u64, k: usize) -> u64 {
-    memory.saturating_mul(2) / 3 / IN_FLIGHT / bytes_per_point(k)
+    regions_bytes(memory) / IN_FLIGHT / bytes_per_point(k)
+}
+
+/// The bytes all regions in memory may hold together: two thirds of the
+/// budget. The model plans tiles for [`IN_FLIGHT`] regions in it; the
+/// ledger ([`super::ledger`]) holds it whatever size the regions turn out.
+pub fn regions_bytes(memory: u64) -> u64 {
+    memory.saturating_mul(2) / 3
 }
 
 /// Bytes of each bin's write buffer: the buffers of all `bins` together get

@@ -14,7 +14,8 @@
 //! the bins), kept while later rounds stay inside it.
 
 use super::halo::{bbox_union, covers, Points, Shape, Skip, RADIUS_SLACK};
-use super::regions::{Failed, TileRegions};
+use super::ledger::Leased;
+use super::regions::{Emit, Failed, RegionStats, TileItem};
 use super::{debug, Engine};
 use crate::core::geom::Vec3;
 use crate::core::neighbors::NeighborIndex;
@@ -284,7 +285,14 @@ fn first_shape(group: &[Failed], k_eff: usize, reach: f64, src: &GriddedPoints) 
 
 impl Engine<'_> {
     /// Finishes the interior points `failed` of tile `t` (loaded as `tile`
-    /// from `tile_shape`) in fallback regions, added to `out`.
+    /// from `tile_shape`) in fallback regions, handed to `emit` as each
+    /// batch is built, counted in `stats`.
+    ///
+    /// Their leases are charged without waiting: the groups of a batch are
+    /// built in parallel by one loader, and a wait could be for what the
+    /// batch itself holds. They are small (a few points and their
+    /// neighbourhoods), and later waiters count them.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn fallback_regions(
         &self,
         t: usize,
@@ -292,7 +300,8 @@ impl Engine<'_> {
         tile_shape: &Shape,
         failed: Vec<Failed>,
         k_eff: usize,
-        out: &mut TileRegions,
+        emit: &mut Emit<'_>,
+        stats: &mut RegionStats,
     ) -> Result<()> {
         let reach = self.reach().hops as f64 * 1.25 * self.radius_estimate(t, k_eff);
         let cell = reach.max(self.diagonal() * 1e-9);
@@ -334,51 +343,56 @@ impl Engine<'_> {
             // loaded points and k-NN work while it is built, and a tile
             // with hundreds of groups built all at once went past the
             // budget (1.3 GB at 1 GiB, fandisk at k = 128 with too narrow
-            // a halo). Each group's own work is parallel too.
-            let mut built = Vec::with_capacity(pending.len());
+            // a halo). Each group's own work is parallel too; each batch's regions
+            // are handed on before the next batch is built.
             let batch = rayon::current_num_threads().max(1);
             let mut rest = pending.into_iter();
+            let mut next = Vec::new();
             loop {
                 let chunk: Vec<(Vec<Failed>, Shape)> = rest.by_ref().take(batch).collect();
                 if chunk.is_empty() {
                     break;
                 }
-                built.extend(
-                    chunk
-                        .into_par_iter()
-                        .map(|(group, shape)| {
-                            let mut pts = Points::default();
-                            for f in &group {
-                                pts.push(f.id, f.pos);
-                            }
-                            let skip: HashSet<u64> = pts.ids.iter().copied().collect();
-                            src.gather_into(&shape, &skip, &mut pts);
-                            let region = self.region_from(&pts, group.len(), &shape, k_eff, cap)?;
-                            // The loaded points go; only the region stays.
-                            Ok((group, shape, pts.len(), region))
-                        })
-                        .collect::<Result<Vec<_>>>()?,
-                );
-            }
-            let mut next = Vec::new();
-            for (group, shape, n_loaded, region) in built {
-                out.stats.fallback_regions += 1;
-                if debug() {
-                    let bb = shape.bbox();
-                    eprintln!(
-                        "fallback t={t} round={round} group={} loaded={n_loaded} kept={} failed={} extent={:?} r={:?}",
-                        group.len(),
-                        region.state.as_ref().map_or(0, |s| s.ids.len()),
-                        region.failed.len(),
-                        [0, 1, 2].map(|a| (bb.max[a] - bb.min[a]).round()),
-                        group.iter().map(|f| f.radius.round()).take(3).collect::<Vec<_>>()
-                    );
-                }
-                if let Some(st) = region.state {
-                    out.keep(st);
-                }
-                if !region.failed.is_empty() {
-                    next.push((region.failed, self.grown(shape, region.lacking)));
+                let built = chunk
+                    .into_par_iter()
+                    .map(|(group, shape)| {
+                        let mut pts = Points::default();
+                        for f in &group {
+                            pts.push(f.id, f.pos);
+                        }
+                        let skip: HashSet<u64> = pts.ids.iter().copied().collect();
+                        src.gather_into(&shape, &skip, &mut pts);
+                        let mut lease = self.ledger.lease();
+                        let mut charge = |bytes: u64| {
+                            lease.charge(bytes.saturating_sub(lease.bytes()));
+                            true
+                        };
+                        let region = self
+                            .region_from(&pts, group.len(), &shape, k_eff, cap, &mut charge)?
+                            .ok_or_else(|| self.region_too_large(k_eff))?;
+                        // The loaded points go; only the region stays.
+                        Ok((group, shape, pts.len(), region, lease))
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                for (group, shape, n_loaded, region, lease) in built {
+                    stats.fallback_regions += 1;
+                    if debug() {
+                        let bb = shape.bbox();
+                        eprintln!(
+                            "fallback t={t} round={round} group={} loaded={n_loaded} kept={} failed={} extent={:?} r={:?}",
+                            group.len(),
+                            region.state.as_ref().map_or(0, |s| s.ids.len()),
+                            region.failed.len(),
+                            [0, 1, 2].map(|a| (bb.max[a] - bb.min[a]).round()),
+                            group.iter().map(|f| f.radius.round()).take(3).collect::<Vec<_>>()
+                        );
+                    }
+                    if let Some(st) = region.state {
+                        emit(TileItem::Region(Leased { item: st, lease }))?;
+                    }
+                    if !region.failed.is_empty() {
+                        next.push((region.failed, self.grown(shape, region.lacking)));
+                    }
                 }
             }
             pending = next;

@@ -63,7 +63,9 @@
 //! - [`finalize`]: global coordinates, the points that took no part as
 //!   they were;
 //! - [`report`]: the report, resident-memory samples;
-//! - [`prefetch`]: load the next item while consuming this one.
+//! - [`prefetch`]: load the next item while consuming this one;
+//! - [`ledger`]: the regions' share of the budget, leased by each region
+//!   in memory.
 
 mod arrays;
 mod bin;
@@ -73,6 +75,7 @@ mod fallback;
 mod finalize;
 mod halo;
 mod labels;
+mod ledger;
 mod noise;
 mod part;
 mod prefetch;
@@ -82,6 +85,7 @@ mod state;
 mod sweep;
 mod tiles;
 
+pub use ledger::give_back_large_blocks;
 pub use part::{Needed, Part};
 pub use report::{rss, OocReport, RssSampler};
 
@@ -318,6 +322,8 @@ struct Engine<'a> {
     page_cache: PageCache,
     /// [`Options::temp_space`], resolved once k is known.
     temp_space: TempSpace,
+    /// The regions' share of the budget, leased by every region in memory.
+    ledger: std::sync::Arc<ledger::Ledger>,
 }
 
 /// Runs the tiled engine on every point of `source`.
@@ -338,6 +344,8 @@ pub fn run_selected(
     progress: &dyn Progress,
 ) -> Result<Outcome> {
     params.validate()?;
+    // The budget is counted in what the allocator gives back.
+    give_back_large_blocks();
     let t = Instant::now();
     let temp = match &options.spill_dir {
         Some(d) => Some(TempDir::new(d)?),
@@ -467,6 +475,7 @@ impl<'a> Engine<'a> {
             tile_spacing: bin_spacing.clone(),
             bin_spacing,
             temp_space: options.temp_space,
+            ledger: ledger::Ledger::new(budget::regions_bytes(options.memory)),
         })
     }
 
@@ -575,6 +584,7 @@ impl<'a> Engine<'a> {
         self.report.reprocessed_points = s.reprocessed_points;
         self.report.fallback_regions = s.fallback_regions;
         self.report.loaded_points = s.loaded_points;
+        self.report.split_tiles = s.split_tiles;
         self.report.regions = regions.count;
         self.report.regions_rebuilt = self.rebuilds_regions();
         self.report.halo_overhead =
@@ -587,6 +597,8 @@ impl<'a> Engine<'a> {
     /// trimmed if the files have outgrown the budget.
     fn sample_memory(&mut self) {
         self.report.sample_memory(self.temp.as_ref());
+        self.report.region_memory_bytes = self.ledger.capacity();
+        self.report.peak_region_memory_bytes = self.ledger.peak();
         let resident = self.page_cache.files.resident_bytes();
         self.report.peak_page_cache_bytes = self.report.peak_page_cache_bytes.max(resident);
         if self.page_cache.trim_if_over() {

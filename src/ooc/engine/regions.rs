@@ -16,11 +16,12 @@ use super::super::store::release_pages;
 use super::arrays::PointArrays;
 use super::deferred::HELD_BY_LATER;
 use super::halo::{Points, Shape, Skip, RADIUS_SLACK};
+use super::ledger::{Lease, Leased};
 use super::part;
-use super::prefetch::prefetch;
+use super::prefetch::prefetch_each;
 use super::state::RegionState;
 use super::sweep::first_terms;
-use super::{debug, Engine};
+use super::{budget, debug, Engine};
 use crate::core::geom::Vec3;
 use crate::core::neighbors::{KnnGraph, NeighborIndex};
 use crate::core::range::{self, BandwidthSum};
@@ -28,6 +29,7 @@ use crate::core::{Aabb, Settings};
 use crate::progress::Progress;
 use crate::{Error, Result};
 use rayon::prelude::*;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// An interior point a region could not finish: its id, position and its
@@ -59,6 +61,8 @@ pub(super) struct RegionStats {
     pub fallback_regions: usize,
     /// Points held over all regions (interior and halo).
     pub loaded_points: u64,
+    /// Tiles built as regions of parts.
+    pub split_tiles: usize,
 }
 
 impl RegionStats {
@@ -66,23 +70,20 @@ impl RegionStats {
         self.reprocessed_points += o.reprocessed_points;
         self.fallback_regions += o.fallback_regions;
         self.loaded_points += o.loaded_points;
+        self.split_tiles += o.split_tiles;
     }
 }
 
-/// The regions built from one tile, in the order they are handed on (the
-/// tile's own, then its fallback regions), with their counts.
-#[derive(Default)]
-pub(super) struct TileRegions {
-    pub states: Vec<RegionState>,
-    pub stats: RegionStats,
+/// What building a tile hands on, in order: each of its regions (the
+/// tile's own, or its parts, then its fallback regions) as soon as it is
+/// built, with the lease on its memory, then the tile's counts.
+pub(super) enum TileItem {
+    Region(Leased<RegionState>),
+    Done(RegionStats),
 }
 
-impl TileRegions {
-    pub fn keep(&mut self, st: RegionState) {
-        self.stats.loaded_points += st.ids.len() as u64;
-        self.states.push(st);
-    }
-}
+/// Where a tile's regions go as they are built.
+pub(super) type Emit<'e> = dyn FnMut(TileItem) -> Result<()> + 'e;
 
 /// What the regions stage leaves: every region stored (none with
 /// [`super::TempSpace::Small`], whose sweeps rebuild them), the first pass's
@@ -160,69 +161,82 @@ impl Engine<'_> {
             // States are encoded here, then compressed and written by
             // their own thread, beside the next region's k-NN work; a
             // bounded channel of one keeps at most two encodings in memory,
-            // and their buffers come back to be reused.
+            // each with its region's lease.
             std::thread::scope(|s| -> Result<()> {
-                let (tx, rx) = crossbeam::channel::bounded::<Vec<u8>>(1);
-                let (give_back, taken_back) = crossbeam::channel::unbounded::<Vec<u8>>();
+                let (tx, rx) = crossbeam::channel::bounded::<(Vec<u8>, Arc<Lease>)>(1);
                 let writer = s.spawn(move || -> Result<()> {
                     let mut packed = Vec::new();
-                    for bytes in rx {
+                    for (bytes, lease) in rx {
                         let key = states.add_key();
                         states.append_from(key, &bytes, &mut packed)?;
-                        // The consumer may be gone after an error: then
-                        // the buffer is simply dropped.
-                        let _ = give_back.send(bytes);
+                        // The encoding's memory, then its region's lease
+                        // (if the consumer is done with it) go back.
+                        drop((bytes, lease));
                     }
                     Ok(())
                 });
-                let send = |st: &RegionState| {
+                // Each encoding is fresh memory, covered by its region's
+                // lease until written: reused buffers would hold memory
+                // no lease counts.
+                let send = |st: &RegionState, lease: &Arc<Lease>| {
                     if !stored {
                         return Ok(());
                     }
-                    let mut bytes = taken_back.try_recv().unwrap_or_default();
+                    let mut bytes = Vec::new();
                     st.encode_into(&mut bytes);
-                    tx.send(bytes).map_err(|_| writer_gone())
+                    tx.send((bytes, Arc::clone(lease)))
+                        .map_err(|_| writer_gone())
                 };
                 // The loader thread reads a tile and builds its regions (the
                 // k-NN work, fallbacks included) while this one finishes the
                 // previous tile's: their serial parts overlap each other's
                 // parallel ones.
-                let built = prefetch(
+                let built = prefetch_each(
                     self.plan.tiles.len(),
-                    |t| self.tile_regions(t, settings.k),
-                    |_, tile| {
-                        stats.add(tile.stats);
-                        for mut st in tile.states {
-                            *count += 1;
-                            let pos0 = std::mem::take(&mut st.pos0);
-                            for i in 0..st.n_interior {
-                                cur[st.ids[i] as usize] = pos0[i];
+                    |t, emit| self.tile_regions(t, settings.k, emit),
+                    |_, item| {
+                        let Leased {
+                            item: mut st,
+                            lease,
+                        } = match item {
+                            TileItem::Region(r) => r,
+                            TileItem::Done(tile) => {
+                                stats.add(tile);
+                                return Ok(());
                             }
-                            progress.advance(st.n_interior as u64);
-                            let in_sample = self.first_flags(&st, &pos0, flags);
-                            // Its halo points, whose owners (if stored
-                            // before) must hold their results back.
-                            if !flags.is_empty() {
-                                for &id in &st.ids[st.n_interior..] {
-                                    flags[id as usize] |= HELD_BY_LATER;
-                                }
-                            }
-                            if settings.iterations == 0 {
-                                if !normals.is_empty() {
-                                    let r = range::estimate(&pos0, &st.graph);
-                                    for i in 0..st.n_interior {
-                                        normals[st.ids[i] as usize] = r[i].n;
-                                    }
-                                }
-                                send(&st)?;
-                                continue;
-                            }
-                            send(&st)?;
-                            since_release += st.ids.len() as u64;
-                            let mut r = st.into_region(pos0);
-                            r.set_sample(in_sample);
-                            *terms = terms.merge(first_terms(&mut r, settings, ranges, status)?);
+                        };
+                        *count += 1;
+                        stats.loaded_points += st.ids.len() as u64;
+                        let pos0 = std::mem::take(&mut st.pos0);
+                        for i in 0..st.n_interior {
+                            cur[st.ids[i] as usize] = pos0[i];
                         }
+                        progress.advance(st.n_interior as u64);
+                        let in_sample = self.first_flags(&st, &pos0, flags);
+                        // Its halo points, whose owners (if stored
+                        // before) must hold their results back.
+                        if !flags.is_empty() {
+                            for &id in &st.ids[st.n_interior..] {
+                                flags[id as usize] |= HELD_BY_LATER;
+                            }
+                        }
+                        if settings.iterations == 0 {
+                            if !normals.is_empty() {
+                                let r = range::estimate(&pos0, &st.graph);
+                                for i in 0..st.n_interior {
+                                    normals[st.ids[i] as usize] = r[i].n;
+                                }
+                            }
+                            return send(&st, &Arc::new(lease));
+                        }
+                        let lease = Arc::new(lease);
+                        send(&st, &lease)?;
+                        since_release += st.ids.len() as u64;
+                        let mut r = st.into_region(pos0);
+                        r.set_sample(in_sample);
+                        *terms = terms.merge(first_terms(&mut r, settings, ranges, status)?);
+                        // The region's memory is given back only now.
+                        drop((r, lease));
                         // The arrays' pages, as the sweeps release them.
                         if file_backed && since_release >= super::sweep::RELEASE_EVERY {
                             release_pages(cur);
@@ -279,16 +293,18 @@ impl Engine<'_> {
         in_sample
     }
 
-    /// The regions of processing tile `t` at neighbourhood size `k`: its
-    /// interior with a halo, from the bins; the tile's region, then
-    /// fallback regions for what it could not finish.
-    pub(super) fn tile_regions(&self, t: usize, k: usize) -> Result<TileRegions> {
+    /// The regions of processing tile `t` at neighbourhood size `k`, handed
+    /// to `emit` as they are built: its interior with a halo, from the bins;
+    /// the tile's region (or, when that is larger than the regions' whole
+    /// share of the budget, regions of parts of it: [`Engine::tile_parts`]),
+    /// then fallback regions for what it could not finish.
+    pub(super) fn tile_regions(&self, t: usize, k: usize, emit: &mut Emit<'_>) -> Result<()> {
         let t0 = Instant::now();
         let mut pts = self.read_tile(t)?;
         let n_int = pts.len();
-        let mut out = TileRegions::default();
+        let mut stats = RegionStats::default();
         let Some(bounds) = Aabb::of(pts.pos.iter().copied()) else {
-            return Ok(out);
+            return emit(TileItem::Done(stats));
         };
         let k_eff = self.k_eff(k);
         // Twice and a half the estimated reach (the k-NN balls of the
@@ -307,13 +323,12 @@ impl Engine<'_> {
         self.load_shape(&shape, skip, &mut pts)?;
         morton_sort(&mut pts, n_int);
         let t_load = t0.elapsed().as_secs_f64();
-        let tile = self.region_from(&pts, n_int, &shape, k_eff, f64::INFINITY)?;
-        if let Some(st) = tile.state {
-            out.keep(st);
-        }
-        if !tile.failed.is_empty() {
-            out.stats.reprocessed_points += tile.failed.len() as u64;
-            self.fallback_regions(t, &pts, &shape, tile.failed, k_eff, &mut out)?;
+        let mut failed = Vec::new();
+        let parts = self.tile_parts(&pts, 0..n_int, &shape, k_eff, emit, &mut failed)?;
+        stats.split_tiles += usize::from(parts > 1);
+        if !failed.is_empty() {
+            stats.reprocessed_points += failed.len() as u64;
+            self.fallback_regions(t, &pts, &shape, failed, k_eff, emit, &mut stats)?;
         }
         if debug() {
             eprintln!(
@@ -321,7 +336,74 @@ impl Engine<'_> {
                 t0.elapsed().as_secs_f64()
             );
         }
-        Ok(out)
+        emit(TileItem::Done(stats))
+    }
+
+    /// The region of the interior points `part` of the loaded points `pts`
+    /// (interior first, in Morton order), emitted with its lease, its
+    /// failed points added to `failed`. A region larger than the regions'
+    /// whole share of the budget (a scan whose halos are wider than the
+    /// model's, [`super::ledger`]) is not built: each half of `part` (in
+    /// Morton order, so a compact half) is built instead, the other half
+    /// among its halo. The outputs do not depend on the split: every
+    /// region's completeness is measured. The parts built.
+    fn tile_parts(
+        &self,
+        pts: &Points,
+        part: std::ops::Range<usize>,
+        shape: &Shape,
+        k_eff: usize,
+        emit: &mut Emit<'_>,
+        failed: &mut Vec<Failed>,
+    ) -> Result<usize> {
+        let mut lease = self.ledger.lease();
+        let built = {
+            let mut grow = |bytes| lease.grow_to(bytes, &mut || false);
+            if part.start == 0 {
+                self.region_from(pts, part.len(), shape, k_eff, f64::INFINITY, &mut grow)?
+            } else {
+                // The part first, then every other loaded point.
+                let mut p = Points::default();
+                let rest = (0..part.start).chain(part.end..pts.len());
+                for i in part.clone().chain(rest) {
+                    p.push(pts.ids[i], pts.pos[i]);
+                }
+                self.region_from(&p, part.len(), shape, k_eff, f64::INFINITY, &mut grow)?
+            }
+        };
+        let Some(built) = built else {
+            // What the refused region held goes back before its halves
+            // wait for theirs.
+            drop(lease);
+            if part.len() < 2 {
+                return Err(self.region_too_large(k_eff));
+            }
+            if debug() {
+                eprintln!("tile part of {} interior points: split", part.len());
+            }
+            let mid = part.start + part.len() / 2;
+            let first = self.tile_parts(pts, part.start..mid, shape, k_eff, emit, failed)?;
+            return Ok(first + self.tile_parts(pts, mid..part.end, shape, k_eff, emit, failed)?);
+        };
+        failed.extend(built.failed);
+        if let Some(st) = built.state {
+            emit(TileItem::Region(Leased { item: st, lease }))?;
+        }
+        Ok(1)
+    }
+
+    /// The error when the region of a single point does not fit the
+    /// regions' share of the budget.
+    pub(super) fn region_too_large(&self, k_eff: usize) -> Error {
+        Error::OutOfMemory {
+            what: format!(
+                "the neighbourhoods of a single point at k = {k_eff} reach more points than \
+                 the budget's share for regions ({} MiB of --memory {} MiB) holds; raise \
+                 --memory, or lower --k",
+                self.ledger.capacity() >> 20,
+                self.options.memory >> 20
+            ),
+        }
     }
 
     /// A region over the loaded points `pts` (the first `n_int` are the
@@ -331,6 +413,11 @@ impl Engine<'_> {
     /// rows marked incomplete, the rest of the loaded points are dropped. The failed
     /// interior points come with their k-NN radius here (an upper bound of
     /// their true one); what they lack grows by at most `cap` a row.
+    ///
+    /// The region's memory is leased as it grows: `grow(bytes)` before each
+    /// ring of the search, for the points found so far at the model's bytes
+    /// a point ([`budget::bytes_per_point`]). `None` when it refuses: the
+    /// region would be larger than the regions' whole share of the budget.
     pub(super) fn region_from(
         &self,
         pts: &Points,
@@ -338,7 +425,9 @@ impl Engine<'_> {
         shape: &Shape,
         k_eff: usize,
         cap: f64,
-    ) -> Result<Built> {
+        grow: &mut dyn FnMut(u64) -> bool,
+    ) -> Result<Option<Built>> {
+        let bytes_of = |points: usize| points as u64 * budget::bytes_per_point(k_eff);
         let (li, lp) = (&pts.ids, &pts.pos);
         // The region's largest buffers are reserved fallibly: past the
         // budget (a scan whose halos outgrow the model) the run ends in an
@@ -374,6 +463,9 @@ impl Engine<'_> {
         // `d` hops of the interior.
         let mut hop_ends = vec![n_int];
         for _level in 0..=row_hops {
+            if !grow(bytes_of(members.len())) {
+                return Ok(None);
+            }
             let queries: Vec<u32> = members[level_start..].to_vec();
             level_start = members.len();
             if queries.is_empty() {
@@ -403,6 +495,9 @@ impl Engine<'_> {
         let t_q = tq.elapsed().as_secs_f64();
         let k = k_got;
         let queried = exact.len();
+        if !grow(bytes_of(members.len())) {
+            return Ok(None);
+        }
         // The outer ring: inputs only.
         rows.try_reserve_exact((members.len() - queried) * k)
             .map_err(|_| short(members.len()))?;
@@ -412,11 +507,12 @@ impl Engine<'_> {
             rows.extend(std::iter::repeat_n(members[m], k));
         }
         let mut need = exact.clone();
-        let mut neighbors = Vec::new();
-        neighbors
-            .try_reserve_exact(rows.len())
-            .map_err(|_| short(rows.len() / k.max(1)))?;
-        neighbors.extend(rows.iter().map(|&j| slot[j as usize]));
+        // From loaded indices to region slots, in place: a second array of
+        // rows would double the region's largest buffer while it is built.
+        let mut neighbors = rows;
+        for j in neighbors.iter_mut() {
+            *j = slot[*j as usize];
+        }
         let hop_graph = KnnGraph {
             k,
             neighbors,
@@ -490,11 +586,11 @@ impl Engine<'_> {
             );
         }
         if passed == 0 {
-            return Ok(Built {
+            return Ok(Some(Built {
                 state: None,
                 failed,
                 lacking,
-            });
+            }));
         }
         // Rows the region may not trust get an infinite radius: the core
         // then marks them incomplete (its loaded box is unbounded here).
@@ -524,10 +620,10 @@ impl Engine<'_> {
             order.extend(n_int as u32..members.len() as u32);
             RegionState::permuted(ids, pos, graph, &order, passed, hop_ends)
         };
-        Ok(Built {
+        Ok(Some(Built {
             state: Some(state),
             failed,
             lacking,
-        })
+        }))
     }
 }

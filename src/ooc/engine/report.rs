@@ -41,6 +41,13 @@ pub struct OocReport {
     /// Loaded points over all regions / finite points.
     pub halo_overhead: f64,
     pub loaded_points: u64,
+    /// Tiles whose region was larger than the regions' share of the budget,
+    /// built as regions of parts instead (see `engine::ledger`).
+    pub split_tiles: usize,
+    /// The regions' share of the budget, and the most of it their leases
+    /// held at once (at the model's bytes a point).
+    pub region_memory_bytes: u64,
+    pub peak_region_memory_bytes: u64,
     /// Sweeps of the noise estimate (one per neighbourhood size tried).
     pub noise_sweeps: usize,
     /// Bandwidth used per pass.

@@ -132,7 +132,6 @@ fn get_neighbor_planes(buf: &[u8], n: usize, k: usize, out: &mut Vec<u32>) {
         .zip(p1.chunks_exact(k))
         .zip(p2.chunks_exact(k))
         .zip(p3[..m].chunks_exact(k));
-    out.reserve(m);
     for (i, (((a, b), c), d)) in rows.enumerate() {
         out.extend(
             a.iter()
@@ -235,6 +234,18 @@ impl RegionState {
         RegionState::decode_into(buf, Spare::default())
     }
 
+    /// The points and the k of a stored state, from its head (zeros when
+    /// it is too short to have one; decoding then says it is corrupt).
+    pub fn size_of(buf: &[u8]) -> (usize, usize) {
+        if buf.len() < 32 {
+            return (0, 0);
+        }
+        let mut r = codec::Reader::new(buf);
+        let n = r.u64() as usize;
+        let _interior = r.u64();
+        (n, r.u64() as usize)
+    }
+
     /// [`RegionState::decode`] into the memory of a region done with.
     pub fn decode_into(buf: &[u8], spare: Spare) -> Result<RegionState> {
         let bad = || Error::InvalidParameter {
@@ -272,18 +283,27 @@ impl RegionState {
             mut neighbors,
             mut radius2,
         } = spare;
-        let body = &buf[head..];
+        // Exactly, and fallibly: the spare's buffers are as large as the
+        // largest region they held, and growing them by doubling would
+        // take up to twice a region's graph past its lease.
+        let short = || Error::OutOfMemory {
+            what: format!("decoding a stored region of {n} points and k = {k}"),
+        };
         ids.clear();
+        neighbors.clear();
+        radius2.clear();
+        ids.try_reserve_exact(n).map_err(|_| short())?;
+        radius2.try_reserve_exact(n).map_err(|_| short())?;
+        neighbors.try_reserve_exact(n * k).map_err(|_| short())?;
+        let body = &buf[head..];
         ids.extend(get_planes(body, n).map(u64::from_le_bytes));
         let body = &body[8 * n..];
-        radius2.clear();
         radius2.extend(
             body[..n]
                 .iter()
                 .map(|&f| if f != 0 { 0.0 } else { f64::INFINITY }),
         );
         let body = &body[n..];
-        neighbors.clear();
         get_neighbor_planes(body, n, k, &mut neighbors);
         if neighbors.iter().any(|&j| j as usize >= n) {
             return Err(bad());

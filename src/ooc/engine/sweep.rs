@@ -17,9 +17,10 @@ use super::super::store::release_pages;
 use super::arrays::{pack_range, refit_bit, unpack_range, PointArrays, StatusByte};
 use super::deferred::{Deferred, HELD_BY_LATER};
 use super::labels::{LabelPairs, PairWriter};
+use super::ledger::{Lease, Leased, Ledger};
 use super::part;
-use super::prefetch::prefetch;
-use super::regions::Regions;
+use super::prefetch::prefetch_each;
+use super::regions::{Emit, Regions, TileItem};
 use super::state::{RegionState, Spare};
 use super::{Engine, FlagBits};
 use crate::core::geom::Vec3;
@@ -29,7 +30,7 @@ use crate::ooc::cache::PageCache;
 use crate::progress::Progress;
 use crate::{Error, Result};
 use rayon::prelude::*;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Every interior point of a region must give its bandwidth terms: a
@@ -145,18 +146,26 @@ pub(super) enum Source<'a> {
     /// Stored by the regions stage, one a key.
     Stored(&'a super::super::spill::Blocks),
     /// Built again from the bins, tile by tile ([`super::TempSpace::Small`]):
-    /// `build(t)` gives tile `t`'s regions, as the regions stage built them.
+    /// `build(t, emit)` gives tile `t`'s regions, as the regions stage built
+    /// them.
     Rebuilt {
         tiles: usize,
-        build: &'a (dyn Fn(usize) -> Result<Vec<RegionState>> + Sync),
+        build: &'a (dyn Fn(usize, &mut Emit<'_>) -> Result<()> + Sync),
     },
 }
 
-/// A region's memory after its pass, for the next region to reuse.
+/// The pool of spares, whatever a panic left in it.
+fn lock(spares: &Mutex<Vec<Recycled>>) -> std::sync::MutexGuard<'_, Vec<Recycled>> {
+    spares.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// A region's memory after its pass, for the next region to reuse, with
+/// its lease (none when fresh).
 #[derive(Default)]
 struct Recycled {
     state: Spare,
     positions: Vec<Vec3>,
+    lease: Option<Lease>,
 }
 
 /// The memory the sweeps reuse from region to region and sweep to sweep
@@ -186,6 +195,9 @@ struct Sweep<'a> {
     temp_dir: Option<&'a std::path::Path>,
     /// How far the regions reach, and whether the sweep estimates ranges.
     reach: super::Reach,
+    /// The regions' share of the budget: each region in memory (and each
+    /// spare kept for reuse) holds a lease on it.
+    ledger: &'a Arc<Ledger>,
 }
 
 impl Sweep<'_> {
@@ -222,19 +234,24 @@ impl Sweep<'_> {
             Source::Stored(states) => states.keys(),
             Source::Rebuilt { tiles, .. } => *tiles,
         };
-        prefetch(
+        prefetch_each(
             items,
-            |i| -> Result<Vec<(RegionState, Vec<Vec3>)>> {
+            |i, emit: &mut dyn FnMut((RegionState, Vec<Vec3>, Lease)) -> Result<()>| {
                 let states = match source {
                     Source::Stored(states) => states,
                     // The input positions serve as the buffer the current
                     // ones are gathered into.
                     Source::Rebuilt { build, .. } => {
-                        let with_buffer = |mut st: RegionState| {
-                            let positions = std::mem::take(&mut st.pos0);
-                            (st, positions)
-                        };
-                        return Ok(build(i)?.into_iter().map(with_buffer).collect());
+                        return build(i, &mut |item| match item {
+                            TileItem::Region(Leased {
+                                item: mut st,
+                                lease,
+                            }) => {
+                                let positions = std::mem::take(&mut st.pos0);
+                                emit((st, positions, lease))
+                            }
+                            TileItem::Done(_) => Ok(()),
+                        });
                     }
                 };
                 let mut bufs = read.lock().unwrap_or_else(|p| p.into_inner());
@@ -244,36 +261,46 @@ impl Sweep<'_> {
                         what: "a region state is missing from the temp directory".into(),
                     });
                 }
-                let spare = spares
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .pop()
-                    .unwrap_or_default();
-                Ok(vec![(
-                    RegionState::decode_into(&bufs.raw, spare.state)?,
-                    spare.positions,
-                )])
-            },
-            |_, regions| {
-                for (st, positions) in regions {
-                    let n_interior = st.n_interior as u64;
-                    since_release += st.ids.len() as u64;
-                    let (terms, spare) = self.region(st, positions, &mut a, pairs)?;
-                    if matches!(source, Source::Stored(_)) {
-                        spares.lock().unwrap_or_else(|p| p.into_inner()).push(spare);
-                    }
-                    if let Some(terms) = terms {
-                        next_terms = next_terms.merge(terms);
-                    }
-                    if since_release >= RELEASE_EVERY {
-                        a.release();
-                        if a.file_backed {
-                            self.page_cache.trim_if_over();
-                        }
-                        since_release = 0;
-                    }
-                    progress.advance(n_interior);
+                let mut spare = lock(spares).pop().unwrap_or_default();
+                let mut lease = spare.lease.take().unwrap_or_else(|| self.ledger.lease());
+                // The region's memory, at the model's bytes a point, before
+                // it is decoded; spares kept for reuse go first. Every
+                // stored region fitted the ledger when it was built.
+                let (points, k) = RegionState::size_of(&bufs.raw);
+                let bytes = points as u64 * super::budget::bytes_per_point(k);
+                if !lease.grow_to(bytes, &mut || lock(spares).pop().is_some()) {
+                    return Err(Error::OutOfMemory {
+                        what: format!(
+                            "a stored region of {points} points does not fit the regions' \
+                             share of the budget ({} MiB)",
+                            self.ledger.capacity() >> 20
+                        ),
+                    });
                 }
+                let state = RegionState::decode_into(&bufs.raw, spare.state)?;
+                emit((state, spare.positions, lease))
+            },
+            |_, (st, positions, lease)| {
+                let n_interior = st.n_interior as u64;
+                since_release += st.ids.len() as u64;
+                let (terms, mut spare) = self.region(st, positions, &mut a, pairs)?;
+                if matches!(source, Source::Stored(_)) {
+                    spare.lease = Some(lease);
+                    lock(spares).push(spare);
+                    // A loader waiting for memory may take it.
+                    self.ledger.notify();
+                }
+                if let Some(terms) = terms {
+                    next_terms = next_terms.merge(terms);
+                }
+                if since_release >= RELEASE_EVERY {
+                    a.release();
+                    if a.file_backed {
+                        self.page_cache.trim_if_over();
+                    }
+                    since_release = 0;
+                }
+                progress.advance(n_interior);
                 Ok(())
             },
         )?;
@@ -323,6 +350,9 @@ impl Sweep<'_> {
         // part of the array, gained nothing: 1.03x, 3 pairs at 10 M.)
         let (cur, flags) = (&*a.positions, &*a.flags);
         positions.clear();
+        // Exactly: a recycled buffer grown by doubling holds memory past
+        // the region's lease.
+        positions.reserve_exact(st.ids.len());
         positions.par_extend(st.ids.par_iter().map(|&id| cur[id as usize]));
         let n_interior = st.n_interior;
         let ranges = (!self.reach.estimates_ranges()).then(|| {
@@ -435,6 +465,7 @@ impl Sweep<'_> {
             Recycled {
                 state: Spare::from_parts(ids, graph),
                 positions,
+                lease: None,
             },
         ))
     }
@@ -481,7 +512,8 @@ impl Engine<'_> {
             let mut writer = pairs.writer();
             terms = {
                 let engine = &*self;
-                let build = |t: usize| Ok(engine.tile_regions(t, settings.k)?.states);
+                let build =
+                    |t: usize, emit: &mut Emit<'_>| engine.tile_regions(t, settings.k, emit);
                 let source = if engine.rebuilds_regions() {
                     Source::Rebuilt {
                         tiles: engine.plan.tiles.len(),
@@ -500,6 +532,7 @@ impl Engine<'_> {
                     page_cache: &engine.page_cache,
                     temp_dir: engine.temp.as_ref().map(|t| t.path()),
                     reach: engine.reach(),
+                    ledger: &engine.ledger,
                 };
                 sweep.run(&source, arrays, &mut writer, &memory, progress)?
             };
