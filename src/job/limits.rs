@@ -77,21 +77,16 @@ fn cgroup_limit(path: &str) -> Option<u64> {
     (v < 1 << 60).then_some(v)
 }
 
-/// Below this `RLIMIT_DATA` or `RLIMIT_AS`, the allocator keeps its slack
-/// small ([`keep_allocator_slack_small`]).
+/// Below this `RLIMIT_DATA` or `RLIMIT_AS` the in-memory path, too, has
+/// the allocator give large blocks back
+/// ([`crate::ooc::engine::give_back_large_blocks`]; the tiled engine does on
+/// every run). These limits count address space, touched or not, and
+/// glibc's malloc keeps freed large blocks in its heap once its dynamic mmap
+/// threshold has grown (up to 32 MiB): under a small limit that slack is
+/// what ends the run. A 200 000-point dense scan at 128 MiB (a 64 MiB
+/// budget) aborted in 3 runs of 5 on a failed allocation, its peak RSS
+/// 90 MiB; with the threshold fixed at 1 MiB, 4 runs of 4 fit.
 const SMALL_LIMIT: u64 = 512 << 20;
-
-/// These limits count address space, touched or not, and glibc's malloc
-/// keeps freed large blocks in its heap once its dynamic mmap threshold has
-/// grown (up to 32 MiB): under a small limit that slack is what ends the
-/// run. A 200 000-point dense scan at 128 MiB (a 64 MiB budget) aborted in
-/// 3 runs of 5 on a failed allocation, its peak RSS 90 MiB; with the
-/// threshold fixed at 1 MiB, so that every large block is mapped and given
-/// back when freed, 4 runs of 4 fit. The tiled engine fixes it on every
-/// run; this is for the in-memory path under such a limit.
-fn keep_allocator_slack_small() {
-    crate::ooc::engine::give_back_large_blocks();
-}
 
 /// The budget to use for a requested one: lowered to fit the limit, with
 /// the limit when it was lowered. Under a small address-space limit the
@@ -102,7 +97,7 @@ pub fn fit_budget(requested: u64) -> (u64, Option<Limit>) {
         .filter_map(rlimit)
         .min();
     if space.is_some_and(|l| l < SMALL_LIMIT) {
-        keep_allocator_slack_small();
+        crate::ooc::engine::give_back_large_blocks();
     }
     match memory_limit() {
         Some(l) if l.budget < requested => (l.budget.max(16 << 20), Some(l)),

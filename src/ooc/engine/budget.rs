@@ -74,6 +74,12 @@ pub fn bytes_per_point(k: usize) -> u64 {
     FIXED_BYTES + BYTES_PER_NEIGHBOUR * k as u64
 }
 
+/// Bytes a region of `points` points at neighbourhood size `k` leases
+/// ([`super::ledger`]): [`bytes_per_point`] each.
+pub fn region_bytes(points: usize, k: usize) -> u64 {
+    points as u64 * bytes_per_point(k)
+}
+
 /// Bytes per point of the in-memory path at neighbourhood size `k`,
 /// measured: the whole cloud as one region, with the set read from the
 /// file (1 M fandisk points in a PLY of nine `double` properties, two

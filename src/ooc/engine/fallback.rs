@@ -363,8 +363,8 @@ impl Engine<'_> {
                         let skip: HashSet<u64> = pts.ids.iter().copied().collect();
                         src.gather_into(&shape, &skip, &mut pts);
                         let mut lease = self.ledger.lease();
-                        let mut charge = |bytes: u64| {
-                            lease.charge(bytes.saturating_sub(lease.bytes()));
+                        let mut charge = |bytes| {
+                            lease.charge_to(bytes);
                             true
                         };
                         let region = self

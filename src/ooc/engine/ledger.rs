@@ -101,6 +101,7 @@ pub(super) struct Lease {
 }
 
 impl Lease {
+    #[cfg(test)]
     pub fn bytes(&self) -> u64 {
         self.bytes
     }
@@ -142,14 +143,17 @@ impl Lease {
         }
     }
 
-    /// Holds `bytes` more without waiting, past the capacity if need be:
-    /// for small regions built in parallel by one loader, where a wait
+    /// Holds at least `bytes` without waiting, past the capacity if need
+    /// be: for small regions built in parallel by one loader, where a wait
     /// could be for memory the same loader holds. Later waiters see it.
-    pub fn charge(&mut self, bytes: u64) {
+    pub fn charge_to(&mut self, bytes: u64) {
+        if bytes <= self.bytes {
+            return;
+        }
         let mut s = self.ledger.lock();
-        s.used += bytes;
+        s.used += bytes - self.bytes;
         s.peak = s.peak.max(s.used);
-        self.bytes += bytes;
+        self.bytes = bytes;
     }
 }
 

@@ -416,7 +416,7 @@ impl Engine<'_> {
     ///
     /// The region's memory is leased as it grows: `grow(bytes)` before each
     /// ring of the search, for the points found so far at the model's bytes
-    /// a point ([`budget::bytes_per_point`]). `None` when it refuses: the
+    /// a point ([`budget::region_bytes`]). `None` when it refuses: the
     /// region would be larger than the regions' whole share of the budget.
     pub(super) fn region_from(
         &self,
@@ -427,7 +427,6 @@ impl Engine<'_> {
         cap: f64,
         grow: &mut dyn FnMut(u64) -> bool,
     ) -> Result<Option<Built>> {
-        let bytes_of = |points: usize| points as u64 * budget::bytes_per_point(k_eff);
         let (li, lp) = (&pts.ids, &pts.pos);
         // The region's largest buffers are reserved fallibly: past the
         // budget (a scan whose halos outgrow the model) the run ends in an
@@ -463,7 +462,7 @@ impl Engine<'_> {
         // `d` hops of the interior.
         let mut hop_ends = vec![n_int];
         for _level in 0..=row_hops {
-            if !grow(bytes_of(members.len())) {
+            if !grow(budget::region_bytes(members.len(), k_eff)) {
                 return Ok(None);
             }
             let queries: Vec<u32> = members[level_start..].to_vec();
@@ -495,7 +494,7 @@ impl Engine<'_> {
         let t_q = tq.elapsed().as_secs_f64();
         let k = k_got;
         let queried = exact.len();
-        if !grow(bytes_of(members.len())) {
+        if !grow(budget::region_bytes(members.len(), k_eff)) {
             return Ok(None);
         }
         // The outer ring: inputs only.

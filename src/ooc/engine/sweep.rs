@@ -267,7 +267,7 @@ impl Sweep<'_> {
                 // it is decoded; spares kept for reuse go first. Every
                 // stored region fitted the ledger when it was built.
                 let (points, k) = RegionState::size_of(&bufs.raw);
-                let bytes = points as u64 * super::budget::bytes_per_point(k);
+                let bytes = super::budget::region_bytes(points, k);
                 if !lease.grow_to(bytes, &mut || lock(spares).pop().is_some()) {
                     return Err(Error::OutOfMemory {
                         what: format!(
