@@ -91,6 +91,19 @@ pub(super) fn bbox_union(a: &Aabb, b: &Aabb) -> Aabb {
     }
 }
 
+/// The box both `a` and `b` hold (`a`, where they do not meet).
+pub(super) fn bbox_intersection(a: &Aabb, b: &Aabb) -> Aabb {
+    let c = Aabb {
+        min: [0, 1, 2].map(|i| a.min[i].max(b.min[i])),
+        max: [0, 1, 2].map(|i| a.max[i].min(b.max[i])),
+    };
+    if (0..3).all(|i| c.min[i] <= c.max[i]) {
+        c
+    } else {
+        *a
+    }
+}
+
 /// Whether `inner` lies in `outer`.
 pub(super) fn covers(outer: &Aabb, inner: &Aabb) -> bool {
     (0..3).all(|a| outer.min[a] <= inner.min[a] && inner.max[a] <= outer.max[a])
@@ -115,6 +128,12 @@ impl Points {
 
     pub fn len(&self) -> usize {
         self.ids.len()
+    }
+
+    /// Keeps the first `n` points.
+    pub fn truncate(&mut self, n: usize) {
+        self.ids.truncate(n);
+        self.pos.truncate(n);
     }
 }
 

@@ -585,6 +585,7 @@ impl<'a> Engine<'a> {
         self.report.fallback_regions = s.fallback_regions;
         self.report.loaded_points = s.loaded_points;
         self.report.split_tiles = s.split_tiles;
+        self.report.widened_tiles = s.widened_tiles;
         self.report.regions = regions.count;
         self.report.regions_rebuilt = self.rebuilds_regions();
         self.report.halo_overhead =

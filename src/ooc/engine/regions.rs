@@ -51,6 +51,18 @@ pub(super) struct Built {
     /// The box of the k-NN balls the failed points' incomplete rows lack;
     /// `None` where a radius is not known.
     pub lacking: Option<Aabb>,
+    /// Region points within [`ROW_HOPS`] hops of the failed points: about
+    /// what fallback regions for them would hold.
+    pub failed_reach: usize,
+}
+
+/// What building a tile's region came to ([`Engine::tile_parts`]).
+enum TileBuild {
+    /// Its regions were emitted, from this many parts.
+    Parts(usize),
+    /// Nothing was emitted: the tile is better built again from this
+    /// wider box.
+    Widen(Aabb),
 }
 
 /// Counts for the report.
@@ -63,6 +75,8 @@ pub(super) struct RegionStats {
     pub loaded_points: u64,
     /// Tiles built as regions of parts.
     pub split_tiles: usize,
+    /// Tiles built again from a wider box.
+    pub widened_tiles: usize,
 }
 
 impl RegionStats {
@@ -71,6 +85,7 @@ impl RegionStats {
         self.fallback_regions += o.fallback_regions;
         self.loaded_points += o.loaded_points;
         self.split_tiles += o.split_tiles;
+        self.widened_tiles += o.widened_tiles;
     }
 }
 
@@ -95,6 +110,12 @@ pub(super) struct Regions {
     pub terms: BandwidthSum,
     pub stats: RegionStats,
 }
+
+/// The share of a region's points its failed points may reach before the
+/// tile is built again from a wider box ([`Engine::tile_parts`]): fallback
+/// regions hold about what the failed points reach, and every sweep runs
+/// over them, while building the tile again costs once.
+const WIDEN_SHARE: f64 = 0.125;
 
 /// Sorts the interior (`..n_int`) of loaded points by Morton code: k-NN
 /// queries in spatial order run about three times faster than in scan-line
@@ -315,7 +336,7 @@ impl Engine<'_> {
         // fallback regions; at 2.5x, 10 % and 3 points in 5 (the kept halo
         // is bounded by the hops, not by the box, from there on).
         let w = self.reach().hops as f64 * 2.5 * self.radius_estimate(t, k_eff);
-        let shape = Shape::Box(self.expand(&bounds, w));
+        let mut shape = Shape::Box(self.expand(&bounds, w));
         let skip = Skip {
             tile: Some(t),
             ..Skip::default()
@@ -324,7 +345,35 @@ impl Engine<'_> {
         morton_sort(&mut pts, n_int);
         let t_load = t0.elapsed().as_secs_f64();
         let mut failed = Vec::new();
-        let parts = self.tile_parts(&pts, 0..n_int, &shape, k_eff, emit, &mut failed)?;
+        // A tile whose failed points would need fallback regions of much
+        // of its own size is built once more from a wider box: noise many
+        // spacings deep has a fringe of points whose k-NN balls are a few
+        // times the typical one. At most half the halo width again, so
+        // what is loaded stays near the first box; rows still incomplete
+        // then go to fallback regions. (Dense fandisk, 1 M points, noise
+        // 13 spacings, k = 128: 914 failed points had 184 fallback regions
+        // built, which loaded 18.8 M points and held 2.1 M; widened, the
+        // 8 tiles need none, halo 3.22 -> 1.17, wall 0.56x.)
+        let mut widen = Some(self.expand(&bounds, 1.5 * w));
+        let parts = loop {
+            match self.tile_parts(
+                &pts,
+                0..n_int,
+                &shape,
+                k_eff,
+                widen.take(),
+                emit,
+                &mut failed,
+            )? {
+                TileBuild::Parts(n) => break n,
+                TileBuild::Widen(b) => {
+                    shape = Shape::Box(b);
+                    pts.truncate(n_int);
+                    self.load_shape(&shape, skip, &mut pts)?;
+                    stats.widened_tiles += 1;
+                }
+            }
+        };
         stats.split_tiles += usize::from(parts > 1);
         if !failed.is_empty() {
             stats.reprocessed_points += failed.len() as u64;
@@ -346,16 +395,22 @@ impl Engine<'_> {
     /// model's, [`super::ledger`]) is not built: each half of `part` (in
     /// Morton order, so a compact half) is built instead, the other half
     /// among its halo. The outputs do not depend on the split: every
-    /// region's completeness is measured. The parts built.
+    /// region's completeness is measured.
+    ///
+    /// With `widen` (a box around `shape`), a region whose failed points
+    /// reach more than [`WIDEN_SHARE`] of its points is not emitted: the
+    /// box of what they lack, within `widen`, is returned instead.
+    #[allow(clippy::too_many_arguments)]
     fn tile_parts(
         &self,
         pts: &Points,
         part: std::ops::Range<usize>,
         shape: &Shape,
         k_eff: usize,
+        widen: Option<Aabb>,
         emit: &mut Emit<'_>,
         failed: &mut Vec<Failed>,
-    ) -> Result<usize> {
+    ) -> Result<TileBuild> {
         let mut lease = self.ledger.lease();
         let built = {
             let mut grow = |bytes| lease.grow_to(bytes, &mut || false);
@@ -382,14 +437,41 @@ impl Engine<'_> {
                 eprintln!("tile part of {} interior points: split", part.len());
             }
             let mid = part.start + part.len() / 2;
-            let first = self.tile_parts(pts, part.start..mid, shape, k_eff, emit, failed)?;
-            return Ok(first + self.tile_parts(pts, mid..part.end, shape, k_eff, emit, failed)?);
+            let mut parts = 0;
+            for half in [part.start..mid, mid..part.end] {
+                if let TileBuild::Parts(n) =
+                    self.tile_parts(pts, half, shape, k_eff, None, emit, failed)?
+                {
+                    parts += n;
+                }
+            }
+            return Ok(TileBuild::Parts(parts));
         };
+        if let (Some(limit), Some(lacking)) = (widen, built.lacking) {
+            let held = built.state.as_ref().map_or(0, |st| st.ids.len());
+            let wider = super::halo::bbox_intersection(
+                &super::halo::bbox_union(&shape.bbox(), &lacking),
+                &limit,
+            );
+            if built.failed_reach as f64 > WIDEN_SHARE * held as f64
+                && !super::halo::covers(&shape.bbox(), &wider)
+            {
+                if debug() {
+                    eprintln!(
+                        "tile part of {} interior points: {} failed, reaching {} of {held}: widen",
+                        part.len(),
+                        built.failed.len(),
+                        built.failed_reach
+                    );
+                }
+                return Ok(TileBuild::Widen(wider));
+            }
+        }
         failed.extend(built.failed);
         if let Some(st) = built.state {
             emit(TileItem::Region(Leased { item: st, lease }))?;
         }
-        Ok(1)
+        Ok(TileBuild::Parts(1))
     }
 
     /// The error when the region of a single point does not fit the
@@ -524,6 +606,7 @@ impl Engine<'_> {
         // rows within ROW_HOPS hops of them (radii here bound the true ones).
         let mut lacking: Option<Aabb> = None;
         let mut unknown = false;
+        let mut failed_reach = 0;
         {
             let mut level = vec![u8::MAX; members.len()];
             let mut frontier: Vec<usize> = (0..n_int).filter(|&i| !need[i]).collect();
@@ -561,6 +644,7 @@ impl Engine<'_> {
                         }
                     }
                 }
+                failed_reach += frontier.len();
                 frontier = next;
             }
         }
@@ -589,6 +673,7 @@ impl Engine<'_> {
                 state: None,
                 failed,
                 lacking,
+                failed_reach,
             }));
         }
         // Rows the region may not trust get an infinite radius: the core
@@ -623,6 +708,7 @@ impl Engine<'_> {
             state: Some(state),
             failed,
             lacking,
+            failed_reach,
         }))
     }
 }

@@ -44,6 +44,9 @@ pub struct OocReport {
     /// Tiles whose region was larger than the regions' share of the budget,
     /// built as regions of parts instead (see `engine::ledger`).
     pub split_tiles: usize,
+    /// Tiles built a second time from a wider box, because the points they
+    /// could not finish would have needed large fallback regions.
+    pub widened_tiles: usize,
     /// The regions' share of the budget, and the most of it their leases
     /// held at once (at the model's bytes a point).
     pub region_memory_bytes: u64,
