@@ -59,6 +59,15 @@ pub const FIXED_BYTES: u64 = 240;
 /// LiDAR scene, tiles of 300 000): `240 + 6 k` bounds both (1 008 and 384).
 pub const BYTES_PER_NEIGHBOUR: u64 = 6;
 
+/// Bytes a loaded point costs while a region is built from it, beyond the
+/// point itself (its id and position, counted by capacity): the index's
+/// rotated copy (24), its kd-tree (about 32: leaf coordinates and items),
+/// its grid (cell keys and points, 12, and the sort's scratch, 12) and the
+/// build's slot (4). Leased with the region as it is built
+/// ([`super::ledger`]): a tile's first box is wide, and at 20 M dense
+/// points the loaded points took the run 37 MB past its budget.
+pub const LOADED_INDEX_BYTES: u64 = 84;
+
 /// Regions in memory at once: one being loaded, one queued, one computing.
 pub const IN_FLIGHT: u64 = 3;
 

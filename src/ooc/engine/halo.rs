@@ -130,6 +130,14 @@ impl Points {
         self.ids.len()
     }
 
+    /// Bytes these points hold while a region is built from them:
+    /// their buffers and [`budget::LOADED_INDEX_BYTES`] each.
+    pub fn build_bytes(&self) -> u64 {
+        (self.ids.capacity() * std::mem::size_of::<u64>()
+            + self.pos.capacity() * std::mem::size_of::<Vec3>()) as u64
+            + self.len() as u64 * super::budget::LOADED_INDEX_BYTES
+    }
+
     /// Keeps the first `n` points.
     pub fn truncate(&mut self, n: usize) {
         self.ids.truncate(n);

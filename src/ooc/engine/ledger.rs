@@ -157,6 +157,21 @@ impl Lease {
     }
 }
 
+impl Lease {
+    /// Holds at most `bytes`, giving the rest back: memory the holder has
+    /// freed (the points a region was built from).
+    pub fn shrink_to(&mut self, bytes: u64) {
+        if bytes >= self.bytes {
+            return;
+        }
+        let mut s = self.ledger.lock();
+        s.used -= self.bytes - bytes;
+        s.generation += 1;
+        self.bytes = bytes;
+        self.ledger.changed.notify_all();
+    }
+}
+
 impl Drop for Lease {
     fn drop(&mut self) {
         if self.bytes == 0 {
@@ -198,6 +213,26 @@ mod tests {
         assert_eq!(rx.recv_timeout(Duration::from_secs(10)), Ok(60));
         waiter.join().unwrap();
         assert_eq!(ledger.peak(), 70);
+    }
+
+    #[test]
+    fn a_shrunk_lease_wakes_a_waiter() {
+        let ledger = Ledger::new(100);
+        let mut a = ledger.lease();
+        assert!(a.grow_to(90, &mut || false));
+        let (tx, rx) = std::sync::mpsc::channel();
+        let l = Arc::clone(&ledger);
+        let waiter = std::thread::spawn(move || {
+            let mut b = l.lease();
+            assert!(b.grow_to(50, &mut || false));
+            tx.send(b.bytes()).unwrap();
+        });
+        assert!(rx.recv_timeout(Duration::from_millis(100)).is_err());
+        a.shrink_to(40);
+        assert_eq!(rx.recv_timeout(Duration::from_secs(10)), Ok(50));
+        waiter.join().unwrap();
+        assert_eq!(a.bytes(), 40);
+        assert_eq!(ledger.peak(), 90);
     }
 
     #[test]

@@ -418,8 +418,18 @@ impl Engine<'_> {
         failed: &mut Vec<Failed>,
     ) -> Result<TileBuild> {
         let mut lease = self.ledger.lease();
+        // The loaded points count while the region is built from them, as
+        // far as the share goes: parts of a tile share its loaded points,
+        // so only the region itself can be too large (and split).
+        let mut loaded = pts.build_bytes();
+        if part.start > 0 {
+            loaded *= 2; // the part's copy below
+        }
+        let capacity = self.ledger.capacity();
         let built = {
-            let mut grow = |bytes| lease.grow_to(bytes, &mut || false);
+            let mut grow = |bytes: u64| {
+                bytes <= capacity && lease.grow_to((loaded + bytes).min(capacity), &mut || false)
+            };
             if part.start == 0 {
                 self.region_from(pts, part.len(), shape, k_eff, f64::INFINITY, &mut grow)?
             } else {
@@ -475,6 +485,7 @@ impl Engine<'_> {
         }
         failed.extend(built.failed);
         if let Some(st) = built.state {
+            lease.shrink_to(budget::region_bytes(st.ids.len(), k_eff));
             emit(TileItem::Region(Leased { item: st, lease }))?;
         }
         Ok(TileBuild::Parts(1))
