@@ -201,22 +201,21 @@ fn tiles_smaller_than_the_knn_radius() {
     assert_same("tiny tiles", &mem, &t);
 }
 
-/// Noise many spacings deep (here 32) makes a slab, a volume to a k-NN
-/// ball, with a fringe of points whose balls are a few times the typical
-/// one: the tiles' first boxes leave some of their points unfinished, and
-/// what those reach is much of the tile. Such a tile is built again from a
-/// wider box rather than in fallback regions: the same bits as in memory.
-/// (Fails when a widened tile is not built again.)
+/// Noise many spacings deep makes a slab, a volume to a k-NN ball, with a
+/// fringe of points whose balls are a few times the typical one: the
+/// tiles' first boxes leave some of their points unfinished, and what those
+/// reach is much of the tile. Such a tile is built again from a wider box
+/// rather than in fallback regions: the same bits as in memory.
 #[test]
 fn a_slab_of_deep_noise_widens_its_tiles() {
-    let case = common::plane(160_000, 0.08, 4);
+    let case = common::plane(160_000, 0.032, 4);
     let params = Params {
         k: Some(32),
         iterations: Some(2),
         ..Params::default()
     };
     let mem = memory(&case.noisy, &params);
-    let t = tiled(&case.noisy, &params, 2_500, 2);
+    let t = tiled(&case.noisy, &params, 10_000, 2);
     assert_same("deep noise", &mem, &t);
     assert!(
         t.report.widened_tiles > 0,

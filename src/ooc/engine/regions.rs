@@ -328,19 +328,14 @@ impl Engine<'_> {
             return emit(TileItem::Done(stats));
         };
         let k_eff = self.k_eff(k);
-        // Almost four times the estimated reach (the k-NN balls of the
+        // Twice and a half the estimated reach (the k-NN balls of the
         // points ROW_HOPS hops out end HOPS radii from the interior): the
-        // estimate assumes an even surface density, and walls, vegetation
-        // and noise many spacings deep have larger k-NN radii. The kept
-        // halo is bounded by the hops, not by the box; a wider box costs
-        // only the loading and the index. Measured on the synthetic
+        // estimate assumes an even surface density, and walls and
+        // vegetation have larger k-NN radii. Measured on the synthetic
         // scenes at 1 M points: at 1.25x, 16 % halo and 675 points in 41
-        // fallback regions; at 2.5x, 10 % and 3 points in 5. At 2 M
-        // points (4 tiles): 2.5x, 175 points in 151 fallback regions;
-        // 3.75x, 82 in 83; 5x, 13 in 20, but peak memory 357 -> 382 MB.
-        // Dense fandisk, 1 M points, noise 13 spacings: at 2.5x every tile
-        // was widened (below), at 3.75x none.
-        let w = self.reach().hops as f64 * 3.75 * self.radius_estimate(t, k_eff);
+        // fallback regions; at 2.5x, 10 % and 3 points in 5 (the kept halo
+        // is bounded by the hops, not by the box, from there on).
+        let w = self.reach().hops as f64 * 2.5 * self.radius_estimate(t, k_eff);
         let mut shape = Shape::Box(self.expand(&bounds, w));
         let skip = Skip {
             tile: Some(t),
@@ -356,10 +351,9 @@ impl Engine<'_> {
         // times the typical one. At most half the halo width again, so
         // what is loaded stays near the first box; rows still incomplete
         // then go to fallback regions. (Dense fandisk, 1 M points, noise
-        // 13 spacings, k = 128, first box at 2.5x: 914 failed points had
-        // 184 fallback regions built, which loaded 18.8 M points and held
-        // 2.1 M; widened, the 8 tiles needed none, halo 3.22 -> 1.17, wall
-        // 0.56x. Fandisk at 20 M points: 205 of 253 tiles widened.)
+        // 13 spacings, k = 128: 914 failed points had 184 fallback regions
+        // built, which loaded 18.8 M points and held 2.1 M; widened, the
+        // 8 tiles need none, halo 3.22 -> 1.17, wall 0.56x.)
         let mut widen = Some(self.expand(&bounds, 1.5 * w));
         let parts = loop {
             match self.tile_parts(
