@@ -64,8 +64,8 @@ pub const BYTES_PER_NEIGHBOUR: u64 = 6;
 /// rotated copy (24), its kd-tree (about 32: leaf coordinates and items),
 /// its grid (cell keys and points, 12, and the sort's scratch, 12) and the
 /// build's slot (4). Leased with the region as it is built
-/// ([`super::ledger`]): a tile's first box is wide, and at 20 M dense
-/// points the loaded points took the run 37 MB past its budget.
+/// ([`super::ledger`]): unleased, the loaded points of widened tiles took
+/// a dense 20 M-point run 37 MB past its budget.
 pub const LOADED_INDEX_BYTES: u64 = 84;
 
 /// Regions in memory at once: one being loaded, one queued, one computing.

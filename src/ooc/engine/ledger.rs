@@ -155,9 +155,7 @@ impl Lease {
         s.peak = s.peak.max(s.used);
         self.bytes = bytes;
     }
-}
 
-impl Lease {
     /// Holds at most `bytes`, giving the rest back: memory the holder has
     /// freed (the points a region was built from).
     pub fn shrink_to(&mut self, bytes: u64) {

@@ -15,7 +15,7 @@ use super::super::spill::Blocks;
 use super::super::store::release_pages;
 use super::arrays::PointArrays;
 use super::deferred::HELD_BY_LATER;
-use super::halo::{Points, Shape, Skip, RADIUS_SLACK};
+use super::halo::{bbox_intersection, bbox_union, covers, Points, Shape, Skip, RADIUS_SLACK};
 use super::ledger::{Lease, Leased};
 use super::part;
 use super::prefetch::prefetch_each;
@@ -447,6 +447,7 @@ impl Engine<'_> {
                 eprintln!("tile part of {} interior points: split", part.len());
             }
             let mid = part.start + part.len() / 2;
+            // Halves are built without widening: each comes back as parts.
             let mut parts = 0;
             for half in [part.start..mid, mid..part.end] {
                 if let TileBuild::Parts(n) =
@@ -459,12 +460,9 @@ impl Engine<'_> {
         };
         if let (Some(limit), Some(lacking)) = (widen, built.lacking) {
             let held = built.state.as_ref().map_or(0, |st| st.ids.len());
-            let wider = super::halo::bbox_intersection(
-                &super::halo::bbox_union(&shape.bbox(), &lacking),
-                &limit,
-            );
+            let wider = bbox_intersection(&bbox_union(&shape.bbox(), &lacking), &limit);
             if built.failed_reach as f64 > WIDEN_SHARE * held as f64
-                && !super::halo::covers(&shape.bbox(), &wider)
+                && !covers(&shape.bbox(), &wider)
             {
                 if debug() {
                     eprintln!(
@@ -642,7 +640,7 @@ impl Engine<'_> {
                             };
                             lacking = Some(match lacking {
                                 None => b,
-                                Some(a) => super::halo::bbox_union(&a, &b),
+                                Some(a) => bbox_union(&a, &b),
                             });
                         }
                     }
